@@ -1,0 +1,150 @@
+"""Zenoh transport: one session per process, typed publishers and validating subscribers.
+
+Every service is a Zenoh *client* of one router at an explicit endpoint, multicast scouting off
+(environment notes: multicast fails on loopback-only hosts).  `pillars up` runs the router as a Python
+session in router mode (no router binary exists here).
+"""
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections import defaultdict
+from typing import Callable, Generic, TypeVar
+
+import zenoh
+
+from common import messages as m
+from common.clock import Clock
+from common.topics import Topic, topic
+
+log = logging.getLogger("pillars.bus")
+M = TypeVar("M", bound=m.Message)
+
+
+def zenoh_config(mode: str, connect: list[str] | None = None, listen: list[str] | None = None) -> zenoh.Config:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if listen is not None:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    elif mode == "client":
+        conf.insert_json5("listen/endpoints", "[]")
+    return conf
+
+
+def open_router(listen: str) -> zenoh.Session:
+    return zenoh.open(zenoh_config("router", listen=[listen]))
+
+
+def open_client(connect: str) -> zenoh.Session:
+    try:
+        return zenoh.open(zenoh_config("client", connect=[connect]))
+    except zenoh.ZError as e:
+        raise ConnectionError(f"cannot reach the Zenoh router at {connect}: {e}") from None
+
+
+class Latest(Generic[M]):
+    """Thread-safe holder of the newest message of one topic (and when it arrived, pipeline time)."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._msg: M | None = None
+        self._received = 0.0
+        self.count = 0
+
+    def set(self, msg: M, received: float) -> None:
+        with self._lock:
+            self._msg, self._received = msg, received
+            self.count += 1
+
+    def get(self) -> M | None:
+        with self._lock:
+            return self._msg
+
+    def get_with_age(self, now: float) -> tuple[M | None, float]:
+        with self._lock:
+            if self._msg is None:
+                return None, float("inf")
+            return self._msg, now - self._msg.header.stamp
+
+
+class TypedPublisher(Generic[M]):
+    def __init__(self, bus: "Bus", t: Topic):
+        self.topic = t
+        self._bus = bus
+        self._pub = bus.session.declare_publisher(t.key(bus.namespace))
+        self.seq = 0
+
+    def header(self, stamp: float | None = None, valid: bool = True) -> m.Header:
+        return m.Header(stamp=self._bus.clock.now() if stamp is None else stamp, seq=self.seq,
+                        source=self._bus.source, frame=self.topic.frame, valid=valid)
+
+    def put(self, msg: M) -> None:
+        if not isinstance(msg, self.topic.model):
+            raise TypeError(f"{self.topic.name} carries {self.topic.model.__name__}, not {type(msg).__name__}")
+        self._pub.put(m.encode(msg))
+        self.seq += 1
+
+    def publish(self, stamp: float | None = None, valid: bool = True, **fields) -> M:
+        """Build the message with a fresh header and put it."""
+        msg = self.topic.model(header=self.header(stamp, valid), **fields)
+        self.put(msg)
+        return msg
+
+
+class Bus:
+    """A service's view of the pipeline: its Zenoh session, its clock and its decode statistics."""
+
+    def __init__(self, session: zenoh.Session, namespace: str, source: str, clock: Clock):
+        self.session, self.namespace, self.source, self.clock = session, namespace, source, clock
+        self.decode_errors: dict[str, int] = defaultdict(int)
+        self.received: dict[str, int] = defaultdict(int)
+        self._subs = []
+        self._token = session.liveliness().declare_token(f"{namespace}/@alive/{source}")
+
+    def publisher(self, name: str) -> TypedPublisher:
+        return TypedPublisher(self, topic(name))
+
+    def subscribe(self, name: str, callback: Callable[[m.Message], None]) -> None:
+        """Decode, validate, then call `callback(msg)` on Zenoh's thread.  A malformed payload is
+        logged (rate-limited), counted in `decode_errors` and dropped; the service keeps running."""
+        t = topic(name)
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            payload = sample.payload.to_bytes()
+            try:
+                msg = m.decode(payload, t.model)
+            except m.DecodeError as e:
+                self.decode_errors[name] += 1
+                n = self.decode_errors[name]
+                if n <= 5 or n % 100 == 0:
+                    log.error("%s: dropped malformed %s payload #%d (%d bytes): %s",
+                              self.source, name, n, len(payload), e)
+                return
+            self.received[name] += 1
+            try:
+                callback(msg)
+            except Exception:  # a consumer bug must not kill Zenoh's callback thread silently
+                log.exception("%s: handler for %s failed", self.source, name)
+
+        self._subs.append(self.session.declare_subscriber(t.key(self.namespace), on_sample))
+
+    def latest(self, name: str) -> Latest:
+        holder: Latest = Latest()
+        self.subscribe(name, lambda msg: holder.set(msg, self.clock.now()))
+        return holder
+
+    def close(self) -> None:
+        for s in self._subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+        try:
+            self._token.undeclare()
+        except Exception:
+            pass
+        self.session.close()

@@ -1,0 +1,225 @@
+"""One validated configuration file -> typed objects -> every service's main().
+
+Every parameter of the paper's Tables 3, 5, 7, 9, 11 and 13 lives here, with the defaults of the original
+code (original-system.md §b) where the paper is silent.  Units are SI (m, s, rad) throughout.
+`load_config(path)` raises `ConfigError` naming the offending field; services turn that into a one-line
+message and a non-zero exit.  Environment variables are read in one place only: `common.deploy`.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent / "pillars.yaml"
+
+
+class ConfigError(ValueError):
+    """A configuration file that cannot be used; the message names the field."""
+
+
+class _Section(BaseModel):
+    # Unknown keys are errors: a misspelt parameter must not silently fall back to its default.
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class TransportConfig(_Section):
+    router_listen: str = "tcp/127.0.0.1:7447"   # where `pillars up` listens
+    connect: str = "tcp/127.0.0.1:7447"         # where every service connects (override: PILLARS_ROUTER)
+
+
+class RobotConfig(_Section):
+    """Table 13 physical values plus the operational limits the controller may use."""
+    wheelbase: float = Field(0.57, gt=0)                 # Table 13
+    v_max_physical: float = Field(2.0, gt=0)             # Table 13
+    v_max: float = Field(0.5, gt=0)                      # operational cap (original launch v_max)
+    w_max: float = Field(1.0, gt=0)                      # operational cap (original: v_max / wheel_base)
+    footprint_radius: float = Field(0.25, gt=0)          # collision footprint used by the simulator truth
+    host: str = "127.0.0.1"                              # the robot (or simulated Loomo) address
+    base_port: int = Field(8080, ge=1, le=65530)         # protocol ports are base_port .. base_port+5
+    image_downscale: int = Field(4, ge=1, le=16)         # IMG_DOWNSCALE: images are 640/ds x 480/ds
+
+    @model_validator(mode="after")
+    def _caps(self):
+        if self.v_max > self.v_max_physical:
+            raise ValueError(f"v_max {self.v_max} exceeds the robot's physical v_max {self.v_max_physical}")
+        if 640 % self.image_downscale or 480 % self.image_downscale:
+            raise ValueError("image_downscale must divide 640 and 480")
+        return self
+
+
+class ClockConfig(_Section):
+    """Simulation time = rate * (wall time - epoch).  rate 1 and epoch 0 is plain wall time."""
+    rate: float = Field(1.0, gt=0, le=20)
+    epoch: float = Field(0.0, ge=0)
+
+
+class PerceptionConfig(_Section):
+    dt: float = Field(0.2, gt=0)                                   # Δt_perc
+    algo: Literal["marker"] = "marker"                             # Algo_perc
+    max_boxes: int = Field(5, ge=1, le=5)                          # the 8085 frame carries 5 boxes
+    min_box_area_px: int = Field(12, ge=1)
+
+
+class MappingConfig(_Section):
+    active: bool = True                                            # map_active
+    dt: float = Field(0.05, gt=0)                                  # Δt_eM
+    algo: Literal["simple"] = "simple"                             # Algo_Map
+    range_max: float = Field(10.0, gt=0)                           # Range_max
+    motion_max: float = Field(0.5, gt=0)                           # motion_max (association radius)
+    forget_after: float = Field(30.0, gt=0)                        # drop an object unseen this long [s]
+
+
+class EstimationConfig(_Section):
+    dt: float = Field(0.05, gt=0)                                  # Δt_eR
+    algo: Literal["default"] = "default"                           # Algo_Robot (ekf: issue 3)
+    state_timeout: float = Field(0.5, gt=0)                        # x_imu older than this -> x_v invalid
+    mapping: MappingConfig = MappingConfig()
+
+
+class PredictionConfig(_Section):
+    active: bool = False                                           # Prediction activated
+    dt: float = Field(0.2, gt=0)                                   # Δt_pred
+    algo: Literal["linear"] = "linear"                             # Algo_pred
+    horizon: float = Field(2.0, gt=0)                              # T_h_pred
+    n_pred: int = Field(2, ge=1, le=100)                           # N_pred (points after the current one)
+    n_past: int = Field(2, ge=2, le=50)                            # N_past_pred
+
+
+class PlanningConfig(_Section):
+    dt: float = Field(0.9, gt=0)                                   # Δt_path
+    algo: Literal["prrt_star", "straight"] = "prrt_star"           # Algo_path
+    speed: float = Field(0.25, gt=0)                               # speed
+    goal: tuple[float, float] = (3.0, 1.0)                         # goal (x, y) in the start frame
+    horizon: float = Field(2.0, gt=0)                              # T_h_path: predictions beyond it are ignored
+    work_area: tuple[float, float, float, float] = (0.0, 3.0, -1.0, 1.0)   # x_min, x_max, y_min, y_max (start frame)
+    d_max: float = Field(0.2, gt=0)                                # d_max
+    psi_max: float = Field(0.8, gt=0, le=math.pi)                  # ψ_max: turn limit relative to the parent edge
+    max_iter: int = Field(700, ge=10)
+    goal_sample_rate: float = Field(0.05, ge=0, lt=1)
+    rewire_gamma: float = Field(1.5, gt=0)                         # r = min(gamma*sqrt(ln n/n), rewire_max)
+    rewire_max: float = Field(0.4, gt=0)
+    goal_tolerance: float = Field(0.2, gt=0)                       # goal region radius for the tree
+    arrive_tolerance: float = Field(0.15, gt=0)                    # robot this close to the goal -> goal_reached
+    safety_radius_object: float = Field(0.50, gt=0)                # object + robot footprint + margin [m]
+    safety_radius_person: float = Field(0.60, gt=0)
+    time_budget: float = Field(0.5, gt=0)                          # anytime limit per plan [s]
+    seed: int = 0
+    input_timeout: float = Field(1.0, gt=0)                        # x_v older than this -> no plan
+
+    @model_validator(mode="after")
+    def _area(self):
+        x0, x1, y0, y1 = self.work_area
+        if not (x1 > x0 and y1 > y0):
+            raise ValueError("work_area must be (x_min, x_max, y_min, y_max) with max > min")
+        return self
+
+
+class ControlConfig(_Section):
+    dt: float = Field(0.25, gt=0)                                  # Δt_control
+    algo: Literal["mpc"] = "mpc"                                   # Algo_control
+    horizon: float = Field(1.5, gt=0)                              # T_h_control -> N = horizon/dt
+    n_states: Literal[3] = 3                                       # n_states (x, y, θ)
+    w_q: float = Field(0.55, ge=0, le=1)                           # w_Q   (w_Q + w_dR = 1)
+    w_dr: float = Field(0.45, ge=0, le=1)                          # w_dR
+    q: tuple[float, float, float] = (0.3, 0.3, 0.4)                # Q split x, y, θ (sums to 1)
+    dr: tuple[float, float] = (0.5, 0.5)                           # dR split v, w (sums to 1)
+    e_max: tuple[float, float, float] = (0.2, 0.2, 0.05236)        # normalising max errors x, y [m], θ [rad]
+    dv_max: float = Field(0.25, gt=0)                              # max |Δv| per second [m/s²] (per step: ·dt)
+    dw_max: float = Field(0.5, gt=0)                               # max |Δw| per second [rad/s²]
+    path_timeout: float = Field(3.0, gt=0)                         # path older than this -> stop
+    state_timeout: float = Field(0.5, gt=0)                        # x_v older than this -> stop
+
+    @model_validator(mode="after")
+    def _weights(self):
+        def close(a, b):
+            return abs(a - b) < 1e-6
+        if not close(self.w_q + self.w_dr, 1.0):
+            raise ValueError(f"w_q + w_dr must be 1 (got {self.w_q + self.w_dr})")
+        if not close(sum(self.q), 1.0):
+            raise ValueError(f"q must sum to 1 (got {sum(self.q)})")
+        if not close(sum(self.dr), 1.0):
+            raise ValueError(f"dr must sum to 1 (got {sum(self.dr)})")
+        if round(self.horizon / self.dt) < 2:
+            raise ValueError("horizon / dt must give at least 2 MPC steps")
+        return self
+
+    @property
+    def n_horizon(self) -> int:
+        return int(round(self.horizon / self.dt))
+
+
+class GatewayConfig(_Section):
+    command_period: float = Field(0.05, gt=0)          # how often the newest command is sent to the robot
+    command_deadline: float = Field(0.6, gt=0)         # no fresh control_cmds for this long -> send (0, 0)
+    reconnect_min: float = Field(0.2, gt=0)            # back-off bounds [s]
+    reconnect_max: float = Field(5.0, gt=0)
+
+
+class PillarsConfig(_Section):
+    namespace: str = Field("loomo", pattern=r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
+    transport: TransportConfig = TransportConfig()
+    robot: RobotConfig = RobotConfig()
+    clock: ClockConfig = ClockConfig()
+    perception: PerceptionConfig = PerceptionConfig()
+    estimation: EstimationConfig = EstimationConfig()
+    prediction: PredictionConfig = PredictionConfig()
+    planning: PlanningConfig = PlanningConfig()
+    control: ControlConfig = ControlConfig()
+    gateway: GatewayConfig = GatewayConfig()
+
+    @model_validator(mode="after")
+    def _cross(self):
+        if self.planning.horizon < self.control.horizon:
+            # Paper §3.4: the path planning horizon must exceed the control horizon.
+            raise ValueError("planning.horizon must be >= control.horizon")
+        return self
+
+
+def _format_errors(err: ValidationError, source: str) -> str:
+    lines = [f"invalid configuration in {source}:"]
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"]) or "(top level)"
+        lines.append(f"  {loc}: {e['msg']}")
+    return "\n".join(lines)
+
+
+def deep_merge(base: dict, override: dict) -> dict:
+    """Recursively merge `override` into a copy of `base` (dicts merge, everything else replaces)."""
+    out = dict(base)
+    for k, v in (override or {}).items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def config_from_dict(data: dict[str, Any], source: str = "<dict>") -> PillarsConfig:
+    try:
+        return PillarsConfig.model_validate(data or {})
+    except ValidationError as e:
+        raise ConfigError(_format_errors(e, source)) from None
+
+
+def load_config(path: str | Path | None = None, overrides: dict | None = None) -> PillarsConfig:
+    """Load and validate the one configuration file (default: common/pillars.yaml)."""
+    path = Path(path) if path else DEFAULT_CONFIG_PATH
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(f"cannot read configuration {path}: {e.strerror}") from None
+    try:
+        data = yaml.safe_load(text) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError(f"configuration {path} is not valid YAML: {e}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"configuration {path} must be a mapping at the top level")
+    return config_from_dict(deep_merge(data, overrides or {}), str(path))
+
+
+def dump_config(cfg: PillarsConfig) -> str:
+    return yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False)

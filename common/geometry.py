@@ -1,0 +1,38 @@
+"""Planar frame transforms shared by the pillars (SE(2), angles in radians)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def wrap(a):
+    """Wrap angle(s) to (-pi, pi]."""
+    return np.arctan2(np.sin(a), np.cos(a)) if isinstance(a, np.ndarray) else math.atan2(math.sin(a), math.cos(a))
+
+
+def body_to_world(pose, px, py):
+    """Point(s) in the body frame of `pose` = (x, y, theta) -> world frame."""
+    x, y, th = pose[0], pose[1], pose[2]
+    c, s = math.cos(th), math.sin(th)
+    return x + c * px - s * py, y + s * px + c * py
+
+
+def world_to_body(pose, wx, wy):
+    """World point(s) -> body frame of `pose` = (x, y, theta)."""
+    x, y, th = pose[0], pose[1], pose[2]
+    c, s = math.cos(th), math.sin(th)
+    dx, dy = wx - x, wy - y
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def compose(a, b):
+    """Pose a ⊕ b: b expressed in a's frame -> world."""
+    x, y = body_to_world(a, b[0], b[1])
+    return (x, y, wrap(a[2] + b[2]))
+
+
+def relative(a, b):
+    """Pose of b in a's frame (a⁻¹ ⊕ b); Eq. 5 with a = X0."""
+    x, y = world_to_body(a, b[0], b[1])
+    return (x, y, wrap(b[2] - a[2]))

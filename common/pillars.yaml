@@ -1,0 +1,94 @@
+# Pillars configuration: every parameter of the paper's Tables 3, 5, 7, 9, 11 and 13, SI units.
+# Field meanings and sources: common/config.py. A misspelt or out-of-range key stops the service naming the field.
+namespace: loomo
+transport:
+  router_listen: tcp/127.0.0.1:7447
+  connect: tcp/127.0.0.1:7447
+robot:
+  wheelbase: 0.57
+  v_max_physical: 2.0
+  v_max: 0.5
+  w_max: 1.0
+  footprint_radius: 0.25
+  host: 127.0.0.1
+  base_port: 8080
+  image_downscale: 4
+clock:
+  rate: 1.0
+  epoch: 0.0
+perception:
+  dt: 0.2
+  algo: marker
+  max_boxes: 5
+  min_box_area_px: 12
+estimation:
+  dt: 0.05
+  algo: default
+  state_timeout: 0.5
+  mapping:
+    active: true
+    dt: 0.05
+    algo: simple
+    range_max: 10.0
+    motion_max: 0.5
+    forget_after: 30.0
+prediction:
+  active: false
+  dt: 0.2
+  algo: linear
+  horizon: 2.0
+  n_pred: 2
+  n_past: 2
+planning:
+  dt: 0.9
+  algo: prrt_star
+  speed: 0.25
+  goal:
+  - 3.0
+  - 1.0
+  horizon: 2.0
+  work_area:
+  - 0.0
+  - 3.0
+  - -1.0
+  - 1.0
+  d_max: 0.2
+  psi_max: 0.8
+  max_iter: 700
+  goal_sample_rate: 0.05
+  rewire_gamma: 1.5
+  rewire_max: 0.4
+  goal_tolerance: 0.2
+  arrive_tolerance: 0.15
+  safety_radius_object: 0.5
+  safety_radius_person: 0.6
+  time_budget: 0.5
+  seed: 0
+  input_timeout: 1.0
+control:
+  dt: 0.25
+  algo: mpc
+  horizon: 1.5
+  n_states: 3
+  w_q: 0.55
+  w_dr: 0.45
+  q:
+  - 0.3
+  - 0.3
+  - 0.4
+  dr:
+  - 0.5
+  - 0.5
+  e_max:
+  - 0.2
+  - 0.2
+  - 0.05236
+  dv_max: 0.25
+  dw_max: 0.5
+  path_timeout: 3.0
+  state_timeout: 0.5
+gateway:
+  command_period: 0.05
+  command_deadline: 0.6
+  reconnect_min: 0.2
+  reconnect_max: 5.0

@@ -1,0 +1,97 @@
+"""Scenario files: a world for the simulated Loomo plus the configuration the pipeline runs with.
+
+All positions are in the robot's *start frame* (the frame of X_V: the robot starts at (0, 0, 0) facing +x,
+y to the left), as the paper gives them.  `robot.start_odom` is where that start pose lies in the robot's
+odometry frame: it is deliberately not zero, so the estimation's Eq. 3-5 calibration matters.
+See README.md, "Scenario format".
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from common.config import ConfigError, PillarsConfig, config_from_dict, deep_merge, load_config
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+class _S(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class RobotStart(_S):
+    start_odom: tuple[float, float, float] = (2.0, -1.5, 0.6)   # x, y [m], theta [rad] in the odom frame
+
+
+class StaticObject(_S):
+    x: float
+    y: float
+    radius: float = Field(0.12, gt=0, le=1.0)     # physical radius [m] (collision truth, marker half-width)
+    height: float = Field(0.6, gt=0, le=2.0)      # marker height [m]
+
+
+class Person(_S):
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    speed: float = Field(0.25, ge=0, le=3.0)      # walking speed [m/s]
+    radius: float = Field(0.25, gt=0, le=1.0)     # body radius [m] (collision truth)
+    height: float = Field(1.7, gt=0, le=2.2)
+    start_time: float = Field(0.0, ge=0)          # s after the run starts
+    continue_past_goal: bool = True               # keep walking along the same line (paper 4.2.3: "does not stop")
+
+
+class Noise(_S):
+    """Sensor and actuation noise of the simulated robot (issue 5 sets plausible defaults)."""
+    odom_xy_std: float = Field(0.0, ge=0)          # per-step odometry increment noise, fraction of distance
+    odom_theta_std: float = Field(0.0, ge=0)       # per-step heading increment noise [rad/m]
+    depth_std: float = Field(0.0, ge=0)            # relative depth error (fraction of range)
+    p_miss: float = Field(0.0, ge=0, le=1)         # probability a valid box gives no position
+    actuation_lag: float = Field(0.1, ge=0, le=2)  # first-order time constant of v and w [s]
+
+
+class Scenario(_S):
+    name: str
+    description: str = ""
+    duration_max: float = Field(90.0, gt=0)        # pipeline seconds before the run is called a timeout
+    seed: int = 0
+    goal: tuple[float, float] = (3.0, 1.0)         # start frame; becomes planning.goal
+    robot: RobotStart = RobotStart()
+    objects: list[StaticObject] = Field(default_factory=list)
+    persons: list[Person] = Field(default_factory=list)
+    noise: Noise = Noise()
+    config: dict[str, Any] = Field(default_factory=dict)   # overrides merged into the pipeline configuration
+
+    @model_validator(mode="after")
+    def _cfg_dict(self):
+        if not isinstance(self.config, dict):
+            raise ValueError("config must be a mapping of overrides")
+        return self
+
+    def pipeline_config(self, base_path: str | Path | None = None, extra: dict | None = None) -> PillarsConfig:
+        """The configuration this scenario runs with: base file + scenario overrides + goal (+ extra)."""
+        base = load_config(base_path)
+        data = deep_merge(base.model_dump(mode="json"), self.config)
+        data = deep_merge(data, {"planning": {"goal": list(self.goal)}})
+        data = deep_merge(data, extra or {})
+        return config_from_dict(data, f"scenario {self.name}")
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    p = Path(path)
+    if not p.exists() and not p.suffix and (SCENARIO_DIR / f"{p}.yaml").exists():
+        p = SCENARIO_DIR / f"{p}.yaml"
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except OSError as e:
+        raise ConfigError(f"cannot read scenario {p}: {e.strerror}") from None
+    except yaml.YAMLError as e:
+        raise ConfigError(f"scenario {p} is not valid YAML: {e}") from None
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as e:
+        lines = [f"invalid scenario {p}:"] + [
+            f"  {'.'.join(str(x) for x in err['loc'])}: {err['msg']}" for err in e.errors()]
+        raise ConfigError("\n".join(lines)) from None

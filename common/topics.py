@@ -1,0 +1,59 @@
+"""The topic table: the single source of truth for every Table 1 connection.
+
+Table 1 name -> key expression (under the robot namespace), message model, nominal rate, publisher,
+subscribers.  Services, the CLI, the recorder, replay and the tests all read it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from common import messages as m
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str                  # Table 1 name, also the last key segment
+    n: int                     # Table 1 label N
+    description: str
+    model: type[m.Message]
+    frame: str
+    rate_param: str            # dotted config path of the sample time that paces it ("" = robot-paced)
+    nominal_hz: float          # at the default configuration
+    publisher: str             # service that publishes it
+    subscribers: tuple[str, ...]
+
+    def key(self, namespace: str = "loomo") -> str:
+        return f"{namespace}/{self.name}"
+
+
+TOPICS: dict[str, Topic] = {t.name: t for t in (
+    Topic("camera", 1, "Raw image", m.Camera, "camera", "", 10.0, "loomo_gateway", ("perception",)),
+    Topic("bboxes", 2, "Boxes with detections", m.BBoxes, "camera", "perception.dt", 5.0, "perception",
+          ("loomo_gateway",)),
+    Topic("p_obj", 3, "Detection's position", m.PObj, "base_link", "", 5.0, "loomo_gateway",
+          ("estimation", "prediction", "planning")),
+    Topic("x_imu", 4, "State given by IMU", m.XImu, "odom", "", 10.0, "loomo_gateway", ("estimation",)),
+    Topic("x_v", 5, "Robot's estimated state", m.XV, "world", "estimation.dt", 20.0, "estimation",
+          ("estimation", "prediction", "planning", "control")),
+    Topic("map_obj", 6, "Map of all detections", m.MapObj, "world", "estimation.mapping.dt", 20.0, "estimation",
+          ("prediction", "planning")),
+    Topic("t_obj", 7, "Predicted trajectories", m.TObj, "world", "prediction.dt", 5.0, "prediction",
+          ("planning",)),
+    Topic("path", 8, "Robot's planned path", m.Path, "world", "planning.dt", 1.0 / 0.9, "planning", ("control",)),
+    Topic("control_cmds", 9, "Optimal Control commands", m.ControlCmds, "world", "control.dt", 4.0, "control",
+          ("loomo_gateway",)),
+)}
+
+
+def topic(name: str) -> Topic:
+    try:
+        return TOPICS[name]
+    except KeyError:
+        raise KeyError(f"unknown topic {name!r}; known: {', '.join(TOPICS)}") from None
+
+
+def by_key(key: str, namespace: str = "loomo") -> Topic:
+    prefix = namespace + "/"
+    if not key.startswith(prefix):
+        raise KeyError(f"key {key!r} is not under namespace {namespace!r}")
+    return topic(key[len(prefix):])
