@@ -32,7 +32,7 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
           ("loomo_gateway",)),
     Topic("p_obj", 3, "Detection's position", m.PObj, "base_link", "", 5.0, "loomo_gateway",
           ("estimation", "prediction", "planning")),
-    Topic("x_imu", 4, "State given by IMU", m.XImu, "odom", "", 10.0, "loomo_gateway", ("estimation",)),
+    Topic("x_imu", 4, "State given by IMU", m.XImu, "odom", "", 20.0, "loomo_gateway", ("estimation",)),
     Topic("x_v", 5, "Robot's estimated state", m.XV, "world", "estimation.dt", 20.0, "estimation",
           ("estimation", "prediction", "planning", "control")),
     Topic("map_obj", 6, "Map of all detections", m.MapObj, "world", "estimation.mapping.dt", 20.0, "estimation",

@@ -1,0 +1,21 @@
+# The two set-up commands of the README:  `make run`  and  `make test`.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+
+$(VENV)/.installed: pyproject.toml
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q -e '.[test]'
+	touch $@
+
+.PHONY: install run test schema
+install: $(VENV)/.installed
+
+# The main job: the static-objects scenario through all processes on the simulated Loomo.
+run: install
+	$(VENV)/bin/pillars run scenarios/static_objects.yaml --out runs/static_objects
+
+test: install
+	$(PY) -m pytest -q
+
+schema: install
+	$(VENV)/bin/pillars schema --write

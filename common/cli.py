@@ -1,0 +1,91 @@
+"""`pillars`: the command-line tool of the pipeline."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from common.config import ConfigError
+
+
+def _cmd_up(a) -> int:
+    from common.run import up
+    return up(a.config, robot_host=a.robot, scenario=a.scenario)
+
+
+def _cmd_run(a) -> int:
+    from common.run import run_scenario
+    from common.service import setup_logging
+    setup_logging("WARNING")
+    res = run_scenario(a.scenario, Path(a.out) if a.out else None, rate=a.rate, config_path=a.config,
+                       echo=a.verbose)
+    print(res.summary())
+    if res.outcome == "failed":
+        return 1
+    return 0 if res.goal_reached and res.collisions == 0 else 4
+
+
+def _cmd_schema(a) -> int:
+    from common import schema
+    if a.write:
+        for p in schema.write_all():
+            print(p)
+        return 0
+    bad = schema.stale()
+    if bad:
+        print("out of date (run `pillars schema --write`): " + ", ".join(bad))
+        return 1
+    print("schemas up to date")
+    return 0
+
+
+def _cmd_topics_table(a) -> int:
+    from common.config import load_config
+    from common.topics import TOPICS
+    cfg = load_config(a.config)
+    print(f"{'N':>2}  {'key':<20} {'model':<12} {'Hz':>6}  publisher -> subscribers")
+    for t in TOPICS.values():
+        print(f"{t.n:>2}  {t.key(cfg.namespace):<20} {t.model.__name__:<12} {t.nominal_hz:>6.2f}  "
+              f"{t.publisher} -> {', '.join(t.subscribers)}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pillars", description="Pillars: modular autonomous-driving pipeline over Zenoh")
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    s = sub.add_parser("up", help="start router, (simulated) Loomo, gateway and pillars until Ctrl-C")
+    s.add_argument("--config", help="configuration file")
+    s.add_argument("--robot", metavar="HOST", help="drive a real Loomo at HOST instead of the simulator")
+    s.add_argument("--scenario", default="static_objects", help="world of the simulated Loomo")
+    s.set_defaults(fn=_cmd_up)
+
+    s = sub.add_parser("run", help="run one scenario headless to its end and report the outcome")
+    s.add_argument("scenario", help="scenario file (or the name of one in scenarios/)")
+    s.add_argument("--config", help="base configuration file")
+    s.add_argument("--out", help="run folder (default runs/<scenario>-<time>)")
+    s.add_argument("--rate", type=float, default=1.0, help="simulation clock speed-up (default 1 = real time)")
+    s.add_argument("-v", "--verbose", action="store_true", help="echo every process's log")
+    s.set_defaults(fn=_cmd_run)
+
+    s = sub.add_parser("schema", help="check (or --write) the JSON Schemas under schemas/")
+    s.add_argument("--write", action="store_true")
+    s.set_defaults(fn=_cmd_schema)
+
+    s = sub.add_parser("table", help="print the topic table")
+    s.add_argument("--config")
+    s.set_defaults(fn=_cmd_topics_table)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except ConfigError as e:
+        print(f"pillars: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,167 @@
+"""Starts the processes of the table as separate OS processes, prefixes their logs, stops them all.
+
+No orphans: each child gets PR_SET_PDEATHSIG(SIGTERM), so it is told to stop even when the launcher is
+killed with -9; on a normal stop the launcher sends SIGTERM, waits, then SIGKILLs stragglers.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common.processes import ProcessSpec
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def free_port_block(n: int, start: int = 20000, stop: int = 60000) -> int:
+    """First port p such that p .. p+n-1 are all free on 127.0.0.1 (the robot needs 6 in a row)."""
+    import random
+    for _ in range(200):
+        base = random.randrange(start, stop - n)
+        socks = []
+        try:
+            for i in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free block of ports")
+
+
+def wait_port(host: str, port: int, timeout: float, alive=lambda: True) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if not alive():
+            return False
+        try:
+            with socket.create_connection((host, port), timeout=0.2):
+                return True
+        except OSError:
+            time.sleep(0.05)
+    return False
+
+
+def cpu_seconds(pid: int) -> float | None:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen
+    started: float
+    log_path: Path | None
+    lines: list[str] = field(default_factory=list)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+
+class Launcher:
+    def __init__(self, log_dir: Path | None = None, echo: bool = True, python: str = sys.executable):
+        self.log_dir, self.echo, self.python = log_dir, echo, python
+        self.children: dict[str, Child] = {}
+        self._print_lock = threading.Lock()
+        width = 14
+        self._fmt = "[{:<%d}] {}" % width
+        if log_dir:
+            log_dir.mkdir(parents=True, exist_ok=True)
+
+    def start(self, spec: ProcessSpec, args: list[str], env: dict | None = None) -> Child:
+        full_env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
+        cmd = [self.python, "-m", spec.module, *args]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
+                                env=full_env, preexec_fn=_die_with_parent)
+        log_path = self.log_dir / f"{spec.name}.log" if self.log_dir else None
+        child = Child(spec.name, proc, time.monotonic(), log_path)
+        self.children[spec.name] = child
+        threading.Thread(target=self._pump, args=(child,), daemon=True, name=f"log-{spec.name}").start()
+        return child
+
+    def _pump(self, child: Child) -> None:
+        f = open(child.log_path, "w") if child.log_path else None
+        try:
+            for line in child.proc.stdout:
+                line = line.rstrip("\n")
+                child.lines.append(line)
+                if len(child.lines) > 2000:
+                    del child.lines[:1000]
+                if f:
+                    f.write(line + "\n")
+                    f.flush()
+                if self.echo:
+                    with self._print_lock:
+                        print(self._fmt.format(child.name, line), flush=True)
+        finally:
+            if f:
+                f.close()
+
+    def cpu_report(self) -> dict[str, tuple[float, float]]:
+        """name -> (cpu seconds, wall seconds) for the children still running."""
+        now = time.monotonic()
+        out = {}
+        for c in self.children.values():
+            cpu = cpu_seconds(c.proc.pid)
+            if cpu is not None:
+                out[c.name] = (cpu, now - c.started)
+        return out
+
+    def stop(self, name: str, timeout: float = 5.0) -> None:
+        c = self.children.get(name)
+        if c and c.alive():
+            c.proc.send_signal(signal.SIGTERM)
+            try:
+                c.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                c.proc.kill()
+                c.proc.wait()
+
+    def stop_all(self, timeout: float = 5.0, order: list[str] | None = None) -> None:
+        names = order or list(reversed(list(self.children)))
+        for n in names:
+            c = self.children.get(n)
+            if c and c.alive():
+                c.proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + timeout
+        for n in names:
+            c = self.children.get(n)
+            if not c:
+                continue
+            try:
+                c.proc.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                c.proc.kill()
+                c.proc.wait()
+
+    def dead(self) -> list[Child]:
+        return [c for c in self.children.values() if not c.alive()]

@@ -1,0 +1,187 @@
+"""Orchestration of whole deployments: `pillars up` (until Ctrl-C) and `pillars run SCENARIO` (headless,
+to the end of the scenario), both from the process table in common.processes."""
+from __future__ import annotations
+
+import json
+import logging
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common.clock import Clock
+from common.config import PillarsConfig, dump_config, load_config
+from common.launcher import Launcher, free_port, free_port_block, wait_port
+from common.processes import enabled_processes, process
+from common.scenario import load_scenario
+
+log = logging.getLogger("pillars.run")
+
+STARTUP_TIMEOUT = 20.0
+
+
+@dataclass
+class RunResult:
+    scenario: str
+    outcome: str                      # goal_reached | timeout | interrupted | failed
+    goal_reached: bool
+    collisions: int
+    path_length: float
+    duration: float                   # pipeline seconds from the first motion command to the end
+    run_dir: Path
+    png: Path | None = None
+    cpu: dict[str, float] = field(default_factory=dict)   # process -> share of one core during the run
+    died: list[str] = field(default_factory=list)
+    truth: dict = field(default_factory=dict)
+
+    def summary(self) -> str:
+        lines = [
+            f"scenario       {self.scenario}",
+            f"outcome        {self.outcome}",
+            f"goal reached   {'yes' if self.goal_reached else 'no'}",
+            f"collisions     {self.collisions}",
+            f"path length    {self.path_length:.2f} m",
+            f"duration       {self.duration:.1f} s",
+        ]
+        if self.cpu:
+            lines.append("cpu share      " + ", ".join(f"{k} {v * 100:.0f}%" for k, v in self.cpu.items()))
+        if self.died:
+            lines.append("died early     " + ", ".join(self.died))
+        if self.png:
+            lines.append(f"figure         {self.png}")
+        return "\n".join(lines)
+
+
+def _start_stack(launcher: Launcher, cfg: PillarsConfig, cfg_file: Path, sim_args: list[str] | None,
+                 gateway_args: list[str], on_started=None) -> None:
+    """Router, then the robot (simulated or not), then gateway and pillars; waits for the listeners."""
+    router_port = int(cfg.transport.router_listen.rsplit(":", 1)[1])
+    host = cfg.transport.router_listen.split("/", 1)[1].rsplit(":", 1)[0]
+    host = "127.0.0.1" if host in ("0.0.0.0", "[::]") else host
+    r = launcher.start(process("router"), ["--config", str(cfg_file)])
+    if not wait_port(host, router_port, STARTUP_TIMEOUT, r.alive):
+        raise RuntimeError("the Zenoh router did not start:\n" + "\n".join(r.lines[-20:]))
+    if sim_args is not None:
+        s = launcher.start(process("loomo_sim"), sim_args)
+        if not wait_port(cfg.robot.host, cfg.robot.base_port, STARTUP_TIMEOUT, s.alive):
+            raise RuntimeError("the simulated Loomo did not start:\n" + "\n".join(s.lines[-20:]))
+    if on_started:
+        on_started()
+    for spec in enabled_processes(cfg, with_sim=False):
+        if spec.role == "router":
+            continue
+        extra = gateway_args if spec.role == "gateway" else []
+        launcher.start(spec, ["--config", str(cfg_file), *extra])
+
+
+def up(config_path: str | None = None, robot_host: str | None = None, scenario: str = "static_objects",
+       log_dir: Path | None = None) -> int:
+    """Run the whole stack until Ctrl-C / SIGTERM: on the simulated Loomo, or on a real one (robot_host)."""
+    if robot_host:
+        cfg = load_config(config_path)
+    else:
+        scn = load_scenario(scenario)
+        cfg = scn.pipeline_config(config_path)
+    log_dir = log_dir or Path("runs") / f"up-{time.strftime('%Y%m%d-%H%M%S')}"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    cfg_file = log_dir / "config.yaml"
+    cfg_file.write_text(dump_config(cfg))
+    launcher = Launcher(log_dir / "logs")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    sim_args = None if robot_host else ["--scenario", scenario,
+                                        "--config", str(cfg_file), "--out", str(log_dir)]
+    gw = ["--robot", robot_host] if robot_host else []
+    try:
+        _start_stack(launcher, cfg, cfg_file, sim_args, gw)
+        print(f"pillars up: {len(launcher.children)} processes, logs in {log_dir}; Ctrl-C stops everything",
+              flush=True)
+        while not stop.wait(0.5):
+            for c in launcher.dead():
+                if not getattr(c, "_reported", False):
+                    c._reported = True
+                    print(f"pillars up: process {c.name} exited with code {c.proc.returncode}", flush=True)
+    finally:
+        launcher.stop_all()
+    return 0
+
+
+def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 1.0,
+                 config_path: str | None = None, echo: bool = False, overrides: dict | None = None,
+                 plot: bool = True, kill_after: dict[str, float] | None = None) -> RunResult:
+    """Run one scenario headless through every process and return what the ground truth says.
+
+    kill_after: {process name: pipeline seconds} kills that process mid-run (robustness tests)."""
+    from common.report import plot_run  # matplotlib only when needed
+
+    scn = load_scenario(scenario_path)
+    out_dir = Path(out_dir or Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    port, base = free_port(), free_port_block(6)
+    endpoint = f"tcp/127.0.0.1:{port}"
+    extra = {"transport": {"router_listen": endpoint, "connect": endpoint},
+             "robot": {"host": "127.0.0.1", "base_port": base},
+             "clock": {"rate": rate, "epoch": time.time()}}
+    from common.config import deep_merge
+    cfg = scn.pipeline_config(config_path, deep_merge(overrides or {}, extra))
+    cfg_file = out_dir / "config.yaml"
+    cfg_file.write_text(dump_config(cfg))
+    clock = Clock.from_config(cfg.clock)
+    launcher = Launcher(out_dir / "logs", echo=echo)
+    tap = None
+    cpu: dict[str, tuple[float, float]] = {}
+    died: list[str] = []
+    outcome = "failed"
+
+    def open_tap():
+        nonlocal tap
+        from common.tap import BusTap
+        tap = BusTap(endpoint, cfg.namespace, clock)
+
+    try:
+        _start_stack(launcher, cfg, cfg_file,
+                     ["--scenario", str(scenario_path), "--config", str(cfg_file), "--out", str(out_dir)], [],
+                     on_started=open_tap)
+        sim = launcher.children["loomo_sim"]
+        t_start = clock.now()
+        wall_limit = time.monotonic() + (scn.duration_max + 30.0) / rate + STARTUP_TIMEOUT
+        killed = set()
+        while sim.alive() and time.monotonic() < wall_limit:
+            time.sleep(0.25)
+            cpu.update(launcher.cpu_report())
+            for name, after in (kill_after or {}).items():
+                if name not in killed and clock.now() - t_start >= after:
+                    killed.add(name)
+                    c = launcher.children.get(name)
+                    if c:
+                        c.proc.kill()
+            for c in launcher.dead():
+                if c.name != "loomo_sim" and c.name not in died and c.name not in killed:
+                    died.append(c.name)
+                    log.error("process %s exited early (code %s):\n%s", c.name, c.proc.returncode,
+                              "\n".join(c.lines[-15:]))
+        if sim.alive():
+            log.error("the simulated Loomo did not finish in time; stopping it")
+            launcher.stop("loomo_sim")
+    finally:
+        snapshot = tap.snapshot() if tap else {}
+        if tap:
+            tap.close()
+        launcher.stop_all()
+    truth_path = out_dir / "truth.json"
+    truth = json.loads(truth_path.read_text()) if truth_path.exists() else {}
+    outcome = truth.get("outcome", "failed")
+    result = RunResult(
+        scenario=scn.name, outcome=outcome, goal_reached=outcome == "goal_reached",
+        collisions=len(truth.get("collisions", [])), path_length=float(truth.get("path_length", 0.0)),
+        duration=float(truth.get("duration", 0.0)), run_dir=out_dir, died=died, truth=truth,
+        cpu={k: c / max(w, 1e-9) for k, (c, w) in cpu.items()})
+    if plot and truth:
+        result.png = plot_run(out_dir / "run.png", scn, cfg, truth, snapshot)
+    (out_dir / "summary.json").write_text(json.dumps({
+        "scenario": result.scenario, "outcome": result.outcome, "goal_reached": result.goal_reached,
+        "collisions": result.collisions, "path_length": result.path_length, "duration": result.duration,
+        "cpu_share": result.cpu, "died": died, "clock_rate": rate}, indent=2))
+    return result

@@ -1,0 +1,39 @@
+"""A passive Zenoh subscriber that keeps decoded messages of selected topics in memory.
+
+`pillars run` uses it to draw the planned paths and obstacles of a run; it touches nothing it listens to.
+"""
+from __future__ import annotations
+
+import threading
+from collections import defaultdict
+
+from common import messages as m
+from common.bus import Bus, open_client
+from common.clock import Clock
+
+TAP_TOPICS = ("x_v", "map_obj", "t_obj", "path", "control_cmds", "p_obj", "bboxes", "x_imu")
+
+
+class BusTap:
+    def __init__(self, endpoint: str, namespace: str, clock: Clock, topics=TAP_TOPICS, max_per_topic: int = 20000):
+        self.bus = Bus(open_client(endpoint), namespace, "pillars_tap", clock)
+        self.messages: dict[str, list[m.Message]] = defaultdict(list)
+        self._lock = threading.Lock()
+        self._max = max_per_topic
+        for name in topics:
+            self.bus.subscribe(name, self._keeper(name))
+
+    def _keeper(self, name):
+        def keep(msg):
+            with self._lock:
+                lst = self.messages[name]
+                if len(lst) < self._max:
+                    lst.append(msg)
+        return keep
+
+    def snapshot(self) -> dict[str, list[m.Message]]:
+        with self._lock:
+            return {k: list(v) for k, v in self.messages.items()}
+
+    def close(self) -> None:
+        self.bus.close()

@@ -1,0 +1,200 @@
+"""Obstacles for the planner: safety circles that may move along a predicted trajectory.
+
+Every obstacle lives in the "world" frame (the X_V start frame) with times in seconds *from now* (the moment
+the plan is made).  A static object is one point, valid at all times.  A predicted one is a polyline in time:
+its position at time t is the linear interpolation of its points, held constant before the first and after
+the last point.  Each obstacle is interpolated at the time of each path point on its own (original bug §f.3
+picked one global "nearest time" for all objects), and an id is never used as a time (original bug §f.5).
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from common.geometry import body_to_world
+
+log = logging.getLogger("planning.obstacles")
+
+
+@dataclass
+class Obstacle:
+    id: int
+    radius: float                       # safety radius [m] (object/person + robot footprint + margin)
+    t: np.ndarray                       # seconds from now, increasing, t[0] = 0
+    x: np.ndarray                       # world frame [m]
+    y: np.ndarray
+    label: str = "object"
+
+    def __post_init__(self):
+        self.t = np.atleast_1d(np.asarray(self.t, dtype=float))
+        self.x = np.atleast_1d(np.asarray(self.x, dtype=float))
+        self.y = np.atleast_1d(np.asarray(self.y, dtype=float))
+        if not (len(self.t) == len(self.x) == len(self.y) >= 1):
+            raise ValueError(f"obstacle {self.id}: t, x, y must have the same length >= 1")
+        if not (np.all(np.isfinite(self.t)) and np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.y))):
+            raise ValueError(f"obstacle {self.id}: non-finite trajectory")
+        if len(self.t) > 1 and np.any(np.diff(self.t) <= 0):
+            raise ValueError(f"obstacle {self.id}: trajectory times must increase strictly")
+        if not (self.radius >= 0 and math.isfinite(self.radius)):
+            raise ValueError(f"obstacle {self.id}: bad radius {self.radius}")
+
+    @classmethod
+    def static(cls, id: int, x: float, y: float, radius: float, label: str = "object") -> "Obstacle":
+        return cls(id=id, radius=radius, t=[0.0], x=[x], y=[y], label=label)
+
+    @property
+    def is_static(self) -> bool:
+        return len(self.t) == 1
+
+    def position(self, t):
+        """Position(s) at time(s) t [s from now]; held constant outside the trajectory's time span."""
+        t = np.asarray(t, dtype=float)
+        if self.is_static:
+            return np.broadcast_to(self.x[0], t.shape).copy(), np.broadcast_to(self.y[0], t.shape).copy()
+        return np.interp(t, self.t, self.x), np.interp(t, self.t, self.y)
+
+
+def safety_radius(planning_cfg, label: str) -> float:
+    return planning_cfg.safety_radius_person if label == "person" else planning_cfg.safety_radius_object
+
+
+def positions_at(obstacles: list[Obstacle], t: float) -> np.ndarray:
+    """(K, 2) positions of all obstacles at one time."""
+    if not obstacles:
+        return np.zeros((0, 2))
+    return np.array([[float(v) for v in ob.position(t)] for ob in obstacles])
+
+
+class ObstacleSet:
+    """Vectorised clearance queries against a list of obstacles.
+
+    `escape_from`: the robot's current position.  If the robot is already inside an obstacle's safety circle
+    (estimation noise, a person stepping close), a plan that enters the circle would be impossible and the
+    robot would freeze forever; for that obstacle only, the allowed radius shrinks to just below the current
+    distance, so a plan may move away from it (or keep its distance) but never get closer."""
+
+    def __init__(self, obstacles: list[Obstacle], escape_from=None):
+        self.obstacles = list(obstacles)
+        radii = np.array([ob.radius for ob in self.obstacles], dtype=float)
+        if escape_from is not None and self.obstacles:
+            p0 = positions_at(self.obstacles, 0.0)
+            d0 = np.hypot(p0[:, 0] - escape_from[0], p0[:, 1] - escape_from[1])
+            inside = d0 < radii
+            if np.any(inside):
+                log.debug("robot inside the safety radius of obstacle(s) %s: escape mode",
+                          [self.obstacles[i].id for i in np.flatnonzero(inside)])
+            radii = np.where(inside, 0.999 * d0, radii)
+        self.radii = radii
+        static = [i for i, ob in enumerate(self.obstacles) if ob.is_static]
+        self._static_xy = np.array([[self.obstacles[i].x[0], self.obstacles[i].y[0]] for i in static]).reshape(-1, 2)
+        self._static_r = radii[static] if static else np.zeros(0)
+        self._dynamic = [i for i, ob in enumerate(self.obstacles) if not ob.is_static]
+
+    def __len__(self):
+        return len(self.obstacles)
+
+    def clearance(self, x: np.ndarray, y: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Smallest (distance − safety radius) over all obstacles, per point; +inf with no obstacles."""
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        t = np.broadcast_to(np.asarray(t, dtype=float), x.shape)
+        out = np.full(x.shape, np.inf)
+        if len(self._static_xy):
+            d = np.hypot(x[..., None] - self._static_xy[:, 0], y[..., None] - self._static_xy[:, 1])
+            out = np.minimum(out, np.min(d - self._static_r, axis=-1))
+        for i in self._dynamic:
+            ox, oy = self.obstacles[i].position(t)
+            out = np.minimum(out, np.hypot(x - ox, y - oy) - self.radii[i])
+        return out
+
+    def collides(self, x, y, t) -> np.ndarray:
+        """Per point: inside some obstacle's safety circle at that point's time."""
+        return self.clearance(x, y, t) <= 0.0
+
+
+def densify(xy: np.ndarray, t: np.ndarray, step: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """Insert points so consecutive samples are at most `step` apart (time interpolated linearly), so a
+    collision check cannot step over an obstacle between two path points."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    t = np.asarray(t, dtype=float).reshape(-1)
+    if len(xy) < 2:
+        return xy, t
+    seg = np.hypot(*np.diff(xy, axis=0).T)
+    n = np.maximum(1, np.ceil(seg / step).astype(int))
+    idx = np.repeat(np.arange(len(seg)), n)
+    frac = np.concatenate([np.arange(k) / k for k in n])
+    pts = xy[idx] + frac[:, None] * (xy[idx + 1] - xy[idx])
+    ts = t[idx] + frac * (t[idx + 1] - t[idx])
+    return np.vstack([pts, xy[-1:]]), np.append(ts, t[-1])
+
+
+def path_collides(xy, t, obstacles, escape_from=None, step: float = 0.05) -> bool:
+    """True if the timed polyline (points xy at times t) enters any safety circle at the matching time."""
+    obs = obstacles if isinstance(obstacles, ObstacleSet) else ObstacleSet(obstacles, escape_from)
+    if len(obs) == 0 or len(xy) == 0:
+        return False
+    pts, ts = densify(xy, t, step)
+    return bool(np.any(obs.collides(pts[:, 0], pts[:, 1], ts)))
+
+
+# ---- building the obstacle list from messages --------------------------------------------------------------
+def obstacles_from_map_obj(msg, planning_cfg) -> list[Obstacle]:
+    """Map_obj (world frame, static estimates): one point per object, valid at all times."""
+    out = []
+    for o in msg.objects:
+        out.append(Obstacle.static(o.id, o.x, o.y, safety_radius(planning_cfg, o.label), o.label))
+    return out
+
+
+def obstacles_from_t_obj(msg, planning_cfg, now: float) -> list[Obstacle]:
+    """T_obj (world frame): point times are relative to the message stamp; shift them to "seconds from now",
+    replace the part already in the past by the interpolated position at t = 0, and drop points beyond the
+    planning horizon (predictions that far ahead are not trusted, Table 9 T_h_path)."""
+    age = max(0.0, now - msg.header.stamp)
+    horizon = planning_cfg.horizon
+    out = []
+    for tr in msg.trajectories:
+        pts = sorted(tr.points, key=lambda p: p.t)
+        t = np.array([p.t for p in pts]) - age
+        x = np.array([p.x for p in pts])
+        y = np.array([p.y for p in pts])
+        keep = np.concatenate([[True], np.diff(t) > 1e-9])     # duplicate times: keep the first
+        t, x, y = t[keep], x[keep], y[keep]
+        if len(t) > 1:
+            x0, y0 = np.interp(0.0, t, x), np.interp(0.0, t, y)
+            future = (t > 1e-9) & (t <= horizon)
+            t = np.concatenate([[0.0], t[future]])
+            x = np.concatenate([[x0], x[future]])
+            y = np.concatenate([[y0], y[future]])
+        else:
+            t = np.zeros(1)
+        out.append(Obstacle(id=tr.id, radius=safety_radius(planning_cfg, tr.label), t=t, x=x, y=y, label=tr.label))
+    return out
+
+
+def obstacles_from_p_obj(msg, x_v, planning_cfg, first_id: int = 1) -> list[Obstacle]:
+    """P_obj (base_link frame) with the robot state current when it arrived -> static world obstacles.
+    Used when Mapping is off; the detections carry no ids, so they get consecutive ones."""
+    pose = (x_v.x, x_v.y, x_v.theta) if hasattr(x_v, "x") else tuple(x_v)
+    out = []
+    for k, o in enumerate(msg.objects):
+        wx, wy = body_to_world(pose, o.x, o.y)
+        out.append(Obstacle.static(first_id + k, wx, wy, safety_radius(planning_cfg, o.label), o.label))
+    return out
+
+
+def merge_obstacles(*lists: list[Obstacle]) -> list[Obstacle]:
+    """Merge by id, a later list winning: pass (map_obj obstacles, t_obj obstacles) so that an object that
+    has both a map entry and a predicted trajectory is one obstacle, moving along its trajectory."""
+    by_id: dict[int, Obstacle] = {}
+    anon: list[Obstacle] = []
+    for lst in lists:
+        for ob in lst:
+            if ob.id > 0:
+                by_id[ob.id] = ob
+            else:
+                anon.append(ob)
+    return list(by_id.values()) + anon

@@ -1,0 +1,75 @@
+"""Configuration: one validated file; a bad value stops the service with a message naming the field."""
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from common.config import DEFAULT_CONFIG_PATH, ConfigError, PillarsConfig, load_config
+
+
+def _leaves(model, prefix=""):
+    from pydantic import BaseModel
+    for name in type(model).model_fields:
+        value = getattr(model, name)
+        if isinstance(value, BaseModel):
+            yield from _leaves(value, f"{prefix}{name}.")
+        else:
+            yield f"{prefix}{name}"
+
+
+def _flat(d, prefix=""):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _flat(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}"
+
+
+def test_default_file_holds_every_parameter():
+    data = yaml.safe_load(DEFAULT_CONFIG_PATH.read_text())
+    assert set(_flat(data)) == set(_leaves(PillarsConfig()))
+    assert load_config() == PillarsConfig()
+
+
+def test_paper_defaults():
+    c = load_config()
+    assert c.robot.wheelbase == 0.57 and c.robot.v_max_physical == 2.0       # Table 13
+    assert c.control.n_horizon == 6                                          # 1.5 s / 0.25 s
+    assert (c.control.w_q, c.control.w_dr) == (0.55, 0.45)                   # §b.2 paper-era
+    assert c.planning.max_iter == 700 and c.planning.d_max == 0.2
+    assert c.planning.work_area == (0.0, 3.0, -1.0, 1.0)                     # §4.2
+
+
+@pytest.mark.parametrize("override, field", [
+    ({"control": {"dt": -1}}, "control.dt"),
+    ({"control": {"w_q": 0.9}}, "control"),                 # w_q + w_dr != 1
+    ({"control": {"q": [0.5, 0.5, 0.5]}}, "control"),
+    ({"planning": {"speed": "fast"}}, "planning.speed"),
+    ({"planning": {"work_area": [3, 0, -1, 1]}}, "planning"),
+    ({"robot": {"v_max": 5.0}}, "robot"),
+    ({"perception": {"algo": "openpifpaf"}}, "perception.algo"),
+    ({"planning": {"max_iterations": 10}}, "planning.max_iterations"),   # misspelt key
+])
+def test_bad_values_name_the_field(override, field):
+    with pytest.raises(ConfigError) as e:
+        load_config(overrides=override)
+    assert field in str(e.value)
+
+
+def test_unreadable_and_malformed_files(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_config(tmp_path / "missing.yaml")
+    p = tmp_path / "bad.yaml"
+    p.write_text("control: [unclosed")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_config(p)
+
+
+def test_service_exits_with_message_on_bad_config(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("control:\n  dt: 0\n")
+    r = subprocess.run([sys.executable, "-m", "common.router", "--config", str(p)], capture_output=True,
+                       text=True, timeout=30)
+    assert r.returncode == 2
+    assert "control.dt" in r.stderr
