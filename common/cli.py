@@ -39,6 +39,20 @@ def _cmd_schema(a) -> int:
     return 0
 
 
+def _cmd_compose(a) -> int:
+    from common import compose
+    text = compose.render()
+    if a.check:
+        if not compose.COMPOSE_PATH.exists() or compose.COMPOSE_PATH.read_text() != text:
+            print("compose.yaml is out of date (run `pillars compose`)")
+            return 1
+        print("compose.yaml up to date")
+        return 0
+    compose.COMPOSE_PATH.write_text(text)
+    print(compose.COMPOSE_PATH)
+    return 0
+
+
 def _cmd_topics_table(a) -> int:
     from common.config import load_config
     from common.topics import TOPICS
@@ -71,6 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("schema", help="check (or --write) the JSON Schemas under schemas/")
     s.add_argument("--write", action="store_true")
     s.set_defaults(fn=_cmd_schema)
+
+    s = sub.add_parser("compose", help="write compose.yaml from the process table (--check: verify it)")
+    s.add_argument("--check", action="store_true")
+    s.set_defaults(fn=_cmd_compose)
 
     s = sub.add_parser("table", help="print the topic table")
     s.add_argument("--config")

@@ -110,21 +110,31 @@ def up(config_path: str | None = None, robot_host: str | None = None, scenario: 
 
 def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 1.0,
                  config_path: str | None = None, echo: bool = False, overrides: dict | None = None,
-                 plot: bool = True, kill_after: dict[str, float] | None = None) -> RunResult:
+                 plot: bool = True, kill_after: dict[str, float] | None = None,
+                 scenario_overrides: dict | None = None) -> RunResult:
     """Run one scenario headless through every process and return what the ground truth says.
 
-    kill_after: {process name: pipeline seconds} kills that process mid-run (robustness tests)."""
+    kill_after: {process name: pipeline seconds} kills that process mid-run (robustness tests).
+    scenario_overrides: merged into the scenario (e.g. {"duration_max": 20}); the run folder keeps the
+    scenario exactly as run, so the run can be repeated."""
+    import yaml
+
+    from common.config import deep_merge
     from common.report import plot_run  # matplotlib only when needed
+    from common.scenario import Scenario
 
     scn = load_scenario(scenario_path)
+    if scenario_overrides:
+        scn = Scenario.model_validate(deep_merge(scn.model_dump(mode="json"), scenario_overrides))
     out_dir = Path(out_dir or Path("runs") / f"{scn.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     out_dir.mkdir(parents=True, exist_ok=True)
+    scenario_file = out_dir / "scenario.yaml"
+    scenario_file.write_text(yaml.safe_dump(scn.model_dump(mode="json"), sort_keys=False))
     port, base = free_port(), free_port_block(6)
     endpoint = f"tcp/127.0.0.1:{port}"
     extra = {"transport": {"router_listen": endpoint, "connect": endpoint},
              "robot": {"host": "127.0.0.1", "base_port": base},
              "clock": {"rate": rate, "epoch": time.time()}}
-    from common.config import deep_merge
     cfg = scn.pipeline_config(config_path, deep_merge(overrides or {}, extra))
     cfg_file = out_dir / "config.yaml"
     cfg_file.write_text(dump_config(cfg))
@@ -142,7 +152,7 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
 
     try:
         _start_stack(launcher, cfg, cfg_file,
-                     ["--scenario", str(scenario_path), "--config", str(cfg_file), "--out", str(out_dir)], [],
+                     ["--scenario", str(scenario_file), "--config", str(cfg_file), "--out", str(out_dir)], [],
                      on_started=open_tap)
         sim = launcher.children["loomo_sim"]
         t_start = clock.now()

@@ -141,10 +141,11 @@ class MarkerDetector:
         """New bottom edge after adding the blue overalls directly below the yellow blob (if any).
 
         Only the blob's own columns are looked at, and at most 0.6 of the yellow height (the overalls
-        are 25 % of a marker, i.e. a third of its yellow part), so blue clothes of a person standing
-        below or beside a marker are not swallowed."""
+        are 25 % of a marker, i.e. a third of its yellow part; unbounded for a blob cut by the top
+        border), so blue clothes of a person standing below or beside a marker are not swallowed."""
         H = blue.shape[0]
-        max_rows = int(np.ceil(0.6 * (y1 - y0))) + 2
+        # A blob cut by the top border shows less yellow than its overalls: no height bound then.
+        max_rows = H if y0 == 0 else int(np.ceil(0.6 * (y1 - y0))) + 2
         y_end = min(H, y1 + max_rows)
         if y_end <= y1:
             return y1
