@@ -5,10 +5,12 @@
 A marker is a vertical billboard: saturated yellow body, a dark goggle band (12 % of its height, centred
 at 78 % of its height from the bottom) and blue overalls on its lowest 25 %.
 
-Steps: BGR -> HSV; threshold the yellow; close vertically (kernel scaled to the image height) so the
-goggle band does not split a marker while two markers side by side stay apart; connected components;
-re-join the two halves of a marker too large for the kernel when the rows between them are dark (the
-goggles); drop blobs under min_box_area_px; extend each box over the blue overalls directly below it.
+Steps: BGR -> HSV; threshold the yellow; close it vertically (kernel scaled to the image height) and keep
+of the filled pixels only the dark grey ones, so the goggle band joins the two yellow parts of a marker
+while the floor between a far marker and a near one below it in the image, or the background between two
+markers side by side, is never filled; connected components; re-join the two halves of a marker too
+large for the kernel when the rows between them are goggle-dark; drop blobs under min_box_area_px;
+extend each box over the blue overalls directly below it.
 
 Boxes use the pixel-edge convention: a box covers columns [cx - w/2, cx + w/2), so a blob spanning
 columns 10..19 has w = 10 and cx = 15.
@@ -27,8 +29,10 @@ YELLOW_HSV_HI = (32, 255, 255)
 # Overalls BGR (160, 80, 20) is H 107, S 223, V 160.
 BLUE_HSV_LO = (98, 120, 60)
 BLUE_HSV_HI = (120, 255, 255)
-# Goggle band BGR (40, 40, 40): dark, any hue.
+# Goggle band BGR (40, 40, 40): dark and grey.  The chroma (max - min channel) is tested, not HSV's S,
+# which is relative and large for noisy dark pixels; a person's dark-blue trousers (70, 45, 35) fail it.
 DARK_V_MAX = 90
+DARK_CHROMA_MAX = 30
 
 # Vertical closing kernel height as a fraction of the image height: bridges a goggle band (12 % of the
 # marker) for markers up to ~1.25 image heights tall; larger ones are re-joined by the goggle test.
@@ -81,10 +85,15 @@ class MarkerDetector:
         hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
         yellow = cv2.inRange(hsv, YELLOW_HSV_LO, YELLOW_HSV_HI)
         blue = cv2.inRange(hsv, BLUE_HSV_LO, BLUE_HSV_HI)
-        dark = hsv[:, :, 2] <= DARK_V_MAX
+        b, g, r = cv2.split(img)
+        v = hsv[:, :, 2]                                           # = max channel
+        chroma = cv2.subtract(v, cv2.min(cv2.min(b, g), r))
+        dark = cv2.bitwise_and(cv2.compare(v, DARK_V_MAX, cv2.CMP_LE),
+                               cv2.compare(chroma, DARK_CHROMA_MAX, cv2.CMP_LE))   # 0 / 255
 
         closed = cv2.morphologyEx(yellow, cv2.MORPH_CLOSE, _close_kernel(img.shape[0]))
-        n, _, stats, _ = cv2.connectedComponentsWithStats(closed, connectivity=8)
+        body = cv2.bitwise_or(yellow, cv2.bitwise_and(closed, dark))   # yellow plus the goggles it encloses
+        n, _, stats, _ = cv2.connectedComponentsWithStats(body, connectivity=8)
         # [x0, y0, x1, y1) boxes of the yellow blobs; tiny specks are dropped before merging.
         boxes = [[int(s[0]), int(s[1]), int(s[0] + s[2]), int(s[1] + s[3])]
                  for s in stats[1:n] if s[cv2.CC_STAT_AREA] >= 2]
@@ -126,7 +135,7 @@ class MarkerDetector:
                     # The band is 12 % of the marker; allow for antialiasing and a cut-off overalls part.
                     if gap > 0.2 * union_h + 2:
                         continue
-                    if gap > 0 and np.mean(dark[a[3]:b[1], ox0:ox1]) < 0.6:
+                    if gap > 0 and np.mean(dark[a[3]:b[1], ox0:ox1] > 0) < 0.6:
                         continue
                     boxes[i] = [min(a[0], b[0]), a[1], max(a[2], b[2]), b[3]]
                     del boxes[j]
@@ -185,5 +194,5 @@ def decode_image(width: int, height: int, encoding: str, data: bytes) -> np.ndar
     if encoding == "bgr8":
         return img
     if encoding == "rgb8":
-        return np.ascontiguousarray(img[:, :, ::-1])
+        return cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
     raise ValueError(f"unsupported image encoding {encoding!r} (bgr8 or rgb8)")

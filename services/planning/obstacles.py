@@ -68,26 +68,46 @@ def positions_at(obstacles: list[Obstacle], t: float) -> np.ndarray:
     return np.array([[float(v) for v in ob.position(t)] for ob in obstacles])
 
 
+CHECK_STEP = 0.05          # max relative displacement robot↔obstacle between two collision samples [m]
+
+
 class ObstacleSet:
     """Vectorised clearance queries against a list of obstacles.
+
+    Paths are checked at samples; so that nothing slips between two samples, (a) samples are at most
+    CHECK_STEP apart along the path *and* CHECK_STEP / (fastest obstacle speed) apart in time, and (b) every
+    circle is enlarged by `margin`, the largest depth a straight chord of ≤ 2·CHECK_STEP relative motion can
+    reach inside a circle while both its ends are outside.  So a path that passes the check stays outside
+    every safety radius, not only at the samples.
 
     `escape_from`: the robot's current position.  If the robot is already inside an obstacle's safety circle
     (estimation noise, a person stepping close), a plan that enters the circle would be impossible and the
     robot would freeze forever; for that obstacle only, the allowed radius shrinks to just below the current
-    distance, so a plan may move away from it (or keep its distance) but never get closer."""
+    distance, so a plan may move away from it (or keep its distance) but never get closer.
 
-    def __init__(self, obstacles: list[Obstacle], escape_from=None):
+    `inflate`: extra radius [m], used while searching so that the later resampling (which rounds the
+    corners) has room; the final check of a path uses inflate = 0."""
+
+    def __init__(self, obstacles: list[Obstacle], escape_from=None, inflate: float = 0.0):
         self.obstacles = list(obstacles)
-        radii = np.array([ob.radius for ob in self.obstacles], dtype=float)
+        radii = np.array([ob.radius for ob in self.obstacles], dtype=float) + inflate
+        r_ref = max(float(radii.min()) if len(radii) else 1.0, 0.1)
+        self.margin = (2 * CHECK_STEP) ** 2 / (8 * r_ref)
+        self.escaping: list[int] = []
         if escape_from is not None and self.obstacles:
             p0 = positions_at(self.obstacles, 0.0)
             d0 = np.hypot(p0[:, 0] - escape_from[0], p0[:, 1] - escape_from[1])
-            inside = d0 < radii
+            inside = d0 < radii + 2 * self.margin
             if np.any(inside):
-                log.debug("robot inside the safety radius of obstacle(s) %s: escape mode",
-                          [self.obstacles[i].id for i in np.flatnonzero(inside)])
-            radii = np.where(inside, 0.999 * d0, radii)
+                self.escaping = [self.obstacles[i].id for i in np.flatnonzero(inside)]
+                log.debug("robot inside the safety radius of obstacle(s) %s: escape mode", self.escaping)
+            radii = np.where(inside, np.maximum(0.0, d0 - 2 * self.margin), radii)
         self.radii = radii
+        v_max = 0.0
+        for ob in self.obstacles:
+            if not ob.is_static:
+                v_max = max(v_max, float(np.max(np.hypot(np.diff(ob.x), np.diff(ob.y)) / np.diff(ob.t))))
+        self.time_step = CHECK_STEP / v_max if v_max > 1e-9 else math.inf
         static = [i for i, ob in enumerate(self.obstacles) if ob.is_static]
         self._static_xy = np.array([[self.obstacles[i].x[0], self.obstacles[i].y[0]] for i in static]).reshape(-1, 2)
         self._static_r = radii[static] if static else np.zeros(0)
@@ -111,19 +131,23 @@ class ObstacleSet:
         return out
 
     def collides(self, x, y, t) -> np.ndarray:
-        """Per point: inside some obstacle's safety circle at that point's time."""
-        return self.clearance(x, y, t) <= 0.0
+        """Per sample: inside some obstacle's safety circle (+ the sampling margin) at that sample's time."""
+        return self.clearance(x, y, t) <= self.margin
 
 
-def densify(xy: np.ndarray, t: np.ndarray, step: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
-    """Insert points so consecutive samples are at most `step` apart (time interpolated linearly), so a
-    collision check cannot step over an obstacle between two path points."""
+def densify(xy: np.ndarray, t: np.ndarray, step: float = CHECK_STEP,
+            time_step: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Insert points so consecutive samples are at most `step` apart and `time_step` apart in time (time
+    interpolated linearly), so a collision check cannot step over an obstacle between two path points."""
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     t = np.asarray(t, dtype=float).reshape(-1)
     if len(xy) < 2:
         return xy, t
     seg = np.hypot(*np.diff(xy, axis=0).T)
-    n = np.maximum(1, np.ceil(seg / step).astype(int))
+    n = np.ceil(seg / step)
+    if math.isfinite(time_step):
+        n = np.maximum(n, np.ceil(np.abs(np.diff(t)) / time_step))
+    n = np.maximum(1, n).astype(int)
     idx = np.repeat(np.arange(len(seg)), n)
     frac = np.concatenate([np.arange(k) / k for k in n])
     pts = xy[idx] + frac[:, None] * (xy[idx + 1] - xy[idx])
@@ -131,12 +155,12 @@ def densify(xy: np.ndarray, t: np.ndarray, step: float = 0.05) -> tuple[np.ndarr
     return np.vstack([pts, xy[-1:]]), np.append(ts, t[-1])
 
 
-def path_collides(xy, t, obstacles, escape_from=None, step: float = 0.05) -> bool:
+def path_collides(xy, t, obstacles, escape_from=None) -> bool:
     """True if the timed polyline (points xy at times t) enters any safety circle at the matching time."""
     obs = obstacles if isinstance(obstacles, ObstacleSet) else ObstacleSet(obstacles, escape_from)
     if len(obs) == 0 or len(xy) == 0:
         return False
-    pts, ts = densify(xy, t, step)
+    pts, ts = densify(xy, t, CHECK_STEP, obs.time_step)
     return bool(np.any(obs.collides(pts[:, 0], pts[:, 1], ts)))
 
 

@@ -21,9 +21,7 @@ import numpy as np
 from scipy.interpolate import UnivariateSpline
 
 from common.geometry import wrap
-from services.planning.obstacles import ObstacleSet, path_collides
-
-CHECK_STEP = 0.05            # collision samples along an edge [m]
+from services.planning.obstacles import CHECK_STEP, ObstacleSet, path_collides
 
 
 def straight_line_collides(start_xy, goal_xy, obstacles, speed: float, step: float = CHECK_STEP,
@@ -31,14 +29,15 @@ def straight_line_collides(start_xy, goal_xy, obstacles, speed: float, step: flo
     """Paper steps 1-2: does the segment start→goal, driven at `speed` from time t0, enter a safety circle?"""
     start = np.asarray(start_xy, dtype=float)
     goal = np.asarray(goal_xy, dtype=float)
-    L = float(np.hypot(*(goal - start)))
-    n = max(2, int(math.ceil(L / step)) + 1)
-    s = np.linspace(0.0, L, n)
-    u = s / L if L > 0 else np.zeros(n)
-    pts = start + u[:, None] * (goal - start)
     obs = obstacles if isinstance(obstacles, ObstacleSet) else ObstacleSet(obstacles, escape_from)
     if len(obs) == 0:
         return False
+    L = float(np.hypot(*(goal - start)))
+    step = min(step, speed * obs.time_step)            # moving obstacles: fine enough in time as well
+    n = max(2, int(math.ceil(L / step)) + 1)
+    s = np.linspace(0.0, L, n)                         # distance along the SEGMENT only (§f.4)
+    u = s / L if L > 0 else np.zeros(n)
+    pts = start + u[:, None] * (goal - start)
     return bool(np.any(obs.collides(pts[:, 0], pts[:, 1], t0 + s / speed)))
 
 
@@ -90,7 +89,8 @@ class PRRTStar:
         if len(obs) == 0 or len(a) == 0:
             return np.ones(len(a), dtype=bool)
         d = np.hypot(*(b - a).T)
-        n = max(2, int(math.ceil(float(d.max()) / CHECK_STEP)) + 1)
+        step = min(CHECK_STEP, self.cfg.speed * obs.time_step)
+        n = max(2, int(math.ceil(float(d.max()) / step)) + 1)
         u = np.linspace(0.0, 1.0, n)                                  # spacing <= CHECK_STEP on every edge
         px = a[:, 0:1] + u * (b[:, 0:1] - a[:, 0:1])
         py = a[:, 1:2] + u * (b[:, 1:2] - a[:, 1:2])
@@ -128,16 +128,17 @@ class PRRTStar:
         # so its current heading only limits the root's edges when the goal lies in front of it.
         to_goal = math.atan2(goal[1] - start[1], goal[0] - start[0])
         root_free = abs(float(wrap(to_goal - start_heading))) > self.align_threshold
+        # all random numbers drawn up front (same stream every run with the same seed)
+        use_goal = rng.random(cfg.max_iter) < cfg.goal_sample_rate
+        samples = np.column_stack([rng.uniform(x0, x1, cfg.max_iter), rng.uniform(y0, y1, cfg.max_iter)])
+        samples[use_goal] = goal
         it = 0
         for it in range(1, cfg.max_iter + 1):
             if time.perf_counter() - t_start > cfg.time_budget:
                 it -= 1
                 break
             # 1. sample (goal bias), nearest node, steer up to d_max
-            if rng.random() < cfg.goal_sample_rate:
-                q = goal
-            else:
-                q = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
+            q = samples[it - 1]
             d2 = np.einsum("ij,ij->i", xy[:n] - q, xy[:n] - q)
             i_near = int(np.argmin(d2))
             dist = math.sqrt(d2[i_near])
@@ -148,7 +149,7 @@ class PRRTStar:
             # 4. neighbours within r (always including the nearest node)
             r = min(cfg.rewire_gamma * math.sqrt(math.log(n + 1) / (n + 1)), cfg.rewire_max)
             dn = np.hypot(*(xy[:n] - new).T)
-            near = np.flatnonzero(dn <= max(r, step + 1e-9))
+            near = np.flatnonzero(dn <= r)
             if i_near not in near:
                 near = np.append(near, i_near)
             # candidate parents: turn limit w.r.t. their incoming edge, then cheapest collision-free
@@ -234,11 +235,7 @@ class PRRTStar:
             idx = self._branch(parent, int(i))
             poly = xy[idx]
             if dg[i] > 1e-6:
-                h_last = math.atan2(goal[1] - xy[i, 1], goal[0] - xy[i, 0])
-                if i != 0 and abs(float(wrap(h_last - heading[i]))) > cfg.psi_max + 1e-9:
-                    if dg[i] > 0.5 * cfg.goal_tolerance:
-                        continue            # the last hop to the exact goal would be a sharp turn
-                poly = np.vstack([poly, goal])
+                poly = np.vstack([poly, goal])      # end exactly at the goal (the resampler clamps the turn)
             if path_collides(poly, polyline_times(poly, speed, cost[0]), obs):
                 continue
             best_path, best_cost = poly, polyline_length(poly) / speed
@@ -260,7 +257,7 @@ def _rotate(xy: np.ndarray, angle: float) -> np.ndarray:
 
 
 def smooth_path(path, obstacles, speed: float, t0: float = 0.0, levels=(0.05, 0.03, 0.015),
-                step: float = 0.05) -> np.ndarray | None:
+                step: float = CHECK_STEP) -> np.ndarray | None:
     """Steps 7-8: rotate by −angle(start→goal) so x runs along the path, fit a smoothing spline y(x) where x
     increases strictly, evaluate it densely and rotate back.  Tries the smoothest level first (RMS deviation
     `levels` [m]) and returns the first result that is still collision-free, else None (keep the raw path)."""

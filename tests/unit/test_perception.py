@@ -107,6 +107,18 @@ def test_two_markers_side_by_side_and_overlapping_rows():
         assert_box(d, e)
 
 
+def test_far_marker_above_a_near_one_in_the_same_columns():
+    # Perspective: a farther marker appears higher and smaller; 20 px of floor between the two
+    # (less than the closing kernel) must not join them.
+    img = scene()
+    far = draw_marker(img, 150, 110, 16, 48)
+    near = draw_marker(img, 130, 178, 60, 62)
+    dets = detector().update(img)
+    assert len(dets) == 2
+    assert_box(dets[0], near)
+    assert_box(dets[1], far)
+
+
 def test_noise():
     rng = np.random.default_rng(3)
     img = scene()
@@ -187,3 +199,62 @@ def test_speed_320x240():
         det.update(img)
     per_frame = (time.perf_counter() - t0) / n
     assert per_frame < 0.02, f"{per_frame * 1e3:.1f} ms per frame"
+
+
+# ---- the service over Zenoh --------------------------------------------------------------------------------
+def test_service_publishes_boxes_and_empty_lists():
+    import argparse
+    import logging
+    import socket
+    import threading
+
+    from common.bus import Bus, open_client, open_router
+    from common.clock import Clock
+    from common.config import config_from_dict
+    from common.service import ServiceContext
+    from services.perception.service import run
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    router = open_router(endpoint)
+    svc, cli = open_client(endpoint), open_client(endpoint)
+    clock = Clock()
+    cfg = config_from_dict({"perception": {"dt": 0.05}})
+    ctx = ServiceContext("perception", cfg, Bus(svc, "loomo", "perception", clock), clock, threading.Event(),
+                         logging.getLogger("test.perception"), argparse.Namespace())
+    tb = Bus(cli, "loomo", "test", clock)
+    got = []
+    tb.subscribe("bboxes", got.append)
+    cam = tb.publisher("camera")
+    th = threading.Thread(target=run, args=(ctx,), daemon=True)
+    th.start()
+
+    def wait(pred, timeout=3.0):
+        t_end = time.time() + timeout
+        while time.time() < t_end and not pred():
+            time.sleep(0.02)
+        return pred()
+
+    try:
+        time.sleep(0.3)
+        img = scene()
+        drawn = draw_marker(img, 40, 70, 20, 60)
+        sent = cam.publish(width=W, height=H, encoding="rgb8", data=img[:, :, ::-1].tobytes())
+        assert wait(lambda: len(got) >= 1)
+        time.sleep(0.2)
+        assert len(got) == 1                              # one frame -> one bboxes, not one per tick
+        msg = got[0]
+        assert (msg.image_width, msg.image_height, msg.image_stamp) == (W, H, sent.header.stamp)
+        assert len(msg.boxes) == 1 and msg.boxes[0].label == "object"
+        assert_box(msg.boxes[0], drawn)
+        cam.publish(width=W, height=H, encoding="bgr8", data=scene().tobytes())
+        assert wait(lambda: len(got) >= 2)
+        assert got[1].boxes == []                         # nothing seen is said, too
+    finally:
+        ctx.stop.set()
+        th.join(timeout=3)
+        svc.close()
+        cli.close()
+        router.close()
+    assert not th.is_alive()

@@ -1,0 +1,86 @@
+"""The control pillar's decision per Δt_control, without I/O: stop rules, reference selection, MPC.
+
+`Controller(cfg).update(path, path_age, x_v, x_v_age) -> ControlOutput`
+* no path / empty / "no_path" / "no_state" / older than control.path_timeout  -> (0, 0) "stop_no_path"
+* X_V missing or older than control.state_timeout                             -> (0, 0) "stop_stale_input"
+* path "goal_reached", or the robot at the end of the path within the arrive tolerance -> (0, 0) "goal_reached"
+* else the MPC command ("ok"), or its safe deceleration ("solver_fallback").  Never NaN.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.control.mpc import MPC
+from services.control.tracker import PathTracker, path_array
+
+log = logging.getLogger("control")
+
+
+@dataclass
+class ControlOutput:
+    v: float
+    w: float
+    status: str                    # ok | solver_fallback | stop_no_path | stop_stale_input | goal_reached
+    solver_status: str = ""
+    solve_time: float = 0.0
+    path_seq: int = -1
+    predicted: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    def fields(self) -> dict:
+        """Fields of a common.messages.ControlCmds (everything but the header); finite by construction."""
+        from common import messages as m
+        pred = [m.PredictedState(x=float(p[0]), y=float(p[1]), theta=float(math.atan2(math.sin(p[2]), math.cos(p[2]))))
+                for p in self.predicted[:200] if np.all(np.isfinite(p))]
+        v = float(self.v) if math.isfinite(self.v) else 0.0
+        w = float(self.w) if math.isfinite(self.w) else 0.0
+        return dict(v=v, w=w, status=self.status, solver_status=self.solver_status[:64],
+                    solve_time=max(0.0, float(self.solve_time)), path_seq=max(-1, int(self.path_seq)),
+                    predicted=pred)
+
+
+def _pose(x_v) -> np.ndarray:
+    if hasattr(x_v, "x"):
+        return np.array([x_v.x, x_v.y, x_v.theta], dtype=float)
+    return np.asarray(x_v, dtype=float).reshape(-1)[:3]
+
+
+class Controller:
+    def __init__(self, cfg, mpc: MPC | None = None):
+        self.cfg = cfg
+        self.mpc = mpc or MPC(cfg.control, cfg.robot)
+        self.tracker = PathTracker(self.mpc.N, cfg.planning.arrive_tolerance)
+        self.u_prev = np.zeros(2)
+
+    def _stop(self, status: str, path_seq: int = -1, solver_status: str = "") -> ControlOutput:
+        self.u_prev = np.zeros(2)
+        self.mpc.reset()
+        return ControlOutput(0.0, 0.0, status, solver_status, 0.0, path_seq)
+
+    def update(self, path, path_age: float, x_v, x_v_age: float) -> ControlOutput:
+        c = self.cfg.control
+        seq = int(path.header.seq) if path is not None else -1
+        if (path is None or not path.points or path.status in ("no_path", "no_state")
+                or not path.header.valid or not (path_age <= c.path_timeout)):
+            return self._stop("stop_no_path", seq)
+        if x_v is None or not (x_v_age <= c.state_timeout) or not getattr(getattr(x_v, "header", None), "valid", True):
+            return self._stop("stop_stale_input", seq)
+        if path.status == "goal_reached":
+            return self._stop("goal_reached", seq)
+        pose = _pose(x_v)
+        if not np.all(np.isfinite(pose)):
+            return self._stop("stop_stale_input", seq, "non-finite x_v")
+        # a new path (new seq) restarts the progress search at its first point
+        self.tracker.set_path(path_array(path), key=(path.header.source, path.header.seq))
+        ref = self.tracker.update(pose)
+        if ref.goal_reached:
+            return self._stop("goal_reached", seq)
+        res = self.mpc.solve(pose, ref.ref, self.u_prev)
+        self.u_prev = np.array([res.v, res.w])
+        status = "ok" if res.success else "solver_fallback"
+        if not res.success:
+            log.warning("control: MPC failed (%s), decelerating", res.status)
+        return ControlOutput(res.v, res.w, status, res.status, res.solve_time, seq, res.predicted)

@@ -1,0 +1,51 @@
+"""Control service: path + x_v -> control_cmds every control.dt (paper §3.5, Table 10).
+
+The loop only does I/O and pacing; the decision is `Controller.update` (controller.py).  A stop is always
+an explicit (0, 0) message with the reason in `status`, so the gateway and the logs can tell why.
+"""
+from __future__ import annotations
+
+import time
+
+from common.clock import Rate
+from common.service import ServiceContext, base_parser, service_main
+from services.control.controller import ControlOutput, Controller
+
+NAME = "control"
+
+
+def run(ctx: ServiceContext) -> None:
+    cfg = ctx.cfg
+    controller = Controller(cfg)
+    ctx.log.info("MPC built: N=%d, dt=%.3fs, Q=%s, dR=%s", controller.mpc.N, cfg.control.dt,
+                 [round(q, 3) for q in controller.mpc.Q], [round(r, 3) for r in controller.mpc.dR])
+    path_latest = ctx.bus.latest("path")
+    x_v_latest = ctx.bus.latest("x_v")
+    pub = ctx.bus.publisher("control_cmds")
+    rate = Rate(cfg.control.dt, ctx.clock, NAME, ctx.log)
+    last_status = None
+    while rate.sleep(ctx.stop):
+        now = ctx.clock.now()
+        path, path_age = path_latest.get_with_age(now)
+        x_v, x_v_age = x_v_latest.get_with_age(now)
+        try:
+            out = controller.update(path, path_age, x_v, x_v_age)
+        except Exception:                     # a bug here must stop the robot, not the service
+            ctx.log.exception("control: update failed; sending stop")
+            controller.u_prev[:] = 0.0
+            controller.mpc.reset()
+            out = ControlOutput(0.0, 0.0, "stop_no_path", "exception")
+        if out.status != last_status:
+            ctx.log.info("control: %s (path age %.2fs, x_v age %.2fs)", out.status, path_age, x_v_age)
+            last_status = out.status
+        pub.publish(stamp=now, **out.fields())
+    # leaving: one explicit stop
+    try:
+        pub.publish(**ControlOutput(0.0, 0.0, "stop_no_path", "shutdown").fields())
+        time.sleep(0.05)
+    except Exception:
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    return service_main(NAME, run, argv, base_parser(NAME, "Kinematic MPC following the planned path"))

@@ -1,0 +1,164 @@
+"""Simple Mapping (paper §3.2.2): p_obj detections (base_link) + the robot pose -> map of objects (world).
+
+For each p_obj message (every slot is read, unlike the original's 4 of 5, bug §f.7):
+1. Range gate: keep detections with sqrt(x² + y²) <= range_max.  A slot at exactly (0, 0) is the robot's
+   "no detection" filler (original §c.1 step 9) and is skipped: nothing can be detected at the camera.
+2. Transform to world with the robot pose at the detection time (`common.geometry.body_to_world`).
+3. One-to-one association: the distances between the detections and the map objects of the same label
+   form a cost matrix; `scipy.optimize.linear_sum_assignment` gives the assignment of least total
+   distance, and only pairs closer than motion_max count.  So two detections never update the same
+   object and two close objects stay two.  A matched object moves to
+   the exponential moving average  p <- p + α (p_det − p), α = max(alpha, 1 / n_obs):
+   the running mean for the first 1/alpha observations, then an exponential average.  Not a plain running
+   mean, because the map also holds persons: a running mean would freeze a walking person at his average
+   position and the predictor reading the map would see him static.  With α = 0.5 the depth noise
+   variance falls to α/(2−α) = 1/3 of one detection's, and a walker seen every Δt lags by
+   v·Δt·(1−α)/α (5 cm at the paper's 0.25 m/s and 5 Hz), a constant lag that leaves his velocity unbiased.
+   Unmatched detections become new objects with ids 1, 2, 3, ... (never reused).
+4. Forgetting: an object is dropped when it has not been seen for forget_after seconds *while it should
+   have been visible*: only updates in which the object lay inside the camera's view (range <= range_max
+   and |bearing| <= fov_half_angle from the robot's heading) add to its unseen time, and every match
+   resets it.  Objects behind the robot or beside it are kept: the robot cannot see them, so not seeing
+   them says nothing.  Occlusion is not modelled (an occluded object is forgotten after forget_after).
+   The time between two updates counts for at most MAX_UPDATE_GAP: when p_obj stops coming (perception
+   down) there is no evidence either way.
+   fov_half_angle None: plain time-based forgetting, stamp − last_seen > forget_after (the
+   prediction's short-memory tracker uses that).
+   Forgetting is applied before the association, for the time up to this update.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from common.geometry import body_to_world, world_to_body
+from common.messages import MappedObject
+
+# Half of the Loomo camera's horizontal field of view: atan(160 / 314.14) for the 320-px depth image
+# (original §c.1 step 7).
+LOOMO_FOV_HALF = math.atan(160.0 / 314.14313)
+MAX_UPDATE_GAP = 1.0   # [s] longest gap between two p_obj that still counts as unseen time
+
+
+@dataclass
+class _Entry:
+    id: int
+    x: float
+    y: float
+    label: str
+    first_seen: float
+    last_seen: float
+    n_obs: int
+    unseen: float = 0.0        # seconds it was in view without being detected
+
+    def message(self) -> MappedObject:
+        return MappedObject(id=self.id, x=self.x, y=self.y, label=self.label, first_seen=self.first_seen,
+                            last_seen=self.last_seen, n_obs=self.n_obs)
+
+
+class SimpleMapping:
+    """`update(detections, pose, stamp) -> list[MappedObject]` (ids ascending).
+
+    detections: iterable of objects with x, y (base_link, m) and label (common.messages.ObjectPosition);
+    pose: robot (x, y, theta) in the world frame at `stamp`, the detections' time."""
+
+    name = "simple"
+
+    def __init__(self, range_max: float = 10.0, motion_max: float = 0.5, forget_after: float = 30.0,
+                 alpha: float = 0.5, fov_half_angle: float | None = LOOMO_FOV_HALF):
+        if not 0 < alpha <= 1:
+            raise ValueError("alpha must be in (0, 1]")
+        self.range_max, self.motion_max, self.forget_after = range_max, motion_max, forget_after
+        self.alpha, self.fov_half_angle = alpha, fov_half_angle
+        self._objects: dict[int, _Entry] = {}
+        self._next_id = 1
+        self._last_stamp: float | None = None
+
+    @classmethod
+    def from_config(cls, mapping_cfg) -> "SimpleMapping":
+        return cls(mapping_cfg.range_max, mapping_cfg.motion_max, mapping_cfg.forget_after)
+
+    @property
+    def objects(self) -> list[MappedObject]:
+        return [e.message() for e in sorted(self._objects.values(), key=lambda e: e.id)]
+
+    def __len__(self) -> int:
+        return len(self._objects)
+
+    def _in_view(self, pose, e: _Entry) -> bool:
+        if self.fov_half_angle is None:
+            return True
+        bx, by = world_to_body(pose, e.x, e.y)
+        return math.hypot(bx, by) <= self.range_max and bx > 0 and abs(math.atan2(by, bx)) <= self.fov_half_angle
+
+    def update(self, detections, pose, stamp: float) -> list[MappedObject]:
+        stamp = float(stamp)
+        dt = 0.0 if self._last_stamp is None else min(MAX_UPDATE_GAP, max(0.0, stamp - self._last_stamp))
+        self._last_stamp = stamp if self._last_stamp is None else max(self._last_stamp, stamp)
+
+        # 1-2: range gate, then world frame.
+        dets = []
+        for d in detections:
+            x, y = float(d.x), float(d.y)
+            if x == 0.0 and y == 0.0:
+                continue
+            if math.hypot(x, y) > self.range_max:
+                continue
+            wx, wy = body_to_world(pose, x, y)
+            dets.append((wx, wy, getattr(d, "label", "object")))
+
+        # 4 (done first, so an object that expired by now is not revived by this detection): forget
+        # objects that should have been seen in the time since the previous update but were not.
+        for e in list(self._objects.values()):
+            if self.fov_half_angle is None:
+                expired = stamp - e.last_seen > self.forget_after
+            else:
+                if self._in_view(pose, e):
+                    e.unseen += dt
+                expired = e.unseen > self.forget_after
+            if expired:
+                del self._objects[e.id]
+
+        # 3: one-to-one association within motion_max.
+        entries = list(self._objects.values())
+        matched_dets = set()
+        if dets and entries:
+            D = np.array([[math.hypot(dx - e.x, dy - e.y) if lab == e.label else np.inf
+                           for e in entries] for dx, dy, lab in dets])
+            big = 1e6  # gated pairs get a cost no real assignment can prefer
+            rows, cols = linear_sum_assignment(np.where(D <= self.motion_max, D, big))
+            for r, c in zip(rows, cols):
+                if D[r, c] > self.motion_max:
+                    continue
+                e = entries[c]
+                e.n_obs += 1
+                a = max(self.alpha, 1.0 / e.n_obs)
+                e.x += a * (dets[r][0] - e.x)
+                e.y += a * (dets[r][1] - e.y)
+                e.last_seen = max(e.last_seen, stamp)
+                e.unseen = 0.0
+                matched_dets.add(r)
+
+        for r, (wx, wy, lab) in enumerate(dets):
+            if r not in matched_dets:
+                self._objects[self._next_id] = _Entry(self._next_id, wx, wy, lab, stamp, stamp, 1)
+                self._next_id += 1
+        return self.objects
+
+
+# Algo_Map registry: config estimation.mapping.algo -> mapping class.
+MAPPING_ALGOS: dict[str, type] = {
+    SimpleMapping.name: SimpleMapping,
+}
+
+
+def make_mapping(mapping_cfg):
+    try:
+        cls = MAPPING_ALGOS[mapping_cfg.algo]
+    except KeyError:
+        raise ValueError(f"unknown estimation.mapping.algo {mapping_cfg.algo!r}; "
+                         f"known: {', '.join(MAPPING_ALGOS)}") from None
+    return cls.from_config(mapping_cfg)

@@ -1,0 +1,132 @@
+"""State estimation service: x_imu -> x_v (every estimation.dt) and, if mapping is active,
+p_obj + x_v history -> map_obj (every estimation.mapping.dt).
+
+* Every x_imu is run through the estimator as it arrives (so restarts are judged on consecutive
+  messages and the pose history is complete); the loop publishes the newest estimate with the stamp of
+  the x_imu it comes from.  Nothing is published before the first x_imu.  An estimate older than
+  estimation.state_timeout goes out with header.valid False (and a warning): consumers must stop.
+* Mapping: p_obj messages are queued; each is placed on the map with the robot pose interpolated at its
+  stamp, once the pose history covers that stamp (or POSE_WAIT after it, holding the newest pose).
+  With mapping off this part is not started at all.
+"""
+from __future__ import annotations
+
+import threading
+from collections import deque
+
+from common.clock import Rate
+from common.service import ServiceContext, service_main
+
+from .mapping import make_mapping
+from .pose_history import PoseHistory
+from .robot_state import make_robot_state_estimator
+
+WARN_EVERY = 5.0          # pipeline seconds between repeated warnings
+POSE_WAIT = 0.2           # how long a p_obj may wait for the x_imu that covers its stamp [s]
+MAX_MAP_OBJECTS = 256     # MapObj carries at most 256 objects
+
+
+class _Throttle:
+    def __init__(self, clock, every: float = WARN_EVERY):
+        self.clock, self.every, self._last = clock, every, {}
+
+    def __call__(self, key: str) -> bool:
+        now = self.clock.now()
+        if now - self._last.get(key, -float("inf")) >= self.every:
+            self._last[key] = now
+            return True
+        return False
+
+
+def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
+    mcfg = ctx.cfg.estimation.mapping
+    mapping = make_mapping(mcfg)
+    queue: deque = deque(maxlen=100)
+    ctx.bus.subscribe("p_obj", queue.append)
+    pub = ctx.bus.publisher("map_obj")
+    rate = Rate(mcfg.dt, ctx.clock, "mapping", ctx.log)
+    warn = _Throttle(ctx.clock)
+    ctx.log.info("mapping: algo %s, range_max %.1f m, motion_max %.2f m, forget_after %.0f s",
+                 mcfg.algo, mcfg.range_max, mcfg.motion_max, mcfg.forget_after)
+    while rate.sleep(ctx.stop):
+        now = ctx.clock.now()
+        while queue:
+            msg = queue[0]
+            t = msg.header.stamp
+            newest = history.newest_stamp()
+            if (newest is None or t > newest) and now - t < POSE_WAIT:
+                break                       # the x_imu for this time may still be on its way
+            queue.popleft()
+            if not msg.header.valid:
+                continue
+            pose = history.at(t)
+            if pose is None:
+                if warn("pose"):
+                    ctx.log.warning("mapping: no robot pose near p_obj time %.3f (newest x_imu %s); "
+                                    "detections dropped", t, "none" if newest is None else f"{newest:.3f}")
+                continue
+            mapping.update(msg.objects, pose, t)
+        objects = mapping.objects
+        if len(objects) > MAX_MAP_OBJECTS:
+            if warn("size"):
+                ctx.log.warning("mapping: %d objects, publishing the %d seen most recently",
+                                len(objects), MAX_MAP_OBJECTS)
+            objects = sorted(objects, key=lambda o: o.last_seen, reverse=True)[:MAX_MAP_OBJECTS]
+            objects.sort(key=lambda o: o.id)
+        pub.publish(objects=objects)
+
+
+def run(ctx: ServiceContext) -> None:
+    cfg = ctx.cfg.estimation
+    estimator = make_robot_state_estimator(cfg, ctx.cfg.robot)
+    history = PoseHistory()
+    lock = threading.Lock()
+    newest = {"state": None}
+
+    def on_x_imu(msg) -> None:
+        with lock:
+            state = estimator.update(msg)
+            newest["state"] = state
+        history.add(state.stamp, state.pose)
+
+    ctx.bus.subscribe("x_imu", on_x_imu)
+    pub = ctx.bus.publisher("x_v")
+    warn = _Throttle(ctx.clock)
+    ctx.log.info("estimation: algo %s, dt %.3fs, mapping %s", cfg.algo, cfg.dt,
+                 "on" if cfg.mapping.active else "off")
+
+    mapper = None
+    if cfg.mapping.active:
+        def map_thread() -> None:
+            try:
+                _map_loop(ctx, history)
+            except Exception:
+                ctx.log.exception("mapping loop failed; stopping the service")
+                ctx.stop.set()
+
+        mapper = threading.Thread(target=map_thread, name="mapping", daemon=True)
+        mapper.start()
+
+    rate = Rate(cfg.dt, ctx.clock, "estimation", ctx.log)
+    try:
+        while rate.sleep(ctx.stop):
+            with lock:
+                s = newest["state"]
+            if s is None:
+                if warn("none"):
+                    ctx.log.warning("estimation: no x_imu yet; x_v not published")
+                continue
+            age = ctx.clock.now() - s.stamp
+            valid = age <= cfg.state_timeout
+            if not valid and warn("stale"):
+                ctx.log.warning("estimation: newest x_imu is %.2fs old (> state_timeout %.2fs): x_v invalid",
+                                age, cfg.state_timeout)
+            pub.publish(stamp=s.stamp, valid=valid, x=s.x, y=s.y, theta=s.theta, v=s.v, w=s.w)
+    finally:
+        ctx.stop.set()
+        if mapper is not None:
+            mapper.join(timeout=2.0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return service_main("estimation", run, argv)

@@ -1,0 +1,127 @@
+"""The gateway proper: six protocol clients <-> Zenoh topics.
+
+robot -> pipeline:  +1 image -> camera (bgr8), +2 odometry -> x_imu (odom frame), +3 positions -> p_obj
+(base_link, non-empty slots only).  +4 carries the same ten floats as +3 (the original fed prediction from
+it); it is connected so the robot sees the same clients as in the original set-up, checked and counted, and
+not published twice.
+pipeline -> robot:  bboxes -> +5 (rescaled to the robot's image size, at most five), control_cmds -> +0 through
+the CommandGate, sent every gateway.command_period.
+All stamps are the pipeline time of receipt.  Each port reconnects on its own with exponential back-off.
+"""
+from __future__ import annotations
+
+import logging
+
+from common import loomo_protocol as lp
+from common import messages as m
+from common.clock import Clock
+
+from .command_gate import CommandGate
+
+
+def bboxes_to_boxes(msg: m.BBoxes, width: int, height: int) -> list[lp.Box]:
+    """Boxes in the pixels of the image they were detected on -> boxes in the robot's W x H image."""
+    sx, sy = width / msg.image_width, height / msg.image_height
+    return [lp.Box(b.cx * sx, b.cy * sy, b.w * sx, b.h * sy, 1.0) for b in msg.boxes[:lp.N_SLOTS]]
+
+
+def positions_to_objects(slots: list[tuple[float, float] | None]) -> list[m.ObjectPosition]:
+    return [m.ObjectPosition(x=p[0], y=p[1], label="object") for p in slots if p is not None]
+
+
+class LoomoGateway:
+    def __init__(self, cfg, host: str, bus, clock: Clock, log: logging.Logger | None = None):
+        self.cfg, self.host, self.bus, self.clock = cfg, host, bus, clock
+        self.log = log or logging.getLogger("loomo_gateway")
+        self.ds = cfg.robot.image_downscale
+        self.width, self.height = lp.image_size(self.ds)
+        self.gate = CommandGate(cfg.gateway.command_deadline, self.log)
+        self._pub_camera = bus.publisher("camera")
+        self._pub_x_imu = bus.publisher("x_imu")
+        self._pub_p_obj = bus.publisher("p_obj")
+        self._state = lp.FrameValidator("state (+2)", lp.decode_state, self.log)
+        self._positions = lp.FrameValidator("positions (+3)", lp.decode_positions, self.log)
+        self._positions_pred = lp.FrameValidator("positions (+4)", lp.decode_positions, self.log)
+        self.counts = {"camera": 0, "x_imu": 0, "p_obj": 0, "bboxes_sent": 0, "cmds_sent": 0, "bboxes_refused": 0}
+        g = cfg.gateway
+        handlers = {lp.PORT_IMAGE: self._on_image, lp.PORT_STATE: self._on_state,
+                    lp.PORT_POS_MAP: self._on_positions, lp.PORT_POS_PRED: self._positions_pred}
+        self.clients: dict[int, lp.ProtocolClient] = {}
+        for spec in lp.PORTS:
+            kw = {}
+            if not spec.to_robot:
+                kw = dict(frame_size=spec.frame_size(self.ds), on_frame=handlers[spec.offset])
+            self.clients[spec.offset] = lp.ProtocolClient(
+                host, spec.port(cfg.robot.base_port), f"{spec.name} (+{spec.offset})",
+                reconnect_min=g.reconnect_min, reconnect_max=max(g.reconnect_max, g.reconnect_min),
+                logger=self.log, **kw)
+
+    # -- lifecycle --------------------------------------------------------------------------------------------
+    def start(self) -> None:
+        self.bus.subscribe("control_cmds", self.on_control_cmds)
+        self.bus.subscribe("bboxes", self.on_bboxes)
+        for c in self.clients.values():
+            c.start()
+        self.log.info("connecting to the robot at %s:%d..%d (image %dx%d)", self.host, self.cfg.robot.base_port,
+                      self.cfg.robot.base_port + 5, self.width, self.height)
+
+    def shutdown(self) -> None:
+        """Stop the robot (send (0, 0)) before closing every connection."""
+        cmd = self.clients[lp.PORT_CMD]
+        if cmd.send(lp.encode_cmd(0.0, 0.0)):
+            self.log.info("sent (0, 0) to the robot")
+        else:
+            self.log.warning("could not send the final (0, 0): command port not connected")
+        cmd.close_gracefully()
+        for off, c in self.clients.items():
+            if off != lp.PORT_CMD:
+                c.close()
+        self.log.info("gateway counts: %s; rejected frames: state %d, positions %d/%d; commands refused %d",
+                      self.counts, self._state.rejected, self._positions.rejected, self._positions_pred.rejected,
+                      self.gate.rejected)
+
+    # -- pipeline -> robot ------------------------------------------------------------------------------------
+    def on_control_cmds(self, msg: m.ControlCmds) -> None:
+        self.gate.accept(msg, self.clock.now())
+
+    def tick(self) -> tuple[float, float]:
+        """Send the newest fresh command (or (0, 0)); called every gateway.command_period."""
+        v, w = self.gate.command(self.clock.now())
+        if self.clients[lp.PORT_CMD].send(lp.encode_cmd(v, w)):
+            self.counts["cmds_sent"] += 1
+        return v, w
+
+    def on_bboxes(self, msg: m.BBoxes) -> None:
+        if not msg.header.valid:
+            self.counts["bboxes_refused"] += 1
+            if self.counts["bboxes_refused"] <= 5:
+                self.log.warning("bboxes with header.valid False not forwarded")
+            return
+        try:
+            frame = lp.encode_boxes(bboxes_to_boxes(msg, self.width, self.height))
+        except lp.ProtocolError as e:
+            self.counts["bboxes_refused"] += 1
+            self.log.error("bboxes not forwarded: %s", e)
+            return
+        if self.clients[lp.PORT_BOXES].send(frame):
+            self.counts["bboxes_sent"] += 1
+
+    # -- robot -> pipeline ------------------------------------------------------------------------------------
+    def _on_image(self, frame: bytes) -> None:
+        self._pub_camera.publish(stamp=self.clock.now(), width=self.width, height=self.height, encoding="bgr8",
+                                 data=frame)
+        self.counts["camera"] += 1
+
+    def _on_state(self, frame: bytes) -> None:
+        s = self._state(frame)
+        if s is None:
+            return
+        self._pub_x_imu.publish(stamp=self.clock.now(), x=s.x, y=s.y, theta=m.wrap_angle(s.theta), v=s.v, w=s.w)
+        self.counts["x_imu"] += 1
+
+    def _on_positions(self, frame: bytes) -> None:
+        slots = self._positions(frame)
+        if slots is None:
+            return
+        self._pub_p_obj.publish(stamp=self.clock.now(), objects=positions_to_objects(slots))
+        self.counts["p_obj"] += 1

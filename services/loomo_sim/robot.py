@@ -1,0 +1,209 @@
+"""The simulated Loomo's robot loop: six protocol servers around the world model.
+
+To the gateway it is indistinguishable from the real robot's app (original-system.md §c.6 / §d): it serves
+base_port+0..+5, streams the image (+1, every 0.1 s) and odometry (+2, every 0.05 s), answers every 100-byte
+box frame (+5) with the five positions on +3 and +4, and applies the newest (v, w) from +0.  Unlike the
+paper-era app it never blocks on the PC: physics runs at 100 Hz of pipeline time whatever the clients do
+(each client has its own threads; a slow image reader loses frames, never gets a torn one).  As on the real
+robot, losing the +0 client stops the robot (v = w = 0).
+"""
+from __future__ import annotations
+
+import logging
+import math
+import threading
+
+import numpy as np
+
+from common import loomo_protocol as lp
+from common.clock import Clock
+from common.geometry import world_to_body
+
+from .camera import PinholeCamera, RenderBody, SceneRenderer
+from .depth import DepthLookup
+from .truth import TruthRecorder
+from .world import PHYSICS_DT, GoalMonitor, World
+
+IMAGE_PERIOD_STEPS = 10      # 0.1 s of pipeline time
+STATE_PERIOD_STEPS = 5       # 0.05 s
+RECORD_PERIOD_STEPS = 5      # 20 Hz truth
+
+
+class SimRobot:
+    def __init__(self, scenario, cfg, clock: Clock | None = None, log: logging.Logger | None = None,
+                 host: str | None = None, base_port: int | None = None):
+        self.scenario, self.cfg = scenario, cfg
+        self.clock = clock or Clock.from_config(cfg.clock)
+        self.log = log or logging.getLogger("loomo_sim")
+        self.host = host or cfg.robot.host
+        self.base_port = base_port or cfg.robot.base_port
+        self.ds = cfg.robot.image_downscale
+        self.camera = PinholeCamera.loomo(self.ds)
+        self.renderer = SceneRenderer(self.camera)
+        self.world = World(scenario, cfg)
+        self.lookup = DepthLookup(self.camera, scenario.noise.depth_std, scenario.noise.p_miss,
+                                  np.random.default_rng([scenario.seed, 1]))
+        self.recorder = TruthRecorder(self.world)
+        self.goal = GoalMonitor(tuple(cfg.planning.goal), cfg.planning.arrive_tolerance + 0.05)
+        self._cmd_lock = threading.Lock()
+        self._cmd = (0.0, 0.0)                 # newest (v, w) received on +0
+        self.cmd_frames = 0
+        self.box_frames = 0
+        self._depth: np.ndarray | None = None  # depth image of the newest sent frame
+        self.outcome: str | None = None
+        self.t0: float | None = None
+        self._cmd_validator = lp.FrameValidator("cmd (+0)", lp.decode_cmd, self.log)
+        self._box_validator = lp.FrameValidator("boxes (+5)", lp.decode_boxes, self.log)
+        self.servers: dict[int, lp.ProtocolServer] = {}
+
+    # -- servers ----------------------------------------------------------------------------------------------
+    def open(self) -> "SimRobot":
+        """Bind all six ports (raises OSError naming the port if one is taken)."""
+        specs = {s.offset: s for s in lp.PORTS}
+        try:
+            for off, spec in specs.items():
+                port = spec.port(self.base_port)
+                kw = dict(logger=self.log)
+                if off == lp.PORT_CMD:
+                    srv = lp.ProtocolServer(self.host, port, spec.name, transmit=False,
+                                            frame_size=spec.frame_size(self.ds), on_frame=self._on_cmd_frame,
+                                            on_disconnect=self._on_cmd_disconnect, **kw)
+                elif off == lp.PORT_BOXES:
+                    srv = lp.ProtocolServer(self.host, port, spec.name, transmit=False,
+                                            frame_size=spec.frame_size(self.ds), on_frame=self._on_box_frame, **kw)
+                else:
+                    srv = lp.ProtocolServer(self.host, port, spec.name, transmit=True, **kw)
+                try:
+                    srv.start()
+                except OSError as e:
+                    raise OSError(f"cannot listen on {self.host}:{port} ({spec.name}): {e.strerror or e}") from None
+                self.servers[off] = srv
+        except OSError:
+            self.close()
+            raise
+        self.log.info("simulated Loomo listening on %s:%d..%d (image %dx%d BGR)", self.host, self.base_port,
+                      self.base_port + 5, self.camera.width, self.camera.height)
+        return self
+
+    def close(self) -> None:
+        for srv in self.servers.values():   # kept in the dict (closed) so stats() still reads them
+            srv.close()
+
+    @property
+    def command(self) -> tuple[float, float]:
+        with self._cmd_lock:
+            return self._cmd
+
+    def _on_cmd_frame(self, frame: bytes) -> None:
+        cmd = self._cmd_validator(frame)
+        if cmd is None:
+            return
+        with self._cmd_lock:
+            self._cmd = cmd
+            self.cmd_frames += 1
+
+    def _on_cmd_disconnect(self, reason: str) -> None:
+        with self._cmd_lock:
+            self._cmd = (0.0, 0.0)
+        self.log.warning("command client gone (%s): robot stops", reason)
+
+    def _on_box_frame(self, frame: bytes) -> None:
+        boxes = self._box_validator(frame)
+        if boxes is None:
+            return
+        self.box_frames += 1
+        depth = self._depth
+        positions = [None] * lp.N_SLOTS if depth is None else self.lookup.update(boxes, depth)
+        out = lp.encode_positions(positions)
+        for off in (lp.PORT_POS_MAP, lp.PORT_POS_PRED):
+            srv = self.servers.get(off)
+            if srv is not None:
+                srv.send(out)
+
+    # -- sensors ----------------------------------------------------------------------------------------------
+    def render_bodies(self) -> list[RenderBody]:
+        """Everything visible, in the robot body frame at the current truth pose."""
+        pose = self.world.robot.pose
+        bodies = []
+        for o in self.world.objects:
+            bx, by = world_to_body(pose, o.x, o.y)
+            bodies.append(RenderBody("object", bx, by, o.radius, o.height))
+        for p in self.world.persons:
+            px, py = p.position(self.world.t)
+            bx, by = world_to_body(pose, px, py)
+            stride = 0.45 * p.height
+            bodies.append(RenderBody("person", bx, by, p.radius, p.height,
+                                     phase=2.0 * math.pi * p.walked(self.world.t) / stride))
+        return bodies
+
+    def render(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.renderer.render(self.render_bodies())
+
+    def _send_image(self) -> None:
+        image, depth = self.render()
+        self._depth = depth     # boxes that arrive from now on refer to this frame (the newest the PC can have)
+        srv = self.servers.get(lp.PORT_IMAGE)
+        if srv is not None and srv.connected:
+            srv.send(lp.encode_image(image, self.ds))
+
+    def _send_state(self) -> None:
+        srv = self.servers.get(lp.PORT_STATE)
+        if srv is not None and srv.connected:
+            o = self.world.odom
+            srv.send(lp.encode_state(o.pose[0], o.pose[1], o.pose[2], o.v, o.w))
+
+    # -- loop -------------------------------------------------------------------------------------------------
+    def run(self, stop: threading.Event) -> str:
+        """Run until goal_reached, timeout (scenario.duration_max) or `stop` (interrupted)."""
+        self.t0 = self.clock.now()
+        w = self.world
+        duration_max = self.scenario.duration_max
+        next_image = next_state = next_record = 0
+        while True:
+            if stop.is_set():
+                self.outcome = "interrupted"
+                break
+            now = self.clock.now() - self.t0
+            target = int(math.floor(now / PHYSICS_DT + 1e-9))
+            ended = None
+            while w.steps < target:
+                if w.steps >= next_record:
+                    self.recorder.sample(*self.command)
+                    next_record = w.steps + RECORD_PERIOD_STEPS
+                v, wc = self.command
+                w.step(v, wc, PHYSICS_DT)
+                if self.goal.update(w.t, w.robot.pose[:2], w.robot.v):
+                    ended = "goal_reached"
+                    break
+                if w.t >= duration_max - 1e-9:
+                    ended = "timeout"
+                    break
+            if ended:
+                self.recorder.sample(*self.command)
+                self.outcome = ended
+                break
+            # sensors at the newest physics state (missed periods are skipped, not bunched)
+            if w.steps >= next_state:
+                self._send_state()
+                next_state = (w.steps // STATE_PERIOD_STEPS + 1) * STATE_PERIOD_STEPS
+            if w.steps >= next_image:
+                self._send_image()
+                next_image = (w.steps // IMAGE_PERIOD_STEPS + 1) * IMAGE_PERIOD_STEPS
+            wait = (w.steps + 1) * PHYSICS_DT - (self.clock.now() - self.t0)
+            if wait > 0:
+                self.clock.sleep(wait, stop)
+        return self.outcome
+
+    def stats(self) -> dict:
+        out = {"cmd_frames": self.cmd_frames, "box_frames": self.box_frames,
+               "cmd_rejected": self._cmd_validator.rejected, "box_rejected": self._box_validator.rejected}
+        for off, srv in self.servers.items():
+            out[f"port{off}_accepts"] = srv.accepts
+            if srv.transmit:
+                out[f"port{off}_sent"] = srv.frames_sent
+                out[f"port{off}_dropped"] = srv.frames_dropped
+        return out
+
+    def truth(self) -> dict:
+        return self.recorder.result(self.scenario, self.cfg, self.outcome or "interrupted", self.t0 or 0.0,
+                                    self.stats())

@@ -1,0 +1,78 @@
+"""`python -m services.loomo_sim --scenario FILE [--config FILE] --out RUN_DIR`
+
+Runs one scenario: serves the Loomo protocol on robot.host:robot.base_port..+5 until the goal is reached, the
+scenario's duration_max passes (pipeline time, clock.rate may be > 1) or SIGTERM/SIGINT arrives; then writes
+RUN_DIR/truth.json, prints a one-line summary and exits 0.  Exit 2: bad configuration or scenario; 3: a port is
+taken.  Deliberately free of Zenoh (common.service imports it), so signals and logging are set up here.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+
+from common.clock import Clock
+from common.config import ConfigError
+from common.deploy import env
+from common.scenario import load_scenario
+
+from .robot import SimRobot
+from .truth import write_truth
+
+EXIT_CONFIG = 2
+EXIT_PORT = 3
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m services.loomo_sim",
+                                description="Simulated Loomo robot (TCP server side of the Loomo protocol).")
+    p.add_argument("--scenario", required=True, help="scenario file, or the name of one in scenarios/")
+    p.add_argument("--config", help="base configuration (default: $PILLARS_CONFIG or common/pillars.yaml); "
+                                    "the scenario's overrides are merged on top")
+    p.add_argument("--out", required=True, help="run directory; truth.json is written there")
+    p.add_argument("--host", help="address to bind (overrides robot.host)")
+    p.add_argument("--base-port", type=int, help="first protocol port (overrides robot.base_port)")
+    p.add_argument("--log-level", default="INFO")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=getattr(logging, args.log_level.upper(), logging.INFO),
+                        format="%(asctime)s %(levelname)-7s %(name)s: %(message)s", datefmt="%H:%M:%S")
+    log = logging.getLogger("loomo_sim")
+    try:
+        scenario = load_scenario(args.scenario)
+        cfg = scenario.pipeline_config(args.config or env("PILLARS_CONFIG"))
+    except ConfigError as e:
+        print(f"loomo_sim: {e}", file=sys.stderr)
+        return EXIT_CONFIG
+
+    stop = threading.Event()
+
+    def on_signal(signum, _frame):
+        stop.set()
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+    robot = SimRobot(scenario, cfg, Clock.from_config(cfg.clock), log, host=args.host, base_port=args.base_port)
+    try:
+        robot.open()
+    except OSError as e:
+        print(f"loomo_sim: {e}", file=sys.stderr)
+        return EXIT_PORT
+    log.info("scenario %s (seed %d): %d objects, %d persons, goal %s, duration_max %.0f s, clock rate %.2f",
+             scenario.name, scenario.seed, len(scenario.objects), len(scenario.persons), tuple(cfg.planning.goal),
+             scenario.duration_max, cfg.clock.rate)
+    try:
+        outcome = robot.run(stop)
+    finally:
+        robot.close()
+    result = robot.truth()
+    path = write_truth(args.out, result)
+    print(f"loomo_sim: scenario={scenario.name} outcome={outcome} duration={result['duration']:.2f}s "
+          f"path_length={result['path_length']:.2f}m goal_distance={result['final_goal_distance']:.2f}m "
+          f"collisions={result['n_collisions']} truth={path}", flush=True)
+    return 0

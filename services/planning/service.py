@@ -1,0 +1,105 @@
+"""Planning service: x_v + map_obj / t_obj / p_obj -> path every planning.dt (paper §3.4, Table 8).
+
+Subscriptions follow the configuration: map_obj only if Mapping is active, t_obj only if Prediction is
+active, p_obj only if Mapping is off (then each detection set is taken to the world frame with the x_v
+current when it arrives).  A disabled pillar is simply not listened to.  The loop only does I/O and pacing;
+the algorithm is `Planner.update` (planner.py).
+"""
+from __future__ import annotations
+
+import threading
+
+from common.clock import Rate
+from common.service import ServiceContext, base_parser, service_main
+from services.planning.obstacles import (merge_obstacles, obstacles_from_map_obj, obstacles_from_p_obj,
+                                         obstacles_from_t_obj)
+from services.planning.planner import Planner
+
+NAME = "planning"
+
+
+class ObstacleInputs:
+    """Holds the newest obstacle inputs and turns them into one obstacle list (world frame, t from now)."""
+
+    def __init__(self, cfg, log):
+        self.cfg, self.log = cfg, log
+        self._lock = threading.Lock()
+        self.map_obj = None
+        self.t_obj = None
+        self.p_obj_obstacles = []          # already in the world frame (x_v at arrival)
+        self.p_obj_stamp = None
+
+    def on_map_obj(self, msg) -> None:
+        with self._lock:
+            self.map_obj = msg
+
+    def on_t_obj(self, msg) -> None:
+        with self._lock:
+            self.t_obj = msg
+
+    def on_p_obj(self, msg, x_v) -> None:
+        if x_v is None:
+            self.log.warning("planning: p_obj before any x_v; cannot place it in the world frame, dropped")
+            return
+        obs = obstacles_from_p_obj(msg, x_v, self.cfg.planning)
+        with self._lock:
+            self.p_obj_obstacles, self.p_obj_stamp = obs, msg.header.stamp
+
+    def obstacles(self, now: float) -> list:
+        pc = self.cfg.planning
+        with self._lock:
+            map_obj, t_obj, p_obs = self.map_obj, self.t_obj, list(self.p_obj_obstacles)
+        static = obstacles_from_map_obj(map_obj, pc) if map_obj is not None else []
+        if not self.cfg.estimation.mapping.active:
+            static = p_obs
+        moving = []
+        # predictions older than the horizon say nothing about now: fall back to the static estimates
+        if t_obj is not None and now - t_obj.header.stamp <= pc.horizon + pc.dt:
+            moving = obstacles_from_t_obj(t_obj, pc, now)
+            if not self.cfg.estimation.mapping.active and moving:
+                static = []                # the same detections, predicted (ids are not comparable)
+        return merge_obstacles(static, moving)
+
+
+def run(ctx: ServiceContext) -> None:
+    cfg = ctx.cfg
+    pc = cfg.planning
+    planner = Planner(cfg)
+    inputs = ObstacleInputs(cfg, ctx.log)
+    x_v_latest = ctx.bus.latest("x_v")
+    if cfg.estimation.mapping.active:
+        ctx.bus.subscribe("map_obj", inputs.on_map_obj)
+    else:
+        ctx.bus.subscribe("p_obj", lambda msg: inputs.on_p_obj(msg, x_v_latest.get()))
+    if cfg.prediction.active:
+        ctx.bus.subscribe("t_obj", inputs.on_t_obj)
+    pub = ctx.bus.publisher("path")
+    ctx.log.info("planning: algo %s, goal %s, mapping %s, prediction %s", pc.algo, pc.goal,
+                 cfg.estimation.mapping.active, cfg.prediction.active)
+    rate = Rate(pc.dt, ctx.clock, NAME, ctx.log)
+    last_status = None
+    while rate.sleep(ctx.stop):
+        now = ctx.clock.now()
+        x_v, age = x_v_latest.get_with_age(now)
+        if x_v is None or not (age <= pc.input_timeout) or not x_v.header.valid:
+            status = "no_state"
+            pub.publish(stamp=now, status="no_state", goal_x=float(pc.goal[0]), goal_y=float(pc.goal[1]),
+                        points=[])
+        else:
+            try:
+                out = planner.update(x_v, inputs.obstacles(now), now)
+                status = out.status
+                pub.publish(stamp=now, **out.path_fields())
+            except Exception:     # never leave control with an old path silently
+                ctx.log.exception("planning: update failed; publishing no_path")
+                status = "no_path"
+                planner.reset()
+                pub.publish(stamp=now, status="no_path", goal_x=float(pc.goal[0]), goal_y=float(pc.goal[1]),
+                            points=[])
+        if status != last_status:
+            ctx.log.info("planning: %s", status)
+            last_status = status
+
+
+def main(argv: list[str] | None = None) -> int:
+    return service_main(NAME, run, argv, base_parser(NAME, "PRRT* path planning with prediction"))

@@ -1,0 +1,115 @@
+"""Prediction (paper §3.3): tracked observations (id, t, x, y in the world frame) -> trajectories.
+
+`ConstantVelocityPredictor` ("linear"), paper Eq. 8-9 per id:
+* the last n_past observations (t, x, y) of each id are kept; an observation is appended only when its
+  time is newer than the id's last one (a map re-publishing an unchanged object adds nothing);
+* velocity = least-squares slope of x(t) and y(t) over those observations with their real stamps (not an
+  assumed Δt_perc; with two observations this is exactly Eq. 8).  One observation: zero velocity.
+  No acceleration term (paper: position noise makes it run away);
+* trajectory: points at τ = linspace(0, horizon, n_pred + 1) after `now` (the current point plus n_pred
+  predictions), x(τ) = x_k + v·(now − t_k + τ) with (t_k, x_k) the newest observation: Eq. 9, carried
+  from the observation's time to the publishing time so the point times are real;
+* staleness: an id whose newest observation is older than stale_after seconds is not predicted any more
+  and its history is dropped (a later observation starts afresh with zero velocity).  The default, 1 s,
+  is five perception periods: a missed detection or two keeps the track, a lost object stops being
+  extrapolated before the error (v·1 s) outgrows the planner's safety radius.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.messages import TrajPoint, Trajectory
+
+
+@dataclass(frozen=True)
+class Observation:
+    id: int
+    t: float           # observation time (pipeline clock) [s]
+    x: float           # world frame [m]
+    y: float
+    label: str = "object"
+
+
+def ls_velocity(t: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Least-squares slope of p (N x 2) against t (N): (vx, vy); zero if the times do not spread."""
+    if len(t) < 2:
+        return np.zeros(2)
+    tc = t - t.mean()
+    s = float(tc @ tc)
+    if s < 1e-12:
+        return np.zeros(2)
+    return tc @ (p - p.mean(axis=0)) / s
+
+
+class ConstantVelocityPredictor:
+    """`update(observations, now) -> list[Trajectory]`: add the new observations, predict every fresh id."""
+
+    name = "linear"
+
+    def __init__(self, horizon: float = 2.0, n_pred: int = 2, n_past: int = 2, stale_after: float = 1.0):
+        if horizon <= 0 or n_pred < 1 or n_past < 2 or stale_after <= 0:
+            raise ValueError("need horizon > 0, n_pred >= 1, n_past >= 2, stale_after > 0")
+        self.horizon, self.n_pred, self.n_past, self.stale_after = horizon, n_pred, n_past, stale_after
+        self._hist: dict[int, deque] = {}
+        self._label: dict[int, str] = {}
+
+    @classmethod
+    def from_config(cls, prediction_cfg) -> "ConstantVelocityPredictor":
+        return cls(prediction_cfg.horizon, prediction_cfg.n_pred, prediction_cfg.n_past)
+
+    @property
+    def tracked_ids(self) -> list[int]:
+        return sorted(self._hist)
+
+    def history(self, id_: int) -> list[tuple[float, float, float]]:
+        return list(self._hist.get(id_, ()))
+
+    def observe(self, observations) -> None:
+        for o in observations:
+            h = self._hist.get(o.id)
+            if h is None:
+                h = self._hist[o.id] = deque(maxlen=self.n_past)
+            if h and o.t <= h[-1][0]:
+                continue                       # not newer than what we have
+            h.append((float(o.t), float(o.x), float(o.y)))
+            self._label[o.id] = o.label
+
+    def predict(self, now: float) -> list[Trajectory]:
+        taus = np.linspace(0.0, self.horizon, self.n_pred + 1)
+        out = []
+        for id_ in sorted(self._hist):
+            h = self._hist[id_]
+            t_k, x_k, y_k = h[-1]
+            if now - t_k > self.stale_after:
+                del self._hist[id_]
+                self._label.pop(id_, None)
+                continue
+            arr = np.asarray(h)
+            v = ls_velocity(arr[:, 0], arr[:, 1:3])
+            ahead = (now - t_k) + taus
+            pts = [TrajPoint(x=float(x_k + v[0] * a), y=float(y_k + v[1] * a), t=float(tau))
+                   for a, tau in zip(ahead, taus)]
+            out.append(Trajectory(id=id_, label=self._label.get(id_, "object"), vx=float(v[0]), vy=float(v[1]),
+                                  points=pts))
+        return out
+
+    def update(self, observations, now: float) -> list[Trajectory]:
+        self.observe(observations)
+        return self.predict(now)
+
+
+# Algo_pred registry: config prediction.algo -> predictor class (a learned predictor joins here later).
+PREDICTORS: dict[str, type] = {
+    ConstantVelocityPredictor.name: ConstantVelocityPredictor,
+}
+
+
+def make_predictor(prediction_cfg):
+    try:
+        cls = PREDICTORS[prediction_cfg.algo]
+    except KeyError:
+        raise ValueError(f"unknown prediction.algo {prediction_cfg.algo!r}; known: {', '.join(PREDICTORS)}") from None
+    return cls.from_config(prediction_cfg)

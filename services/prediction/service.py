@@ -1,0 +1,105 @@
+"""Prediction service: tracked objects -> t_obj (trajectories, world frame) every prediction.dt.
+
+Input, chosen by estimation.mapping.active:
+* mapping on: map_obj (world frame, ids from the map); each object's last_seen is its observation time,
+  so an object the map did not see again adds no observation;
+* mapping off: p_obj (base_link) placed in the world with the x_v interpolated at the p_obj stamp (never
+  robot-frame positions published as global, bug §f.8), ids from a short-memory nearest-neighbour tracker
+  (SimpleMapping's one-to-one association, raw positions, forgotten after TRACK_MEMORY s unseen).
+"""
+from __future__ import annotations
+
+from collections import deque
+
+from common.clock import Rate
+from common.service import ServiceContext, service_main
+from services.estimation.mapping import SimpleMapping
+from services.estimation.pose_history import PoseHistory
+
+from .linear import Observation, make_predictor
+
+WARN_EVERY = 5.0
+TRACK_MEMORY = 1.0        # [s] the p_obj tracker forgets an id unseen this long
+POSE_WAIT = 0.2           # how long a p_obj may wait for an x_v covering its stamp [s]
+MAX_TRAJECTORIES = 256
+
+
+class PObjTracker:
+    """p_obj + robot pose -> observations with ids (used when mapping is off)."""
+
+    def __init__(self, range_max: float, motion_max: float, memory: float = TRACK_MEMORY):
+        self._assoc = SimpleMapping(range_max=range_max, motion_max=motion_max, forget_after=memory,
+                                    alpha=1.0, fov_half_angle=None)
+
+    def update(self, detections, pose, stamp: float) -> list[Observation]:
+        objs = self._assoc.update(detections, pose, stamp)
+        return [Observation(o.id, o.last_seen, o.x, o.y, o.label) for o in objs if o.last_seen == stamp]
+
+
+def map_observations(map_msg) -> list[Observation]:
+    return [Observation(o.id, o.last_seen, o.x, o.y, o.label) for o in map_msg.objects]
+
+
+def run(ctx: ServiceContext) -> None:
+    cfg = ctx.cfg.prediction
+    mcfg = ctx.cfg.estimation.mapping
+    predictor = make_predictor(cfg)
+    pub = ctx.bus.publisher("t_obj")
+    rate = Rate(cfg.dt, ctx.clock, "prediction", ctx.log)
+    last_warn = {}
+
+    def warn(key: str, text: str, *args) -> None:
+        now = ctx.clock.now()
+        if now - last_warn.get(key, -float("inf")) >= WARN_EVERY:
+            last_warn[key] = now
+            ctx.log.warning(text, *args)
+
+    if mcfg.active:
+        map_obj = ctx.bus.latest("map_obj")
+        ctx.log.info("prediction: algo %s from map_obj, horizon %.2fs, n_pred %d, n_past %d",
+                     cfg.algo, cfg.horizon, cfg.n_pred, cfg.n_past)
+    else:
+        history = PoseHistory()
+        queue: deque = deque(maxlen=100)
+        tracker = PObjTracker(mcfg.range_max, mcfg.motion_max)
+
+        def on_x_v(msg) -> None:
+            if msg.header.valid:
+                history.add(msg.header.stamp, (msg.x, msg.y, msg.theta))
+
+        ctx.bus.subscribe("x_v", on_x_v)
+        ctx.bus.subscribe("p_obj", queue.append)
+        ctx.log.info("prediction: algo %s from p_obj + x_v (mapping off), horizon %.2fs, n_pred %d, n_past %d",
+                     cfg.algo, cfg.horizon, cfg.n_pred, cfg.n_past)
+
+    while rate.sleep(ctx.stop):
+        now = ctx.clock.now()
+        if mcfg.active:
+            msg = map_obj.get()
+            if msg is not None:
+                predictor.observe(map_observations(msg))
+        else:
+            while queue:
+                msg = queue[0]
+                t = msg.header.stamp
+                newest = history.newest_stamp()
+                if (newest is None or t > newest) and now - t < POSE_WAIT:
+                    break
+                queue.popleft()
+                if not msg.header.valid:
+                    continue
+                pose = history.at(t)
+                if pose is None:
+                    warn("pose", "prediction: no valid x_v near p_obj time %.3f; detections dropped", t)
+                    continue
+                predictor.observe(tracker.update(msg.objects, pose, t))
+        trajectories = predictor.predict(now)
+        if len(trajectories) > MAX_TRAJECTORIES:
+            warn("size", "prediction: %d trajectories, publishing the first %d", len(trajectories),
+                 MAX_TRAJECTORIES)
+            trajectories = trajectories[:MAX_TRAJECTORIES]
+        pub.publish(stamp=now, trajectories=trajectories)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return service_main("prediction", run, argv)

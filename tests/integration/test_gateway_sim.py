@@ -1,0 +1,181 @@
+"""Gateway (subprocess, real CLI) against the simulated Loomo (in-process) over TCP, and Zenoh (in-process router).
+
+Checks: camera and x_imu reach Zenoh; boxes published on bboxes come back as p_obj at the marker's position;
+control_cmds move the robot; after gateway.command_deadline without commands the robot gets (0, 0); an invalid
+command never reaches the robot; killing and restarting the robot makes the gateway reconnect; SIGTERM makes the
+gateway send (0, 0) and exit 0.
+"""
+import math
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from common.bus import Bus, open_client, open_router
+from common.clock import Clock
+from common.config import config_from_dict
+from common.scenario import RobotStart, Scenario, StaticObject
+from services.loomo_sim import camera as cam_mod
+from services.loomo_sim.robot import SimRobot
+
+pytestmark = pytest.mark.integration
+REPO = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def free_base_port() -> int:
+    for _ in range(50):
+        base = random.randint(20000, 50000)
+        socks = []
+        try:
+            for i in range(6):
+                s = socket.socket()
+                socks.append(s)
+                s.bind(("127.0.0.1", base + i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no six consecutive free ports")
+
+
+def wait_for(cond, timeout, step=0.02):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if cond():
+            return True
+        time.sleep(step)
+    return cond()
+
+
+class SimThread:
+    def __init__(self, scenario, cfg):
+        self.robot = SimRobot(scenario, cfg).open()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.robot.run, args=(self.stop,), daemon=True)
+        self.thread.start()
+
+    def kill(self):
+        self.stop.set()
+        self.thread.join(5)
+        self.robot.close()
+
+
+def yellow_box(img):
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    mask = cv2.inRange(hsv, np.array(cam_mod.MARKER_YELLOW_HSV_LO), np.array(cam_mod.MARKER_YELLOW_HSV_HI))
+    ys, xs = np.where(mask > 0)
+    return (xs.min() + xs.max()) / 2, (ys.min() + ys.max()) / 2, xs.max() - xs.min() + 1, ys.max() - ys.min() + 1
+
+
+def test_gateway_against_simulated_loomo(tmp_path):
+    zport, base = free_port(), free_base_port()
+    endpoint = f"tcp/127.0.0.1:{zport}"
+    overrides = {"transport": {"connect": endpoint}, "robot": {"base_port": base, "image_downscale": 4},
+                 "gateway": {"reconnect_min": 0.1, "reconnect_max": 0.4, "command_deadline": 0.6,
+                             "command_period": 0.05}}
+    cfg = config_from_dict(overrides)
+    import yaml
+    cfg_path = tmp_path / "pillars.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg.model_dump(mode="json")))
+    scenario = Scenario(name="it", duration_max=120, objects=[StaticObject(x=1.5, y=0.3)],
+                        robot=RobotStart(start_odom=(2.0, -1.5, 0.6)))
+
+    router = open_router(endpoint)
+    sim = SimThread(scenario, cfg)
+    log_path = tmp_path / "gateway.log"
+    log_file = open(log_path, "w")
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PILLARS_")}
+    gw = subprocess.Popen([sys.executable, "-m", "services.loomo_gateway", "--config", str(cfg_path),
+                           "--connect", endpoint, "--robot", "127.0.0.1"],
+                          cwd=REPO, stdout=log_file, stderr=subprocess.STDOUT, env=env)
+    bus = Bus(open_client(endpoint), "loomo", "test", Clock())
+    got = {"camera": [], "x_imu": [], "p_obj": []}
+    for name in got:
+        bus.subscribe(name, got[name].append)
+    pub_cmd, pub_box = bus.publisher("control_cmds"), bus.publisher("bboxes")
+    try:
+        # --- robot -> Zenoh ---------------------------------------------------------------------------------
+        assert wait_for(lambda: got["camera"] and got["x_imu"], 15), log_path.read_text()
+        cam = got["camera"][-1]
+        assert (cam.width, cam.height, cam.encoding, len(cam.data)) == (160, 120, "bgr8", 160 * 120 * 3)
+        img = np.frombuffer(cam.data, np.uint8).reshape(120, 160, 3)
+        imu = got["x_imu"][-1]
+        assert (imu.x, imu.y) == pytest.approx((2.0, -1.5), abs=1e-5) and imu.header.frame == "odom"
+        assert imu.theta == pytest.approx(0.6, abs=1e-6)
+        assert abs(imu.header.stamp - time.time()) < 1.0
+
+        # --- bboxes -> +5 -> +3 -> p_obj (boxes given in a 2x larger image: the gateway rescales) -------------
+        cx, cy, w, h = yellow_box(img)
+        n0 = len(got["p_obj"])
+        pub_box.publish(image_width=320, image_height=240, image_stamp=cam.header.stamp,
+                        boxes=[{"cx": 2 * cx, "cy": 2 * cy, "w": 2 * w, "h": 2 * h, "label": "object"}])
+        assert wait_for(lambda: len(got["p_obj"]) > n0, 5)
+        objs = got["p_obj"][-1].objects
+        assert len(objs) == 1
+        assert math.hypot(objs[0].x - 1.5, objs[0].y - 0.3) < 0.08
+
+        # --- control_cmds move the robot ----------------------------------------------------------------------
+        robot = sim.robot
+        x_start = robot.world.robot.pose[0]
+        for _ in range(15):
+            pub_cmd.publish(v=0.3, w=0.0)
+            time.sleep(0.1)
+        assert robot.command == pytest.approx((0.3, 0.0), abs=1e-6)
+        assert robot.world.robot.pose[0] - x_start > 0.25      # ~1.5 s at 0.3 m/s minus lag and start-up
+        # --- deadline: no fresh commands -> (0, 0), while the command port stays connected ---------------------
+        time.sleep(0.6 + 0.3)
+        assert robot.command == (0.0, 0.0)
+        assert robot.servers[0].connected
+        frames = robot.cmd_frames
+        assert wait_for(lambda: robot.cmd_frames > frames + 3, 2)    # (0, 0) keeps coming every period
+        # --- a command marked invalid never reaches the robot -------------------------------------------------
+        for _ in range(5):
+            pub_cmd.publish(valid=False, v=0.4, w=0.2)
+            time.sleep(0.05)
+        assert robot.command == (0.0, 0.0)
+
+        # --- kill and restart the robot: the gateway reconnects ------------------------------------------------
+        sim.kill()
+        time.sleep(0.5)
+        n_cam = len(got["camera"])
+        time.sleep(0.3)
+        assert len(got["camera"]) == n_cam                         # nothing while the robot is away
+        sim = SimThread(scenario, cfg)
+        assert wait_for(lambda: len(got["camera"]) > n_cam + 3 and sim.robot.servers[0].connected, 10), \
+            log_path.read_text()
+        assert wait_for(lambda: all(s.connected for s in sim.robot.servers.values()), 5)
+        pub_cmd.publish(v=0.2, w=0.1)
+        assert wait_for(lambda: sim.robot.command == pytest.approx((0.2, 0.1), abs=1e-6), 2)
+
+        # --- shutdown: the gateway sends (0, 0) and exits 0 ----------------------------------------------------
+        gw.send_signal(signal.SIGTERM)
+        assert gw.wait(10) == 0
+        assert sim.robot.command == (0.0, 0.0)
+        log = log_path.read_text()
+        assert "reconnected" in log and "sent (0, 0) to the robot" in log
+        assert "no fresh control_cmds" in log and "control_cmds resumed" in log
+    finally:
+        if gw.poll() is None:
+            gw.kill()
+            gw.wait(5)
+        log_file.close()
+        sim.kill()
+        bus.close()
+        router.close()

@@ -1,0 +1,315 @@
+"""State estimation: Eq. 3-5 calibration, odometry restarts, Simple Mapping, pose look-up, and the service."""
+import argparse
+import logging
+import math
+import socket
+import threading
+import time
+
+import pytest
+
+from common import messages as m
+from common.bus import Bus, open_client, open_router
+from common.clock import Clock
+from common.config import PillarsConfig, config_from_dict
+from common.geometry import compose
+from common.service import ServiceContext
+from services.estimation.mapping import MAPPING_ALGOS, SimpleMapping, make_mapping
+from services.estimation.pose_history import PoseHistory
+from services.estimation.robot_state import ROBOT_STATE_ALGOS, RobotStateEstimator, make_robot_state_estimator
+
+X0 = (2.0, -1.5, 0.6)
+
+
+def imu(x, y, th, stamp=0.0, seq=0, v=0.0, w=0.0):
+    return m.XImu(header=m.Header(stamp=stamp, seq=seq, source="test", frame="odom"), x=x, y=y, theta=th, v=v, w=w)
+
+
+def det(x, y, label="object"):
+    return m.ObjectPosition(x=x, y=y, label=label)
+
+
+# ---- Eq. 3-5 -----------------------------------------------------------------------------------------------
+def test_first_x_imu_is_x0_and_later_ones_are_relative_to_it():
+    est = RobotStateEstimator()
+    s0 = est.update(imu(*X0, stamp=10.0, v=0.3, w=-0.1))
+    assert (s0.x, s0.y, s0.theta) == pytest.approx((0, 0, 0), abs=1e-12)
+    assert (s0.v, s0.w) == (0.3, -0.1)                     # body-frame rates pass through
+    # 1 m ahead of X0 along its heading 0.6 rad -> (1, 0, 0) in the start frame.
+    s1 = est.update(imu(X0[0] + math.cos(0.6), X0[1] + math.sin(0.6), 0.6, stamp=12.0, seq=1, v=0.5, w=0.2))
+    assert (s1.x, s1.y, s1.theta) == pytest.approx((1.0, 0.0, 0.0), abs=1e-9)
+    assert (s1.v, s1.w) == (0.5, 0.2)
+    # A general pose: X0 ⊕ (0.7, -0.4, 0.9) must come back as (0.7, -0.4, 0.9).
+    p = compose(X0, (0.7, -0.4, 0.9))
+    s2 = est.update(imu(*p, stamp=14.0, seq=2))
+    assert (s2.x, s2.y, s2.theta) == pytest.approx((0.7, -0.4, 0.9), abs=1e-9)
+    assert est.x0 == X0 and not s2.restarted
+
+
+@pytest.mark.parametrize("th0,th,expected", [(3.0, -3.0, 2 * math.pi - 6.0), (-3.0, 3.0, 6.0 - 2 * math.pi),
+                                              (-math.pi / 2, math.pi, -math.pi / 2)])
+def test_heading_wraps_across_pi(th0, th, expected):
+    est = RobotStateEstimator()
+    est.update(imu(1.0, 1.0, th0, stamp=0.0))
+    s = est.update(imu(1.0, 1.0, th, stamp=1.0, seq=1))
+    assert s.theta == pytest.approx(expected, abs=1e-9)
+    assert -math.pi < s.theta <= math.pi
+    assert not s.restarted
+
+
+def _drive(est, start_pose, n, speed=0.5, dt=0.1, t0=0.0, seq0=0):
+    """Straight motion along the start heading, one x_imu every dt."""
+    x, y, th = start_pose
+    out = []
+    for i in range(n):
+        d = speed * dt * i
+        out.append(est.update(imu(x + d * math.cos(th), y + d * math.sin(th), th, stamp=t0 + dt * i,
+                                  seq=seq0 + i, v=speed)))
+    return out
+
+
+def test_odometry_restart_reinitialises_and_keeps_the_world_frame():
+    est = RobotStateEstimator()
+    states = _drive(est, X0, 21)                     # 2 s at 0.5 m/s -> x_v = (1.0, 0, 0)
+    assert states[-1].x == pytest.approx(1.0, abs=1e-9)
+    # The robot app restarts: odometry begins again at (0, 0, 0) while the robot stands still.
+    s = est.update(imu(0.0, 0.0, 0.0, stamp=2.1, seq=21))
+    assert s.restarted and est.restarts == 1
+    assert (s.x, s.y, s.theta) == pytest.approx((1.0, 0.0, 0.0), abs=1e-9)     # continuous
+    # Moving 0.3 m forward in the new odometry is 0.3 m forward in the unchanged start frame.
+    s = est.update(imu(0.3, 0.0, 0.0, stamp=2.8, seq=22))
+    assert not s.restarted
+    assert (s.x, s.y, s.theta) == pytest.approx((1.3, 0.0, 0.0), abs=1e-9)
+
+
+def test_odometry_restart_reset_mode_takes_a_fresh_x0():
+    est = RobotStateEstimator(on_restart="reset")
+    _drive(est, X0, 11)
+    s = est.update(imu(5.0, 5.0, 1.0, stamp=1.1, seq=11))
+    assert s.restarted and est.x0 == (5.0, 5.0, 1.0)
+    assert (s.x, s.y, s.theta) == pytest.approx((0, 0, 0), abs=1e-12)
+
+
+def test_no_false_restart():
+    est = RobotStateEstimator.from_config(PillarsConfig().estimation, PillarsConfig().robot)
+    states = _drive(est, X0, 30, speed=2.0)          # the physical top speed: 0.2 m per message
+    assert not any(s.restarted for s in states)
+    last = states[-1]
+    # A 5 s gap in the messages, in which the robot drove 2.5 m: not a restart (2·v_max·Δt = 20 m).
+    p = compose(X0, (last.x + 2.5, 0.0, 0.0))
+    s = est.update(imu(*p, stamp=2.9 + 5.0, seq=30))
+    assert not s.restarted and s.x == pytest.approx(last.x + 2.5, abs=1e-9)
+    # The gateway restarts (seq back to 0) while the odometry continues: not a restart either.
+    s = est.update(imu(*compose(X0, (s.x + 0.05, 0.0, 0.0)), stamp=8.0, seq=0))
+    assert not s.restarted and est.restarts == 0
+    # A turn of 1.5 rad within 0.1 s is.
+    s = est.update(imu(*compose(X0, (s.x, 0.0, 1.5)), stamp=8.1, seq=1))
+    assert s.restarted
+
+
+def test_registries():
+    cfg = PillarsConfig()
+    assert ROBOT_STATE_ALGOS["default"] is RobotStateEstimator
+    assert isinstance(make_robot_state_estimator(cfg.estimation, cfg.robot), RobotStateEstimator)
+    assert MAPPING_ALGOS["simple"] is SimpleMapping
+    mp = make_mapping(cfg.estimation.mapping)
+    assert (mp.range_max, mp.motion_max, mp.forget_after) == (10.0, 0.5, 30.0)
+
+
+# ---- Simple Mapping ----------------------------------------------------------------------------------------
+def mapping(**kw):
+    return SimpleMapping(**{"range_max": 10.0, "motion_max": 0.5, "forget_after": 30.0, **kw})
+
+
+def test_range_gate_and_empty_slots():
+    mp = mapping()
+    objs = mp.update([det(9.9, 0.0), det(7.2, 7.2), det(0.0, 0.0), det(3.0, -1.0)], (0, 0, 0), 1.0)
+    # 7.2·√2 = 10.18 m is out of range; (0, 0) is the robot's "no detection" slot.
+    assert sorted((round(o.x, 6), round(o.y, 6)) for o in objs) == [(3.0, -1.0), (9.9, 0.0)]
+
+
+def test_detection_placed_with_a_rotated_robot():
+    mp = mapping()
+    # Robot at (1, 2) facing +y: 2 m ahead and 0.5 m to its left is world (0.5, 4).
+    objs = mp.update([det(2.0, 0.5)], (1.0, 2.0, math.pi / 2), 5.0)
+    assert (objs[0].x, objs[0].y) == pytest.approx((0.5, 4.0), abs=1e-9)
+    assert (objs[0].id, objs[0].first_seen, objs[0].last_seen, objs[0].n_obs) == (1, 5.0, 5.0, 1)
+    # The same object seen from a different pose is associated, not duplicated.
+    pose = (0.5, 2.0, 0.0)                               # 2 m below it, facing +x -> body (0, 2)
+    objs = mp.update([det(0.05, 2.02)], pose, 5.2)
+    assert len(objs) == 1 and objs[0].n_obs == 2
+    assert (objs[0].x, objs[0].y) == pytest.approx((0.525, 4.01), abs=1e-9)
+
+
+def test_slightly_moved_object_keeps_its_id():
+    mp = mapping()
+    mp.update([det(2.0, 0.0)], (0, 0, 0), 0.0)
+    objs = mp.update([det(2.2, 0.1)], (0, 0, 0), 0.2)
+    assert [o.id for o in objs] == [1]
+    assert objs[0].n_obs == 2 and objs[0].last_seen == 0.2 and objs[0].first_seen == 0.0
+    assert (objs[0].x, objs[0].y) == pytest.approx((2.1, 0.05), abs=1e-9)   # mean of the two
+    # Farther than motion_max: a new object with the next id.
+    objs = mp.update([det(2.9, 0.1)], (0, 0, 0), 0.4)
+    assert [o.id for o in objs] == [1, 2]
+
+
+def test_two_close_objects_stay_two():
+    mp = mapping()
+    mp.update([det(3.0, 0.0), det(3.0, 0.4)], (0, 0, 0), 0.0)
+    assert len(mp) == 2
+    # d1 is within motion_max of both, nearest to B; d2 is nearest to A.  The first-match rule of the
+    # original would give both to A; the assignment gives one each.
+    for k in range(5):
+        objs = mp.update([det(3.0, 0.22), det(3.0, -0.1)], (0, 0, 0), 0.2 * (k + 1))
+        assert [o.id for o in objs] == [1, 2]
+        assert [o.n_obs for o in objs] == [k + 2, k + 2]
+    a, b = objs
+    assert a.y == pytest.approx(-0.1, abs=0.01) and b.y == pytest.approx(0.22, abs=0.01)
+
+
+def test_labels_are_not_mixed():
+    mp = mapping()
+    mp.update([det(3.0, 0.0, "object")], (0, 0, 0), 0.0)
+    objs = mp.update([det(3.1, 0.0, "person")], (0, 0, 0), 0.2)
+    assert [(o.id, o.label) for o in objs] == [(1, "object"), (2, "person")]
+
+
+def test_all_five_slots_are_read():
+    mp = mapping()
+    slots = [det(1.0 + i, 0.3 * i) for i in range(5)]
+    objs = mp.update(slots, (0, 0, 0), 0.0)
+    assert len(objs) == 5
+    assert any(o.x == pytest.approx(5.0) and o.y == pytest.approx(1.2) for o in objs)   # the 5th slot
+
+
+def test_forgets_only_objects_that_should_have_been_seen():
+    mp = mapping(forget_after=30.0)
+    # One object ahead, one behind the robot, one ahead but beyond range_max.
+    mp.update([det(2.0, 0.0), det(-2.0, 0.0), det(9.5, 0.0)], (0, 0, 0), 0.0)
+    mp.update([], (-1.0, 0.0, 0.0), 0.1)                 # the robot backs up: the far one is out of range
+    for k in range(1, 149):                               # up to t = 29.7 s
+        t = 0.1 + 0.2 * k
+        mp.update([], (-1.0, 0.0, 0.0), t)
+    assert len(mp) == 3                                   # not yet forget_after
+    for k in range(149, 153):                             # up to t = 30.5 s
+        t = 0.1 + 0.2 * k
+        mp.update([], (-1.0, 0.0, 0.0), t)
+    remaining = mp.objects
+    assert sorted(o.x for o in remaining) == [-2.0, 9.5]  # behind / out of range: kept
+    # Ids are never reused.
+    objs = mp.update([det(1.0, 1.0)], (0, 0, 0), t + 0.2)
+    assert max(o.id for o in objs) == 4
+
+
+def test_a_gap_in_p_obj_does_not_forget():
+    mp = mapping(forget_after=5.0)
+    mp.update([det(2.0, 0.0)], (0, 0, 0), 0.0)
+    mp.update([], (0, 0, 0), 60.0)                        # perception was down for a minute
+    assert len(mp) == 1
+
+
+def test_pose_history_interpolates_and_refuses_far_times():
+    h = PoseHistory(tolerance=0.25)
+    h.add(10.0, (0.0, 0.0, 3.0))
+    h.add(11.0, (1.0, 2.0, -3.0))
+    x, y, th = h.at(10.5)
+    assert (x, y) == pytest.approx((0.5, 1.0))
+    assert abs(th) == pytest.approx(math.pi, abs=1e-9)    # through ±π, not through 0
+    assert h.at(9.8) == (0.0, 0.0, 3.0) and h.at(11.2) == (1.0, 2.0, -3.0)
+    assert h.at(9.5) is None and h.at(11.5) is None
+    h.add(5.0, (9.0, 9.0, 0.0))                           # time went back: old entries dropped
+    assert h.at(10.5) is None and h.at(5.0) == (9.0, 9.0, 0.0)
+
+
+# ---- the service over Zenoh --------------------------------------------------------------------------------
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def zenoh_pair():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = open_router(endpoint)
+    sessions = [open_client(endpoint), open_client(endpoint)]
+    yield sessions
+    for s in sessions:
+        try:
+            s.close()
+        except Exception:
+            pass
+    router.close()
+
+
+def wait_for(pred, timeout=3.0):
+    t_end = time.time() + timeout
+    while time.time() < t_end:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_service_publishes_x_v_and_map(zenoh_pair):
+    from services.estimation.service import run
+    svc_session, test_session = zenoh_pair
+    clock = Clock()
+    cfg = config_from_dict({"estimation": {"state_timeout": 0.3, "mapping": {"dt": 0.05}}})
+    ctx = ServiceContext("estimation", cfg, Bus(svc_session, "loomo", "estimation", clock), clock,
+                         threading.Event(), logging.getLogger("test.estimation"), argparse.Namespace())
+    tb = Bus(test_session, "loomo", "test", clock)
+    x_v, maps = [], []
+    tb.subscribe("x_v", x_v.append)
+    tb.subscribe("map_obj", maps.append)
+    pub_imu, pub_pobj = tb.publisher("x_imu"), tb.publisher("p_obj")
+    th = threading.Thread(target=run, args=(ctx,), daemon=True)
+    th.start()
+    try:
+        time.sleep(0.3)
+        assert x_v == []                                  # nothing before the first x_imu
+        # X0, stamped 1 s ago (a π/2 turn within a few ms would be an odometry restart).
+        pub_imu.publish(stamp=clock.now() - 1.0, x=X0[0], y=X0[1], theta=X0[2], v=0.0, w=0.0)
+        # Robot turned by π/2 and moved 1 m ahead: x_v (1, 0, π/2).
+        assert wait_for(lambda: len(x_v) > 0)
+        p = compose(X0, (1.0, 0.0, math.pi / 2))
+        pub_imu.publish(x=p[0], y=p[1], theta=p[2], v=0.2, w=0.0)
+        assert wait_for(lambda: any(abs(s.x - 1.0) < 1e-9 for s in x_v))
+        s = x_v[-1]
+        assert (s.x, s.y, s.theta, s.v) == pytest.approx((1.0, 0.0, math.pi / 2, 0.2), abs=1e-9)
+        assert s.header.valid and s.header.frame == "world"
+        # An object 2 m ahead of the robot lies at world (1, 2).
+        pub_pobj.publish(objects=[m.ObjectPosition(x=2.0, y=0.0), m.ObjectPosition(x=0.0, y=0.0)])
+        assert wait_for(lambda: any(mm.objects for mm in maps))
+        obj = next(mm for mm in maps if mm.objects).objects
+        assert len(obj) == 1 and (obj[0].x, obj[0].y) == pytest.approx((1.0, 2.0), abs=1e-6)
+        # No more x_imu: x_v turns invalid after state_timeout.
+        assert wait_for(lambda: not x_v[-1].header.valid, timeout=2.0)
+    finally:
+        ctx.stop.set()
+        th.join(timeout=3)
+    assert not th.is_alive()
+
+
+def test_service_without_mapping_publishes_no_map(zenoh_pair):
+    from services.estimation.service import run
+    svc_session, test_session = zenoh_pair
+    clock = Clock()
+    cfg = config_from_dict({"estimation": {"mapping": {"active": False}}})
+    ctx = ServiceContext("estimation", cfg, Bus(svc_session, "loomo", "estimation", clock), clock,
+                         threading.Event(), logging.getLogger("test.estimation"), argparse.Namespace())
+    tb = Bus(test_session, "loomo", "test", clock)
+    x_v, maps = [], []
+    tb.subscribe("x_v", x_v.append)
+    tb.subscribe("map_obj", maps.append)
+    th = threading.Thread(target=run, args=(ctx,), daemon=True)
+    th.start()
+    try:
+        time.sleep(0.2)
+        tb.publisher("x_imu").publish(x=1.0, y=1.0, theta=0.0, v=0.0, w=0.0)
+        assert wait_for(lambda: len(x_v) >= 3)
+        assert maps == []
+        assert not any(t.name == "mapping" for t in threading.enumerate())
+    finally:
+        ctx.stop.set()
+        th.join(timeout=3)

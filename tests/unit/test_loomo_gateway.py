@@ -1,0 +1,58 @@
+"""Loomo gateway pieces without Zenoh: the command gate (deadline, invalid commands) and box rescaling."""
+import logging
+
+import pytest
+
+from common import loomo_protocol as lp
+from common import messages as m
+from services.loomo_gateway.command_gate import CommandGate
+from services.loomo_gateway.gateway import bboxes_to_boxes, positions_to_objects
+
+
+def hdr(valid=True, stamp=1.0):
+    return m.Header(stamp=stamp, seq=0, source="control", frame="world", valid=valid)
+
+
+def test_command_gate_deadline_on_receipt_time(caplog):
+    gate = CommandGate(0.6)
+    assert gate.command(0.0) == (0.0, 0.0)                 # nothing received yet
+    # the stamp is old but receipt (pipeline clock) is what counts
+    assert gate.accept(m.ControlCmds(header=hdr(stamp=0.0), v=0.3, w=-0.1), received=10.0)
+    assert gate.command(10.5) == (0.3, -0.1)
+    with caplog.at_level(logging.INFO, logger="loomo_gateway"):
+        assert gate.command(10.61) == (0.0, 0.0)
+        assert gate.command(10.7) == (0.0, 0.0)
+        assert gate.command(11.0) == (0.0, 0.0)
+    assert sum("no fresh control_cmds" in r.message for r in caplog.records) == 1   # logged once
+    gate.accept(m.ControlCmds(header=hdr(), v=0.2, w=0.0), received=12.0)
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="loomo_gateway"):
+        assert gate.command(12.05) == (0.2, 0.0)
+        assert gate.command(12.1) == (0.2, 0.0)
+    assert sum("resumed" in r.message for r in caplog.records) == 1
+
+
+def test_command_gate_refuses_invalid():
+    gate = CommandGate(0.6)
+    gate.accept(m.ControlCmds(header=hdr(), v=0.1, w=0.0), received=1.0)
+    assert not gate.accept(m.ControlCmds(header=hdr(valid=False), v=0.5, w=0.5), received=1.1)
+    assert gate.command(1.2) == (0.1, 0.0)
+    assert gate.command(1.7) == (0.0, 0.0)                 # an invalid message does not refresh the deadline
+    assert gate.rejected == 1
+    with pytest.raises(Exception):                          # NaN never gets as far as the gate
+        m.ControlCmds(header=hdr(), v=float("nan"), w=0.0)
+
+
+def test_bboxes_rescaled_to_robot_image_and_capped():
+    boxes = [m.BBox(cx=160, cy=120, w=40, h=80), m.BBox(cx=10, cy=20, w=4, h=6, label="person")]
+    msg = m.BBoxes(header=m.Header(stamp=1, seq=0, source="p", frame="camera"), image_width=320, image_height=240,
+                   image_stamp=1, boxes=boxes)
+    out = bboxes_to_boxes(msg, 160, 120)
+    assert out == [lp.Box(80, 60, 20, 40, 1.0), lp.Box(5, 10, 2, 3, 1.0)]
+    frame = lp.encode_boxes(out)
+    assert lp.decode_boxes(frame)[:2] == out
+
+
+def test_positions_to_objects_keeps_non_empty_slots():
+    objs = positions_to_objects([(1.0, 0.0), None, (0.0, 0.5), None, None])
+    assert [(o.x, o.y, o.label) for o in objs] == [(1.0, 0.0, "object"), (0.0, 0.5, "object")]

@@ -1,0 +1,231 @@
+"""The Loomo socket protocol (original-system.md §d): sizes, byte order, round trips, framing, validation."""
+import math
+import random
+import socket
+import struct
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from common import loomo_protocol as lp
+
+
+def test_port_table_matches_the_original_protocol():
+    sizes = {s.offset: s.frame_size(4) for s in lp.PORTS}
+    assert sizes == {0: 8, 1: 160 * 120 * 3, 2: 20, 3: 40, 4: 40, 5: 100}
+    assert lp.PORTS[lp.PORT_IMAGE].frame_size(8) == 14400          # the paper-era 80x60 frame
+    assert lp.PORTS[lp.PORT_IMAGE].frame_size(2) == 230400         # the repo cfg's 320x240 frame
+    assert [s.to_robot for s in lp.PORTS] == [True, False, False, False, False, True]
+    assert lp.PORTS[5].port(8080) == 8085
+
+
+def test_cmd_round_trip_little_endian():
+    frame = lp.encode_cmd(0.25, -0.5)
+    assert frame == struct.pack("<ff", 0.25, -0.5)
+    assert lp.decode_cmd(frame) == (0.25, -0.5)
+
+
+def test_state_round_trip():
+    frame = lp.encode_state(2.0, -1.5, 0.6, 0.3, -0.1)
+    assert len(frame) == 20
+    s = lp.decode_state(frame)
+    assert s.x == 2.0 and s.y == -1.5
+    assert s.theta == pytest.approx(0.6, abs=1e-7) and s.v == pytest.approx(0.3, abs=1e-7)
+    assert s.w == pytest.approx(-0.1, abs=1e-7)
+
+
+def test_positions_all_five_slots_and_on_axis_objects_kept():
+    slots = [(1.0, 0.0), None, (0.0, -0.7), (2.5, 0.4), (3.0, 1.25)]
+    frame = lp.encode_positions(slots)
+    assert len(frame) == 40
+    out = lp.decode_positions(frame)
+    assert len(out) == 5
+    assert out[1] is None                                        # (0, 0) = empty slot
+    assert out[0] == (1.0, 0.0)                                  # lies on the x axis: kept (original dropped it)
+    assert out[2] == pytest.approx((0.0, -0.7), abs=1e-7)        # lies on the y axis: kept
+    assert out[4] == pytest.approx((3.0, 1.25))                  # the fifth slot is read (original read 4)
+    assert lp.decode_positions(lp.encode_positions([])) == [None] * 5
+
+
+def test_boxes_round_trip_and_validity():
+    boxes = [lp.Box(80.5, 60.0, 20.0, 30.0, 1.0), lp.Box(10, 10, 4, 4, 0.2)]
+    frame = lp.encode_boxes(boxes)
+    assert len(frame) == 100
+    out = lp.decode_boxes(frame)
+    assert out[0] == lp.Box(80.5, 60.0, 20.0, 30.0, 1.0)
+    assert out[1] is None                 # label <= 0.5
+    assert out[2:] == [None, None, None]  # zero padding
+    with pytest.raises(lp.ProtocolError):
+        lp.encode_boxes([lp.Box(1, 1, 1, 1)] * 6)
+
+
+def test_image_round_trip_is_bgr_row_major():
+    img = np.zeros((120, 160, 3), np.uint8)
+    img[0, 1] = (1, 2, 3)                 # B, G, R of pixel row 0, column 1
+    frame = lp.encode_image(img, 4)
+    assert frame[3:6] == bytes((1, 2, 3))
+    back = lp.decode_image(frame, 4)
+    assert np.array_equal(back, img)
+    with pytest.raises(lp.ProtocolError):
+        lp.decode_image(frame[:-1], 4)
+    with pytest.raises(lp.ProtocolError):
+        lp.encode_image(np.zeros((60, 80, 3), np.uint8), 4)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_non_finite_frames_rejected(bad):
+    with pytest.raises(lp.ProtocolError):
+        lp.decode_cmd(struct.pack("<2f", 0.1, bad))
+    with pytest.raises(lp.ProtocolError):
+        lp.decode_state(struct.pack("<5f", 0, 0, 0, bad, 0))
+    with pytest.raises(lp.ProtocolError):
+        lp.decode_positions(struct.pack("<10f", *([1.0] * 9 + [bad])))
+    with pytest.raises(lp.ProtocolError):
+        lp.decode_boxes(struct.pack("<25f", *([bad] + [0.0] * 24)))
+    with pytest.raises(lp.ProtocolError):
+        lp.encode_cmd(bad, 0.0)
+    with pytest.raises(lp.ProtocolError):
+        lp.encode_cmd(1e39, 0.0)          # beyond float32
+
+
+def test_frame_validator_counts_rejections():
+    val = lp.FrameValidator("cmd", lp.decode_cmd)
+    assert val(lp.encode_cmd(0.1, 0.2)) == pytest.approx((0.1, 0.2))
+    assert val(struct.pack("<2f", float("nan"), 0.0)) is None
+    assert val(b"123") is None
+    assert (val.accepted, val.rejected) == (1, 2)
+
+
+def _stream(n_frames, size, seed):
+    rng = random.Random(seed)
+    frames = [bytes(rng.randrange(256) for _ in range(size)) for _ in range(n_frames)]
+    return frames, b"".join(frames)
+
+
+def test_frame_reader_one_byte_at_a_time():
+    frames, data = _stream(7, 20, 1)
+    r = lp.FrameReader(20)
+    out = []
+    for i in range(len(data)):
+        out += r.feed(data[i:i + 1])
+    assert out == frames and r.pending == 0
+
+
+def test_frame_reader_random_chunks_keeps_partial_frames():
+    frames, data = _stream(50, 100, 2)
+    rng = random.Random(3)
+    for _ in range(20):
+        r = lp.FrameReader(100)
+        out, i = [], 0
+        while i < len(data):
+            n = rng.randint(1, 350)
+            out += r.feed(data[i:i + n])
+            i += n
+        assert out == frames
+    r = lp.FrameReader(100)
+    assert r.feed(data[:150]) == frames[:1] and r.pending == 50
+    r.reset()                              # a new connection starts framing afresh
+    assert r.feed(data[100:200]) == [frames[1]]
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait(cond, timeout=3.0):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def test_server_client_stream_reconnect_and_replacement():
+    port = _free_port()
+    got = []
+    client = lp.ProtocolClient("127.0.0.1", port, "state", frame_size=20, on_frame=got.append,
+                               reconnect_min=0.05, reconnect_max=0.2)
+    client.start()                      # the server is not there yet: back-off
+    time.sleep(0.2)
+    assert not client.connected
+    server = lp.ProtocolServer("127.0.0.1", port, "state", transmit=True).start()
+    try:
+        assert client.wait_connected(3.0)
+        assert _wait(lambda: server.connected)
+        for i in range(20):
+            server.send(lp.encode_state(i, 0, 0, 0, 0))
+            time.sleep(0.002)
+        assert _wait(lambda: len(got) > 0 and lp.decode_state(got[-1]).x == 19.0)
+        xs = [lp.decode_state(f).x for f in got]
+        assert xs == sorted(xs)                    # frames may be dropped for a slow reader, never reordered/torn
+        server.close()                             # the robot goes away ...
+        assert _wait(lambda: not client.connected)
+        server = lp.ProtocolServer("127.0.0.1", port, "state", transmit=True).start()   # ... and comes back
+        assert _wait(lambda: client.connected and server.connected, 3.0)
+        assert client.connects == 2 and client.disconnects == 1
+        # a second client replaces the first, as on the original robot
+        other = socket.create_connection(("127.0.0.1", port))
+        assert _wait(lambda: server.accepts == 2)
+        # the replaced gateway client notices, reconnects, and in turn replaces `other`
+        assert _wait(lambda: client.connects == 3 and client.connected, 3.0)
+        other.settimeout(2.0)
+        assert other.recv(100) == b""
+        other.close()
+    finally:
+        client.close()
+        server.close()
+
+
+def test_server_receives_whole_frames_from_split_sends():
+    port = _free_port()
+    got, gone = [], threading.Event()
+    server = lp.ProtocolServer("127.0.0.1", port, "cmd", transmit=False, frame_size=8, on_frame=got.append,
+                               on_disconnect=lambda reason: gone.set()).start()
+    try:
+        s = socket.create_connection(("127.0.0.1", port))
+        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        data = lp.encode_cmd(0.3, 0.1) + lp.encode_cmd(-0.2, 0.5)
+        for i in range(0, len(data), 3):           # torn across TCP segments
+            s.sendall(data[i:i + 3])
+            time.sleep(0.01)
+        assert _wait(lambda: len(got) == 2)
+        assert lp.decode_cmd(got[1]) == pytest.approx((-0.2, 0.5))
+        s.close()
+        assert gone.wait(2.0)
+    finally:
+        server.close()
+
+
+def test_slow_reader_gets_whole_image_frames_only():
+    port = _free_port()
+    ds = 2
+    size = lp.PORTS[lp.PORT_IMAGE].frame_size(ds)
+    server = lp.ProtocolServer("127.0.0.1", port, "image", transmit=True).start()
+    try:
+        s = socket.create_connection(("127.0.0.1", port))
+        assert _wait(lambda: server.connected)
+        t0 = time.monotonic()
+        for k in range(40):                        # 9 MB offered to a client that does not read yet
+            server.send(bytes([k]) * size)
+        assert time.monotonic() - t0 < 0.5         # the sender never blocks
+        time.sleep(0.3)
+        reader, frames = lp.FrameReader(size), []
+        s.settimeout(2.0)
+        t_end = time.monotonic() + 5
+        while time.monotonic() < t_end and not (frames and frames[-1][0] == 39):
+            try:
+                frames += reader.feed(s.recv(1 << 16))
+            except socket.timeout:
+                break
+        assert frames and frames[-1][0] == 39
+        for f in frames:                           # every frame is one whole, untorn image
+            assert f == bytes([f[0]]) * size
+        assert server.frames_dropped > 0
+        s.close()
+    finally:
+        server.close()

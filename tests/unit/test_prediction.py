@@ -1,0 +1,194 @@
+"""Prediction: Eq. 8-9 with real time stamps, history handling, and the service over Zenoh."""
+import argparse
+import logging
+import math
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from common import messages as m
+from common.bus import Bus, open_client, open_router
+from common.clock import Clock
+from common.config import PredictionConfig, config_from_dict
+from common.service import ServiceContext
+from services.prediction.linear import PREDICTORS, ConstantVelocityPredictor, Observation, make_predictor
+from services.prediction.service import PObjTracker
+
+
+def predictor(**kw):
+    return ConstantVelocityPredictor(**{"horizon": 2.0, "n_pred": 2, "n_past": 2, **kw})
+
+
+def test_constant_velocity_within_1cm_at_the_horizon_with_irregular_stamps():
+    v = np.array([0.25, -0.4])
+    p0 = np.array([1.0, 2.0])
+    pr = predictor(n_past=4)
+    # Irregular observation times (a late frame, a dropped one): Eq. 8 with an assumed Δt would be wrong.
+    for t in (10.0, 10.2, 10.45, 10.8):
+        pr.observe([Observation(7, t, *(p0 + v * (t - 10.0)), label="person")])
+    now = 10.9                                              # published a bit after the last observation
+    (traj,) = pr.predict(now)
+    assert traj.id == 7 and traj.label == "person"
+    assert (traj.vx, traj.vy) == pytest.approx(tuple(v), abs=1e-9)
+    assert [p.t for p in traj.points] == pytest.approx([0.0, 1.0, 2.0])
+    for p in traj.points:
+        truth = p0 + v * (now + p.t - 10.0)
+        assert math.hypot(p.x - truth[0], p.y - truth[1]) < 0.01
+
+
+def test_two_observations_is_exactly_eq8():
+    pr = predictor()
+    pr.observe([Observation(1, 0.0, 0.0, 0.0)])
+    pr.observe([Observation(1, 0.15, 0.03, -0.015)])
+    (traj,) = pr.predict(0.15)
+    assert (traj.vx, traj.vy) == pytest.approx((0.2, -0.1), abs=1e-12)
+    assert (traj.points[-1].x, traj.points[-1].y) == pytest.approx((0.03 + 0.4, -0.015 - 0.2), abs=1e-12)
+
+
+def test_least_squares_averages_noise():
+    rng = np.random.default_rng(0)
+    pr = predictor(n_past=10)
+    for k in range(10):
+        t = 0.2 * k
+        pr.observe([Observation(1, t, 0.5 * t + rng.normal(0, 0.01), 1.0 + rng.normal(0, 0.01))])
+    (traj,) = pr.predict(1.8)
+    assert traj.vx == pytest.approx(0.5, abs=0.03) and traj.vy == pytest.approx(0.0, abs=0.03)
+
+
+def test_static_object_stays_put_and_new_id_has_zero_velocity():
+    pr = predictor(n_past=5)
+    for k in range(6):
+        pr.observe([Observation(3, 1.0 + 0.2 * k, 2.5, -0.5)])
+    pr.observe([Observation(4, 2.0, 1.0, 1.0)])            # seen once
+    trajs = {t.id: t for t in pr.predict(2.1)}
+    for tid, (x, y) in ((3, (2.5, -0.5)), (4, (1.0, 1.0))):
+        assert (trajs[tid].vx, trajs[tid].vy) == (0.0, 0.0)
+        assert all((p.x, p.y) == pytest.approx((x, y), abs=1e-12) for p in trajs[tid].points)
+
+
+def test_n_past_and_n_pred_respected():
+    pr = predictor(n_past=3, n_pred=5, horizon=1.5)
+    # Accelerating object: only the last 3 observations may shape the velocity.
+    for t, x in ((0.0, 0.0), (1.0, 0.0), (2.0, 1.0), (3.0, 2.0), (4.0, 3.0)):
+        pr.observe([Observation(1, t, x, 0.0)])
+    assert [h[0] for h in pr.history(1)] == [2.0, 3.0, 4.0]
+    (traj,) = pr.predict(4.0)
+    assert traj.vx == pytest.approx(1.0, abs=1e-12)
+    assert len(traj.points) == 6
+    assert [p.t for p in traj.points] == pytest.approx([0.0, 0.3, 0.6, 0.9, 1.2, 1.5])
+    assert [p.x for p in traj.points] == pytest.approx([3.0, 3.3, 3.6, 3.9, 4.2, 4.5])
+
+
+def test_repeated_and_stale_observations():
+    pr = predictor(stale_after=1.0)
+    pr.observe([Observation(1, 5.0, 1.0, 0.0)])
+    pr.observe([Observation(1, 5.0, 1.0, 0.0)])            # a map re-publishing the same last_seen
+    pr.observe([Observation(1, 4.0, 9.0, 9.0)])            # older than what we have: ignored
+    assert len(pr.history(1)) == 1
+    pr.observe([Observation(1, 5.5, 1.2, 0.0)])
+    (traj,) = pr.predict(6.0)
+    assert traj.vx == pytest.approx(0.4)
+    assert traj.points[0].x == pytest.approx(1.2 + 0.4 * 0.5)   # carried to the publishing time
+    assert pr.predict(6.4) != []
+    assert pr.predict(6.6) == []                             # 1.1 s without an observation: dropped
+    assert pr.tracked_ids == []
+    pr.observe([Observation(1, 7.0, 5.0, 0.0)])              # back: starts afresh, zero velocity
+    (traj,) = pr.predict(7.0)
+    assert (traj.vx, traj.points[-1].x) == (0.0, 5.0)
+
+
+def test_registry_and_config():
+    assert PREDICTORS["linear"] is ConstantVelocityPredictor
+    pr = make_predictor(PredictionConfig(horizon=3.0, n_pred=4, n_past=6))
+    assert (pr.horizon, pr.n_pred, pr.n_past) == (3.0, 4, 6)
+    with pytest.raises(ValueError):
+        ConstantVelocityPredictor(n_past=1)
+
+
+def test_pobj_tracker_world_frame_and_ids():
+    tr = PObjTracker(range_max=10.0, motion_max=0.5, memory=1.0)
+    pose = (1.0, 1.0, math.pi / 2)                           # facing +y
+    obs = tr.update([m.ObjectPosition(x=2.0, y=0.0, label="person")], pose, 1.0)
+    assert [(o.id, round(o.x, 9), round(o.y, 9), o.t) for o in obs] == [(1, 1.0, 3.0, 1.0)]
+    obs = tr.update([m.ObjectPosition(x=2.0, y=-0.1, label="person")], pose, 1.2)   # moved 0.1 m in +x
+    assert [(o.id, round(o.x, 9), round(o.y, 9)) for o in obs] == [(1, 1.1, 3.0)]   # raw, not averaged
+    assert tr.update([], pose, 1.4) == []
+    obs = tr.update([m.ObjectPosition(x=2.0, y=-0.1, label="person")], pose, 2.5)   # 1.3 s later: new id
+    assert [o.id for o in obs] == [2]
+
+
+# ---- the service over Zenoh --------------------------------------------------------------------------------
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(pred, timeout=3.0):
+    t_end = time.time() + timeout
+    while time.time() < t_end:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+@pytest.mark.parametrize("mapping_active", [True, False])
+def test_service(mapping_active):
+    from services.prediction.service import run
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = open_router(endpoint)
+    svc_session, test_session = open_client(endpoint), open_client(endpoint)
+    clock = Clock()
+    cfg = config_from_dict({"prediction": {"active": True, "dt": 0.1},
+                            "estimation": {"mapping": {"active": mapping_active}}})
+    ctx = ServiceContext("prediction", cfg, Bus(svc_session, "loomo", "prediction", clock), clock,
+                         threading.Event(), logging.getLogger("test.prediction"), argparse.Namespace())
+    tb = Bus(test_session, "loomo", "test", clock)
+    got = []
+    tb.subscribe("t_obj", got.append)
+    th = threading.Thread(target=run, args=(ctx,), daemon=True)
+    th.start()
+    try:
+        time.sleep(0.3)
+        # A person walking +x at 0.5 m/s in the world; the robot sits at (1, 0) facing +y.
+        pose = (1.0, 0.0, math.pi / 2)
+        t0 = clock.now()
+        for k in range(4):
+            t = t0 + 0.2 * k
+            wx, wy = 0.5 * 0.2 * k, 2.0
+            if mapping_active:
+                tb.publisher("map_obj").publish(stamp=t, objects=[m.MappedObject(
+                    id=3, x=wx, y=wy, label="person", first_seen=t0, last_seen=t, n_obs=k + 1)])
+            else:
+                tb.publisher("x_v").publish(stamp=t, x=pose[0], y=pose[1], theta=pose[2], v=0.0, w=0.0)
+                # body frame of the robot: x = wy - 0, y = -(wx - 1)
+                tb.publisher("p_obj").publish(stamp=t, objects=[m.ObjectPosition(x=wy, y=1.0 - wx, label="person")])
+                tb.publisher("x_v").publish(stamp=t + 0.01, x=pose[0], y=pose[1], theta=pose[2], v=0.0, w=0.0)
+            while clock.now() < t + 0.2:
+                time.sleep(0.005)
+        last_t = t0 + 0.6
+
+        def moving():
+            return any(tr.vx > 0.4 for msg in got for tr in msg.trajectories)
+        assert wait_for(moving)
+        msg = next(msg for msg in got if any(tr.vx > 0.4 for tr in msg.trajectories))
+        (tr,) = msg.trajectories
+        assert tr.label == "person" and (mapping_active is False or tr.id == 3)
+        assert (tr.vx, tr.vy) == pytest.approx((0.5, 0.0), abs=1e-6)
+        for p in tr.points:
+            truth_x = 0.5 * (msg.header.stamp + p.t - t0)
+            assert p.x == pytest.approx(truth_x, abs=0.01) and p.y == pytest.approx(2.0, abs=1e-6)
+        assert msg.header.frame == "world"
+        # No new observation: after the stale time the trajectory is no longer published.
+        assert wait_for(lambda: got[-1].header.stamp > last_t + 1.1 and got[-1].trajectories == [], timeout=3.0)
+    finally:
+        ctx.stop.set()
+        th.join(timeout=3)
+        svc_session.close()
+        test_session.close()
+        router.close()
+    assert not th.is_alive()
