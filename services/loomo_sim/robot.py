@@ -55,6 +55,7 @@ class SimRobot:
         self._cmd_validator = lp.FrameValidator("cmd (+0)", lp.decode_cmd, self.log)
         self._box_validator = lp.FrameValidator("boxes (+5)", lp.decode_boxes, self.log)
         self.servers: dict[int, lp.ProtocolServer] = {}
+        self._closing = False
 
     # -- servers ----------------------------------------------------------------------------------------------
     def open(self) -> "SimRobot":
@@ -86,6 +87,7 @@ class SimRobot:
         return self
 
     def close(self) -> None:
+        self._closing = True
         for srv in self.servers.values():   # kept in the dict (closed) so stats() still reads them
             srv.close()
 
@@ -105,7 +107,8 @@ class SimRobot:
     def _on_cmd_disconnect(self, reason: str) -> None:
         with self._cmd_lock:
             self._cmd = (0.0, 0.0)
-        self.log.warning("command client gone (%s): robot stops", reason)
+        if not self._closing:
+            self.log.warning("command client gone (%s): robot stops", reason)
 
     def _on_box_frame(self, frame: bytes) -> None:
         boxes = self._box_validator(frame)

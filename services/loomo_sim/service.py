@@ -1,4 +1,4 @@
-"""`python -m services.loomo_sim --scenario FILE [--config FILE] --out RUN_DIR`
+"""`python -m services.loomo_sim --scenario FILE [--config FILE] --out RUN_DIR [--bind ADDR] [--base-port N]`
 
 Runs one scenario: serves the Loomo protocol on robot.host:robot.base_port..+5 until the goal is reached, the
 scenario's duration_max passes (pipeline time, clock.rate may be > 1) or SIGTERM/SIGINT arrives; then writes
@@ -32,7 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="base configuration (default: $PILLARS_CONFIG or common/pillars.yaml); "
                                     "the scenario's overrides are merged on top")
     p.add_argument("--out", required=True, help="run directory; truth.json is written there")
-    p.add_argument("--host", help="address to bind (overrides robot.host)")
+    p.add_argument("--bind", "--host", dest="bind", metavar="ADDR",
+                   help="address the six servers bind, e.g. 0.0.0.0 (default: robot.host)")
     p.add_argument("--base-port", type=int, help="first protocol port (overrides robot.base_port)")
     p.add_argument("--log-level", default="INFO")
     return p
@@ -57,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
 
-    robot = SimRobot(scenario, cfg, Clock.from_config(cfg.clock), log, host=args.host, base_port=args.base_port)
+    robot = SimRobot(scenario, cfg, Clock.from_config(cfg.clock), log, host=args.bind, base_port=args.base_port)
     try:
         robot.open()
     except OSError as e:

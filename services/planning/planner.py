@@ -67,7 +67,7 @@ def _pose_of(x_v) -> tuple[float, float, float]:
 
 class Planner:
     def __init__(self, cfg, rng: np.random.Generator | None = None, improvement: float = 0.10,
-                 max_offset: float = 0.35, search_margin: float = 0.05):
+                 max_offset: float = 0.35, search_margin: float = 0.03):
         self.cfg = cfg
         self.pcfg = cfg.planning
         self.dt_c = cfg.control.dt

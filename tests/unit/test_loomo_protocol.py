@@ -1,5 +1,4 @@
 """The Loomo socket protocol (original-system.md §d): sizes, byte order, round trips, framing, validation."""
-import math
 import random
 import socket
 import struct
