@@ -18,7 +18,7 @@ services:
   loomo_sim:
     build: .
     image: pillars:latest
-    restart: unless-stopped
+    restart: on-failure
     command:
     - python
     - -m
@@ -29,6 +29,7 @@ services:
     - 0.0.0.0
     - --out
     - /tmp/run
+    - --endless
     profiles:
     - sim
   loomo_gateway:

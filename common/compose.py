@@ -23,8 +23,9 @@ def compose_dict() -> dict:
             del svc["environment"]
         elif p.role == "robot":
             svc["command"] = ["python", "-m", p.module, "--scenario", "scenarios/static_objects.yaml",
-                              "--bind", "0.0.0.0", "--out", "/tmp/run"]
+                              "--bind", "0.0.0.0", "--out", "/tmp/run", "--endless"]
             svc["profiles"] = ["sim"]
+            svc["restart"] = "on-failure"
             del svc["environment"]
         else:
             svc["command"] = ["python", "-m", p.module]

@@ -158,6 +158,12 @@ class GatewayConfig(_Section):
     reconnect_min: float = Field(0.2, gt=0)            # back-off bounds [s]
     reconnect_max: float = Field(5.0, gt=0)
 
+    @model_validator(mode="after")
+    def _backoff(self):
+        if self.reconnect_max < self.reconnect_min:
+            raise ValueError("reconnect_max must be >= reconnect_min")
+        return self
+
 
 class PillarsConfig(_Section):
     namespace: str = Field("loomo", pattern=r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")

@@ -92,7 +92,7 @@ def up(config_path: str | None = None, robot_host: str | None = None, scenario: 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     sim_args = None if robot_host else ["--scenario", scenario,
-                                        "--config", str(cfg_file), "--out", str(log_dir)]
+                                        "--config", str(cfg_file), "--out", str(log_dir), "--endless"]
     gw = ["--robot", robot_host] if robot_host else []
     try:
         _start_stack(launcher, cfg, cfg_file, sim_args, gw)

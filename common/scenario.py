@@ -45,8 +45,8 @@ class Person(_S):
 
 class Noise(_S):
     """Sensor and actuation noise of the simulated robot (issue 5 sets plausible defaults)."""
-    odom_xy_std: float = Field(0.0, ge=0)          # per-step odometry increment noise, fraction of distance
-    odom_theta_std: float = Field(0.0, ge=0)       # per-step heading increment noise [rad/m]
+    odom_xy_std: float = Field(0.0, ge=0)          # odometry random walk: error std after D m is std*sqrt(D) [m/sqrt(m)]
+    odom_theta_std: float = Field(0.0, ge=0)       # heading random walk [rad/sqrt(m)]
     depth_std: float = Field(0.0, ge=0)            # relative depth error (fraction of range)
     p_miss: float = Field(0.0, ge=0, le=1)         # probability a valid box gives no position
     actuation_lag: float = Field(0.1, ge=0, le=2)  # first-order time constant of v and w [s]
@@ -66,8 +66,12 @@ class Scenario(_S):
 
     @model_validator(mode="after")
     def _cfg_dict(self):
-        if not isinstance(self.config, dict):
-            raise ValueError("config must be a mapping of overrides")
+        # Deployment settings (endpoints, ports, clock) belong to whoever runs the scenario, not to the world.
+        for key in ("transport", "clock"):
+            if key in self.config:
+                raise ValueError(f"config may not override {key!r}: it is set by the runner")
+        if {"host", "base_port"} & set(self.config.get("robot", {}) or {}):
+            raise ValueError("config may not override robot.host or robot.base_port: they are set by the runner")
         return self
 
     def pipeline_config(self, base_path: str | Path | None = None, extra: dict | None = None) -> PillarsConfig:

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 import threading
 from dataclasses import dataclass, field
@@ -17,6 +16,7 @@ from common.bus import Bus, open_client
 from common.clock import Clock
 from common.config import ConfigError, PillarsConfig, load_config
 from common.deploy import env
+from common.lifecycle import install_stop_handlers, setup_logging
 
 EXIT_CONFIG = 2
 EXIT_TRANSPORT = 3
@@ -34,11 +34,6 @@ class ServiceContext:
     extra: dict = field(default_factory=dict)
 
 
-def setup_logging(level: str = "INFO") -> None:
-    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO),
-                        format="%(asctime)s %(levelname)-7s %(name)s: %(message)s", datefmt="%H:%M:%S")
-
-
 def base_parser(name: str, description: str = "") -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=f"python -m services.{name}", description=description)
     p.add_argument("--config", help="configuration file (default: $PILLARS_CONFIG or common/pillars.yaml)")
@@ -49,13 +44,6 @@ def base_parser(name: str, description: str = "") -> argparse.ArgumentParser:
 
 def load_service_config(args: argparse.Namespace) -> PillarsConfig:
     return load_config(args.config or env("PILLARS_CONFIG"))
-
-
-def install_stop_handlers(stop: threading.Event) -> None:
-    def handler(signum, _frame):
-        stop.set()
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
 
 
 def service_main(name: str, run: Callable[[ServiceContext], None], argv: list[str] | None = None,

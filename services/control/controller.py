@@ -33,7 +33,8 @@ class ControlOutput:
     def fields(self) -> dict:
         """Fields of a common.messages.ControlCmds (everything but the header); finite by construction."""
         from common import messages as m
-        pred = [m.PredictedState(x=float(p[0]), y=float(p[1]), theta=float(math.atan2(math.sin(p[2]), math.cos(p[2]))))
+        pred = [m.PredictedState(x=float(p[0]), y=float(p[1]),
+                                 theta=float(math.atan2(math.sin(p[2]), math.cos(p[2]))))
                 for p in self.predicted[:200] if np.all(np.isfinite(p))]
         v = float(self.v) if math.isfinite(self.v) else 0.0
         w = float(self.w) if math.isfinite(self.w) else 0.0
@@ -66,7 +67,8 @@ class Controller:
         if (path is None or not path.points or path.status in ("no_path", "no_state")
                 or not path.header.valid or not (path_age <= c.path_timeout)):
             return self._stop("stop_no_path", seq)
-        if x_v is None or not (x_v_age <= c.state_timeout) or not getattr(getattr(x_v, "header", None), "valid", True):
+        x_v_valid = getattr(getattr(x_v, "header", None), "valid", True)
+        if x_v is None or not (x_v_age <= c.state_timeout) or not x_v_valid:
             return self._stop("stop_stale_input", seq)
         if path.status == "goal_reached":
             return self._stop("goal_reached", seq)

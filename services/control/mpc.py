@@ -168,7 +168,8 @@ class MPC:
         p = np.concatenate([x0, ref.reshape(-1), up])
         args = dict(x0=guess, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
         status = "?"
-        for name, solver in (("sqp", self.solver), ("sqp-convex", self.solver_convex), ("ipopt", self.solver_ipopt)):
+        solvers = (("sqp", self.solver), ("sqp-convex", self.solver_convex), ("ipopt", self.solver_ipopt))
+        for name, solver in solvers:
             try:
                 sol = solver(**args)
                 st = solver.stats()

@@ -18,7 +18,7 @@ def run(ctx: ServiceContext) -> None:
     cfg = ctx.cfg
     controller = Controller(cfg)
     ctx.log.info("MPC built: N=%d, dt=%.3fs, Q=%s, dR=%s", controller.mpc.N, cfg.control.dt,
-                 [round(q, 3) for q in controller.mpc.Q], [round(r, 3) for r in controller.mpc.dR])
+                 [round(float(q), 3) for q in controller.mpc.Q], [round(float(r), 3) for r in controller.mpc.dR])
     path_latest = ctx.bus.latest("path")
     x_v_latest = ctx.bus.latest("x_v")
     pub = ctx.bus.publisher("control_cmds")

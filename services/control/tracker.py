@@ -3,8 +3,9 @@
 The path's points are one control step apart (planning resamples them at speed·Δt_control), so the N+1
 points from the closest one are the references for the N predicted steps.  The closest point is searched
 forward from the previous one only (a path that passes near itself must not make the robot jump back), and
-in a bounded window (it must not jump ahead either); only the first search on a new path covers all of it.  Distance is the position distance; the heading enters
-with a small weight only to order coincident points (turn-in-place points share one position).
+in a bounded window (it must not jump ahead either); only the first search on a new path covers all of it.
+Distance is the position distance; the heading enters with a small weight only to order coincident points
+(turn-in-place points share one position).
 """
 from __future__ import annotations
 

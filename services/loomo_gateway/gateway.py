@@ -6,11 +6,16 @@ it); it is connected so the robot sees the same clients as in the original set-u
 not published twice.
 pipeline -> robot:  bboxes -> +5 (rescaled to the robot's image size, at most five), control_cmds -> +0 through
 the CommandGate, sent every gateway.command_period.
-All stamps are the pipeline time of receipt.  Each port reconnects on its own with exponential back-off.
+Stamps are the pipeline time of receipt, except p_obj: the robot answers every box frame with one position
+frame, computed from the image the boxes were found in (to within one camera period), so p_obj carries the
+image_stamp of the bboxes it answers.  Stamping it on receipt instead would place objects with the robot
+pose of up to 0.3 s later, about 10 cm off at 2 m range while the robot turns at 0.5 rad/s.  Each port reconnects on its own with exponential back-off.
 """
 from __future__ import annotations
 
 import logging
+import threading
+from collections import deque
 
 from common import loomo_protocol as lp
 from common import messages as m
@@ -43,18 +48,27 @@ class LoomoGateway:
         self._positions = lp.FrameValidator("positions (+3)", lp.decode_positions, self.log)
         self._positions_pred = lp.FrameValidator("positions (+4)", lp.decode_positions, self.log)
         self.counts = {"camera": 0, "x_imu": 0, "p_obj": 0, "bboxes_sent": 0, "cmds_sent": 0, "bboxes_refused": 0}
+        # image stamps of box frames sent and not yet answered (FIFO; cleared when either port reconnects)
+        self._box_stamps: deque[float] = deque(maxlen=8)
+        self._box_lock = threading.Lock()
         g = cfg.gateway
         handlers = {lp.PORT_IMAGE: self._on_image, lp.PORT_STATE: self._on_state,
                     lp.PORT_POS_MAP: self._on_positions, lp.PORT_POS_PRED: self._positions_pred}
         self.clients: dict[int, lp.ProtocolClient] = {}
         for spec in lp.PORTS:
             kw = {}
+            if spec.offset in (lp.PORT_BOXES, lp.PORT_POS_MAP):
+                kw["on_connect"] = self._forget_box_stamps
             if not spec.to_robot:
                 kw = dict(frame_size=spec.frame_size(self.ds), on_frame=handlers[spec.offset])
             self.clients[spec.offset] = lp.ProtocolClient(
                 host, spec.port(cfg.robot.base_port), f"{spec.name} (+{spec.offset})",
                 reconnect_min=g.reconnect_min, reconnect_max=max(g.reconnect_max, g.reconnect_min),
                 logger=self.log, **kw)
+
+    def _forget_box_stamps(self) -> None:
+        with self._box_lock:
+            self._box_stamps.clear()
 
     # -- lifecycle --------------------------------------------------------------------------------------------
     def start(self) -> None:
@@ -103,8 +117,10 @@ class LoomoGateway:
             self.counts["bboxes_refused"] += 1
             self.log.error("bboxes not forwarded: %s", e)
             return
-        if self.clients[lp.PORT_BOXES].send(frame):
-            self.counts["bboxes_sent"] += 1
+        with self._box_lock:
+            if self.clients[lp.PORT_BOXES].send(frame):
+                self.counts["bboxes_sent"] += 1
+                self._box_stamps.append(msg.image_stamp)
 
     # -- robot -> pipeline ------------------------------------------------------------------------------------
     def _on_image(self, frame: bytes) -> None:
@@ -123,5 +139,7 @@ class LoomoGateway:
         slots = self._positions(frame)
         if slots is None:
             return
-        self._pub_p_obj.publish(stamp=self.clock.now(), objects=positions_to_objects(slots))
+        with self._box_lock:
+            stamp = self._box_stamps.popleft() if self._box_stamps else self.clock.now()
+        self._pub_p_obj.publish(stamp=stamp, objects=positions_to_objects(slots))
         self.counts["p_obj"] += 1

@@ -156,8 +156,9 @@ class SimRobot:
             srv.send(lp.encode_state(o.pose[0], o.pose[1], o.pose[2], o.v, o.w))
 
     # -- loop -------------------------------------------------------------------------------------------------
-    def run(self, stop: threading.Event) -> str:
-        """Run until goal_reached, timeout (scenario.duration_max) or `stop` (interrupted)."""
+    def run(self, stop: threading.Event, endless: bool = False) -> str:
+        """Run until goal_reached, timeout (scenario.duration_max) or `stop` (interrupted).
+        endless (`pillars up`): goal and timeout are logged, and the robot keeps serving until `stop`."""
         self.t0 = self.clock.now()
         w = self.world
         duration_max = self.scenario.duration_max
@@ -181,6 +182,12 @@ class SimRobot:
                 if w.t >= duration_max - 1e-9:
                     ended = "timeout"
                     break
+            if ended and endless:
+                if self.outcome != ended:
+                    self.log.info("%s at t=%.1f s; still serving (endless mode)", ended, w.t)
+                self.outcome = ended
+                duration_max = float("inf")
+                ended = None
             if ended:
                 self.recorder.sample(*self.command)
                 self.outcome = ended

@@ -3,19 +3,19 @@
 Runs one scenario: serves the Loomo protocol on robot.host:robot.base_port..+5 until the goal is reached, the
 scenario's duration_max passes (pipeline time, clock.rate may be > 1) or SIGTERM/SIGINT arrives; then writes
 RUN_DIR/truth.json, prints a one-line summary and exits 0.  Exit 2: bad configuration or scenario; 3: a port is
-taken.  Deliberately free of Zenoh (common.service imports it), so signals and logging are set up here.
+taken.  Deliberately free of Zenoh: a robot speaks only its socket protocol.
 """
 from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 import threading
 
 from common.clock import Clock
 from common.config import ConfigError
 from common.deploy import env
+from common.lifecycle import install_stop_handlers, setup_logging
 from common.scenario import load_scenario
 
 from .robot import SimRobot
@@ -35,14 +35,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bind", "--host", dest="bind", metavar="ADDR",
                    help="address the six servers bind, e.g. 0.0.0.0 (default: robot.host)")
     p.add_argument("--base-port", type=int, help="first protocol port (overrides robot.base_port)")
+    p.add_argument("--endless", action="store_true",
+                   help="keep serving after goal or timeout until SIGTERM/SIGINT (pillars up)")
     p.add_argument("--log-level", default="INFO")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=getattr(logging, args.log_level.upper(), logging.INFO),
-                        format="%(asctime)s %(levelname)-7s %(name)s: %(message)s", datefmt="%H:%M:%S")
+    setup_logging(args.log_level)
     log = logging.getLogger("loomo_sim")
     try:
         scenario = load_scenario(args.scenario)
@@ -52,11 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_CONFIG
 
     stop = threading.Event()
-
-    def on_signal(signum, _frame):
-        stop.set()
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    install_stop_handlers(stop)
 
     robot = SimRobot(scenario, cfg, Clock.from_config(cfg.clock), log, host=args.bind, base_port=args.base_port)
     try:
@@ -68,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
              scenario.name, scenario.seed, len(scenario.objects), len(scenario.persons), tuple(cfg.planning.goal),
              scenario.duration_max, cfg.clock.rate)
     try:
-        outcome = robot.run(stop)
+        outcome = robot.run(stop, endless=args.endless)
     finally:
         robot.close()
     result = robot.truth()

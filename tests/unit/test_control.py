@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from common import messages as m
-from common.config import config_from_dict, load_config
+from common.config import load_config
 from services.control import MPC, Controller, PathTracker
 
 CFG = load_config()

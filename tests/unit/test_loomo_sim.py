@@ -287,11 +287,12 @@ def test_cli_runs_scenario_and_writes_truth(tmp_path):
     base = base if base < 60000 else 40000
     scenario.write_text(
         "name: cli\nduration_max: 2.0\nobjects:\n  - {x: 0.9, y: 0.3}\n"
-        "persons:\n  - {start: [1.0, 0.2], goal: [5.0, 1.0], speed: 0.5}\n"
-        f"config:\n  clock: {{rate: 4.0}}\n  robot: {{base_port: {base}}}\n")
+        "persons:\n  - {start: [1.0, 0.2], goal: [5.0, 1.0], speed: 0.5}\n")
+    cfg = tmp_path / "c.yaml"      # deployment settings come from the runner's config, not the scenario
+    cfg.write_text(f"clock: {{rate: 4.0}}\nrobot: {{base_port: {base}}}\n")
     out = tmp_path / "run"
-    p = subprocess.run([sys.executable, "-m", "services.loomo_sim", "--scenario", str(scenario), "--out", str(out)],
-                       cwd=REPO, capture_output=True, text=True, timeout=30)
+    p = subprocess.run([sys.executable, "-m", "services.loomo_sim", "--scenario", str(scenario), "--config", str(cfg),
+                        "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=30)
     assert p.returncode == 0, p.stderr
     assert "outcome=timeout" in p.stdout and p.stdout.count("\n") == 1
     truth = json.loads((out / "truth.json").read_text())
@@ -312,9 +313,10 @@ def test_cli_sigterm_writes_truth_interrupted(tmp_path):
         s.bind(("127.0.0.1", 0))
         base = min(s.getsockname()[1], 60000)
     scenario = tmp_path / "s.yaml"
-    scenario.write_text(f"name: sig\nduration_max: 60.0\nconfig:\n  robot: {{base_port: {base}}}\n")
+    scenario.write_text("name: sig\nduration_max: 60.0\n")
     out = tmp_path / "run"
-    p = subprocess.Popen([sys.executable, "-m", "services.loomo_sim", "--scenario", str(scenario), "--out", str(out)],
+    p = subprocess.Popen([sys.executable, "-m", "services.loomo_sim", "--scenario", str(scenario), "--out", str(out),
+                          "--base-port", str(base)],
                          cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         t_end = time.monotonic() + 15
