@@ -33,6 +33,7 @@ class RunResult:
     png: Path | None = None
     cpu: dict[str, float] = field(default_factory=dict)   # process -> share of one core during the run
     died: list[str] = field(default_factory=list)
+    killed: dict[str, float] = field(default_factory=dict)   # process -> pipeline time it was killed
     truth: dict = field(default_factory=dict)
 
     def summary(self) -> str:
@@ -143,6 +144,7 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     tap = None
     cpu: dict[str, tuple[float, float]] = {}
     died: list[str] = []
+    killed: dict[str, float] = {}
     outcome = "failed"
 
     def open_tap():
@@ -157,13 +159,13 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
         sim = launcher.children["loomo_sim"]
         t_start = clock.now()
         wall_limit = time.monotonic() + (scn.duration_max + 30.0) / rate + STARTUP_TIMEOUT
-        killed = set()
+        killed: dict[str, float] = {}
         while sim.alive() and time.monotonic() < wall_limit:
             time.sleep(0.25)
             cpu.update(launcher.cpu_report())
             for name, after in (kill_after or {}).items():
                 if name not in killed and clock.now() - t_start >= after:
-                    killed.add(name)
+                    killed[name] = clock.now()
                     c = launcher.children.get(name)
                     if c:
                         c.proc.kill()
@@ -183,10 +185,15 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     truth_path = out_dir / "truth.json"
     truth = json.loads(truth_path.read_text()) if truth_path.exists() else {}
     outcome = truth.get("outcome", "failed")
+    # Duration counts from the first motion command: start-up of the processes is not driving time.
+    tr = truth.get("trace", {})
+    moving = [t for t, v, w in zip(tr.get("t", []), tr.get("v_cmd", []), tr.get("w_cmd", []))
+              if abs(v) > 1e-3 or abs(w) > 1e-3]
+    duration = float(truth.get("duration", 0.0)) - (moving[0] if moving else 0.0)
     result = RunResult(
         scenario=scn.name, outcome=outcome, goal_reached=outcome == "goal_reached",
         collisions=len(truth.get("collisions", [])), path_length=float(truth.get("path_length", 0.0)),
-        duration=float(truth.get("duration", 0.0)), run_dir=out_dir, died=died, truth=truth,
+        duration=duration, run_dir=out_dir, died=died, killed=killed, truth=truth,
         cpu={k: c / max(w, 1e-9) for k, (c, w) in cpu.items()})
     if plot and truth:
         result.png = plot_run(out_dir / "run.png", scn, cfg, truth, snapshot)
