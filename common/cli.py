@@ -64,6 +64,9 @@ def _cmd_topics_table(a) -> int:
     return 0
 
 
+PLUGIN_COMMANDS = ("common.bench", "common.record", "common.replay", "common.topictools", "common.experiment")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pillars", description="Pillars: modular autonomous-driving pipeline over Zenoh")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -93,6 +96,17 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("table", help="print the topic table")
     s.add_argument("--config")
     s.set_defaults(fn=_cmd_topics_table)
+
+    # Further commands live beside the code they drive; each module has register(subparsers).
+    import importlib
+    for mod in PLUGIN_COMMANDS:
+        try:
+            module = importlib.import_module(mod)
+        except ModuleNotFoundError as e:
+            if e.name != mod:
+                raise
+            continue
+        module.register(sub)
     return p
 
 

@@ -40,7 +40,8 @@ class RobotConfig(_Section):
     footprint_radius: float = Field(0.25, gt=0)          # collision footprint used by the simulator truth
     host: str = "127.0.0.1"                              # the robot (or simulated Loomo) address
     base_port: int = Field(8080, ge=1, le=65530)         # protocol ports are base_port .. base_port+5
-    image_downscale: int = Field(4, ge=1, le=16)         # IMG_DOWNSCALE: images are 640/ds x 480/ds
+    image_downscale: int = Field(2, ge=1, le=16)         # IMG_DOWNSCALE: images are 640/ds x 480/ds
+    camera_fov_half: float = Field(0.47, gt=0, lt=1.6)   # depth camera half field of view [rad] (~27°, §e.8)
 
     @model_validator(mode="after")
     def _caps(self):
@@ -71,12 +72,16 @@ class MappingConfig(_Section):
     range_max: float = Field(10.0, gt=0)                           # Range_max
     motion_max: float = Field(0.5, gt=0)                           # motion_max (association radius)
     forget_after: float = Field(30.0, gt=0)                        # drop an object unseen this long [s]
+    alpha: float = Field(0.5, gt=0, le=1)                          # position update weight: max(alpha, 1/n_obs)
 
 
 class EstimationConfig(_Section):
     dt: float = Field(0.05, gt=0)                                  # Δt_eR
     algo: Literal["default"] = "default"                           # Algo_Robot (ekf: issue 3)
     state_timeout: float = Field(0.5, gt=0)                        # x_imu older than this -> x_v invalid
+    restart_jump_min: float = Field(1.0, gt=0)                     # odometry jump [m] that means a restart
+    restart_turn_min: float = Field(1.0, gt=0)                     # odometry heading jump [rad] likewise
+    on_restart: Literal["continue", "reset"] = "continue"          # keep x_v continuous, or restart at (0,0,0)
     mapping: MappingConfig = MappingConfig()
 
 
@@ -87,6 +92,8 @@ class PredictionConfig(_Section):
     horizon: float = Field(2.0, gt=0)                              # T_h_pred
     n_pred: int = Field(2, ge=1, le=100)                           # N_pred (points after the current one)
     n_past: int = Field(2, ge=2, le=50)                            # N_past_pred
+    stale_after: float = Field(1.0, gt=0)                          # an id unseen this long is not predicted [s]
+    track_memory: float = Field(1.0, gt=0)                         # id memory when Mapping is off [s]
 
 
 class PlanningConfig(_Section):
@@ -108,6 +115,9 @@ class PlanningConfig(_Section):
     safety_radius_person: float = Field(0.60, gt=0)
     time_budget: float = Field(0.5, gt=0)                          # anytime limit per plan [s]
     seed: int = 0
+    search_margin: float = Field(0.03, ge=0)                       # tree searched with radius + this (resampling rounds corners)
+    improvement: float = Field(0.10, ge=0, lt=1)                   # keep the previous plan unless the new one is this much faster
+    max_offset: float = Field(0.35, gt=0)                          # robot further than this from the old plan -> not kept
     input_timeout: float = Field(1.0, gt=0)                        # x_v older than this -> no plan
 
     @model_validator(mode="after")
@@ -229,3 +239,30 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
 
 def dump_config(cfg: PillarsConfig) -> str:
     return yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False)
+
+
+DEFAULTS_HEADER = ("# Pillars configuration: every parameter of the paper's Tables 3, 5, 7, 9, 11 and 13, SI units.\n"
+                   "# Field meanings and sources: common/config.py. A misspelt or out-of-range key stops the service "
+                   "naming the field.\n# Regenerate after adding a field: python -m common.config --write-defaults\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    p = argparse.ArgumentParser(prog="python -m common.config")
+    p.add_argument("--write-defaults", action="store_true", help=f"rewrite {DEFAULT_CONFIG_PATH.name} from the models")
+    p.add_argument("--check", metavar="FILE", help="validate FILE and print it resolved")
+    a = p.parse_args(argv)
+    if a.write_defaults:
+        DEFAULT_CONFIG_PATH.write_text(DEFAULTS_HEADER + dump_config(PillarsConfig()))
+        print(DEFAULT_CONFIG_PATH)
+    if a.check:
+        try:
+            print(dump_config(load_config(a.check)), end="")
+        except ConfigError as e:
+            print(e)
+            return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

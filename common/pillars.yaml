@@ -1,5 +1,6 @@
 # Pillars configuration: every parameter of the paper's Tables 3, 5, 7, 9, 11 and 13, SI units.
 # Field meanings and sources: common/config.py. A misspelt or out-of-range key stops the service naming the field.
+# Regenerate after adding a field: python -m common.config --write-defaults
 namespace: loomo
 transport:
   router_listen: tcp/127.0.0.1:7447
@@ -12,7 +13,8 @@ robot:
   footprint_radius: 0.25
   host: 127.0.0.1
   base_port: 8080
-  image_downscale: 4
+  image_downscale: 2
+  camera_fov_half: 0.47
 clock:
   rate: 1.0
   epoch: 0.0
@@ -25,6 +27,9 @@ estimation:
   dt: 0.05
   algo: default
   state_timeout: 0.5
+  restart_jump_min: 1.0
+  restart_turn_min: 1.0
+  on_restart: continue
   mapping:
     active: true
     dt: 0.05
@@ -32,6 +37,7 @@ estimation:
     range_max: 10.0
     motion_max: 0.5
     forget_after: 30.0
+    alpha: 0.5
 prediction:
   active: false
   dt: 0.2
@@ -39,6 +45,8 @@ prediction:
   horizon: 2.0
   n_pred: 2
   n_past: 2
+  stale_after: 1.0
+  track_memory: 1.0
 planning:
   dt: 0.9
   algo: prrt_star
@@ -64,6 +72,9 @@ planning:
   safety_radius_person: 0.6
   time_budget: 0.5
   seed: 0
+  search_margin: 0.03
+  improvement: 0.1
+  max_offset: 0.35
   input_timeout: 1.0
 control:
   dt: 0.25

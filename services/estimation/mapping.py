@@ -78,8 +78,10 @@ class SimpleMapping:
         self._last_stamp: float | None = None
 
     @classmethod
-    def from_config(cls, mapping_cfg) -> "SimpleMapping":
-        return cls(mapping_cfg.range_max, mapping_cfg.motion_max, mapping_cfg.forget_after)
+    def from_config(cls, mapping_cfg, robot_cfg=None) -> "SimpleMapping":
+        fov = robot_cfg.camera_fov_half if robot_cfg is not None else LOOMO_FOV_HALF
+        return cls(mapping_cfg.range_max, mapping_cfg.motion_max, mapping_cfg.forget_after,
+                   alpha=mapping_cfg.alpha, fov_half_angle=fov)
 
     @property
     def objects(self) -> list[MappedObject]:
@@ -155,10 +157,10 @@ MAPPING_ALGOS: dict[str, type] = {
 }
 
 
-def make_mapping(mapping_cfg):
+def make_mapping(mapping_cfg, robot_cfg=None):
     try:
         cls = MAPPING_ALGOS[mapping_cfg.algo]
     except KeyError:
         raise ValueError(f"unknown estimation.mapping.algo {mapping_cfg.algo!r}; "
                          f"known: {', '.join(MAPPING_ALGOS)}") from None
-    return cls.from_config(mapping_cfg)
+    return cls.from_config(mapping_cfg, robot_cfg)

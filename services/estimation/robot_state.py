@@ -62,7 +62,8 @@ class RobotStateEstimator:
     @classmethod
     def from_config(cls, estimation_cfg, robot_cfg=None) -> "RobotStateEstimator":
         v_phys = robot_cfg.v_max_physical if robot_cfg is not None else 2.0
-        return cls(jump_speed=2.0 * v_phys)
+        return cls(jump_min=estimation_cfg.restart_jump_min, jump_speed=2.0 * v_phys,
+                   turn_min=estimation_cfg.restart_turn_min, on_restart=estimation_cfg.on_restart)
 
     @property
     def initialised(self) -> bool:

@@ -40,7 +40,7 @@ class _Throttle:
 
 def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
     mcfg = ctx.cfg.estimation.mapping
-    mapping = make_mapping(mcfg)
+    mapping = make_mapping(mcfg, ctx.cfg.robot)
     queue: deque = deque(maxlen=100)
     ctx.bus.subscribe("p_obj", queue.append)
     pub = ctx.bus.publisher("map_obj")

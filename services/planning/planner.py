@@ -66,16 +66,15 @@ def _pose_of(x_v) -> tuple[float, float, float]:
 
 
 class Planner:
-    def __init__(self, cfg, rng: np.random.Generator | None = None, improvement: float = 0.10,
-                 max_offset: float = 0.35, search_margin: float = 0.03):
+    def __init__(self, cfg, rng: np.random.Generator | None = None):
         self.cfg = cfg
         self.pcfg = cfg.planning
         self.dt_c = cfg.control.dt
         self.w_max = cfg.robot.w_max
         self.prrt = PRRTStar(cfg.planning, rng)
-        self.improvement = improvement
-        self.max_offset = max_offset              # robot further than this from the old plan -> it is not kept
-        self.search_margin = search_margin        # searched with radii + this; resampling rounds corners
+        self.improvement = cfg.planning.improvement
+        self.max_offset = cfg.planning.max_offset        # robot further than this from the old plan -> it is not kept
+        self.search_margin = cfg.planning.search_margin  # searched with radii + this; resampling rounds corners
         self._prev: np.ndarray | None = None       # last published path, t relative to _prev_stamp
         self._prev_stamp = 0.0
         self._prev_idx = 0

@@ -58,7 +58,8 @@ class ConstantVelocityPredictor:
 
     @classmethod
     def from_config(cls, prediction_cfg) -> "ConstantVelocityPredictor":
-        return cls(prediction_cfg.horizon, prediction_cfg.n_pred, prediction_cfg.n_past)
+        return cls(prediction_cfg.horizon, prediction_cfg.n_pred, prediction_cfg.n_past,
+                   stale_after=prediction_cfg.stale_after)
 
     @property
     def tracked_ids(self) -> list[int]:

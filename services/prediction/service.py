@@ -5,7 +5,7 @@ Input, chosen by estimation.mapping.active:
   so an object the map did not see again adds no observation;
 * mapping off: p_obj (base_link) placed in the world with the x_v interpolated at the p_obj stamp (never
   robot-frame positions published as global, bug §f.8), ids from a short-memory nearest-neighbour tracker
-  (SimpleMapping's one-to-one association, raw positions, forgotten after TRACK_MEMORY s unseen).
+  (SimpleMapping's one-to-one association, raw positions, forgotten after prediction.track_memory s unseen).
 """
 from __future__ import annotations
 
@@ -19,7 +19,6 @@ from services.estimation.pose_history import PoseHistory
 from .linear import Observation, make_predictor
 
 WARN_EVERY = 5.0
-TRACK_MEMORY = 1.0        # [s] the p_obj tracker forgets an id unseen this long
 POSE_WAIT = 0.2           # how long a p_obj may wait for an x_v covering its stamp [s]
 MAX_TRAJECTORIES = 256
 
@@ -27,7 +26,7 @@ MAX_TRAJECTORIES = 256
 class PObjTracker:
     """p_obj + robot pose -> observations with ids (used when mapping is off)."""
 
-    def __init__(self, range_max: float, motion_max: float, memory: float = TRACK_MEMORY):
+    def __init__(self, range_max: float, motion_max: float, memory: float = 1.0):
         self._assoc = SimpleMapping(range_max=range_max, motion_max=motion_max, forget_after=memory,
                                     alpha=1.0, fov_half_angle=None)
 
@@ -61,7 +60,7 @@ def run(ctx: ServiceContext) -> None:
     else:
         history = PoseHistory()
         queue: deque = deque(maxlen=100)
-        tracker = PObjTracker(mcfg.range_max, mcfg.motion_max)
+        tracker = PObjTracker(mcfg.range_max, mcfg.motion_max, memory=ctx.cfg.prediction.track_memory)
 
         def on_x_v(msg) -> None:
             if msg.header.valid:
