@@ -104,6 +104,7 @@ class Bus:
         self.received: dict[str, int] = defaultdict(int)
         self._subs = []
         self._token = session.liveliness().declare_token(f"{namespace}/@alive/{source}")
+        clock.attach(session, namespace, source)     # a driven clock (clock.mode, replay) follows the bus
 
     def publisher(self, name: str) -> TypedPublisher:
         return TypedPublisher(self, topic(name))
@@ -130,7 +131,12 @@ class Bus:
             except Exception:  # a consumer bug must not kill Zenoh's callback thread silently
                 log.exception("%s: handler for %s failed", self.source, name)
 
-        self._subs.append(self.session.declare_subscriber(t.key(self.namespace), on_sample))
+        handler = on_sample
+        if self.clock.mode == "lockstep":
+            # replayed one tick at a time: callbacks on Zenoh's receiving thread keep inputs and clock
+            # ticks in the order they were sent (common.clock, common.replay)
+            handler = zenoh.handlers.Callback(on_sample, indirect=False)
+        self._subs.append(self.session.declare_subscriber(t.key(self.namespace), handler))
 
     def latest(self, name: str) -> Latest:
         holder: Latest = Latest()

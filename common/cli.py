@@ -18,7 +18,7 @@ def _cmd_run(a) -> int:
     from common.service import setup_logging
     setup_logging("WARNING")
     res = run_scenario(a.scenario, Path(a.out) if a.out else None, rate=a.rate, config_path=a.config,
-                       echo=a.verbose)
+                       echo=a.verbose, record=a.record, record_keys=a.record_keys or None)
     print(res.summary())
     if res.outcome == "failed":
         return 1
@@ -41,16 +41,7 @@ def _cmd_schema(a) -> int:
 
 def _cmd_compose(a) -> int:
     from common import compose
-    text = compose.render()
-    if a.check:
-        if not compose.COMPOSE_PATH.exists() or compose.COMPOSE_PATH.read_text() != text:
-            print("compose.yaml is out of date (run `pillars compose`)")
-            return 1
-        print("compose.yaml up to date")
-        return 0
-    compose.COMPOSE_PATH.write_text(text)
-    print(compose.COMPOSE_PATH)
-    return 0
+    return compose.main(["--check"] if a.check else [])
 
 
 def _cmd_topics_table(a) -> int:
@@ -83,13 +74,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="run folder (default runs/<scenario>-<time>)")
     s.add_argument("--rate", type=float, default=1.0, help="simulation clock speed-up (default 1 = real time)")
     s.add_argument("-v", "--verbose", action="store_true", help="echo every process's log")
+    s.add_argument("--record", metavar="FILE", help="record the run into an MCAP file (see pillars record)")
+    s.add_argument("--record-keys", nargs="+", metavar="KEY", help="Table 1 names to record (default: all)")
     s.set_defaults(fn=_cmd_run)
 
     s = sub.add_parser("schema", help="check (or --write) the JSON Schemas under schemas/")
     s.add_argument("--write", action="store_true")
     s.set_defaults(fn=_cmd_schema)
 
-    s = sub.add_parser("compose", help="write compose.yaml from the process table (--check: verify it)")
+    s = sub.add_parser("compose", help="write compose.yaml and compose.robot.yaml from the process table (--check: verify)")
     s.add_argument("--check", action="store_true")
     s.set_defaults(fn=_cmd_compose)
 

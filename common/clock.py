@@ -7,6 +7,15 @@ real Loomo needs).  rate k > 1 runs the simulated world k times faster: every sa
 wall period dt/k, so each pillar still runs once per dt of pipeline time.  Computation is not scaled:
 a planner that takes 50 ms of wall time takes 50*k ms of pipeline time, so lag shows up (and is
 reported by `Rate`) instead of being hidden; pick k so that the slowest pillar still fits its dt.
+
+Driven clocks (clock.mode, used by `pillars replay`): the time comes from the bus instead of the wall.
+The replayer publishes {"t", "seq", "tick"} (msgpack) on <namespace>/@clock and answers queries there with
+the current time.  "follow": now() is the last published t; sleep() and Rate wait until t passes their
+deadline.  "lockstep": additionally every Rate loop ticks only when its name is in "tick"; once every
+loop it released is waiting again, the clock acknowledges the update on <namespace>/@clock/ack/<process>
+({"seq", "t", "loops", "waiting"}), after the outputs of that tick (same session, same priority: Zenoh
+keeps them in order).  So a replay can step a service through recorded time one tick at a time,
+deterministic whatever the machine load.
 """
 from __future__ import annotations
 
@@ -14,8 +23,24 @@ import logging
 import threading
 import time
 
+import msgpack
+
+
+CLOCK_KEY = "@clock"                    # <namespace>/@clock: driven time (see the module docstring)
+ACK_KEY = "@clock/ack"                  # <namespace>/@clock/ack/<process>: lockstep acknowledgements
+FIRST_TIME_TIMEOUT = 60.0               # wall seconds a driven clock waits for its first time
+
+
+def in_order(callback):
+    """A Zenoh callback run on the receiving thread, so samples of all keys reach it in arrival order
+    (zenoh-python's default runs each subscriber's callbacks on a thread of its own)."""
+    import zenoh
+    return zenoh.handlers.Callback(callback, indirect=False)
+
 
 class Clock:
+    mode = "wall"
+
     def __init__(self, rate: float = 1.0, epoch: float = 0.0):
         if rate <= 0:
             raise ValueError("clock rate must be > 0")
@@ -24,7 +49,13 @@ class Clock:
 
     @classmethod
     def from_config(cls, clock_cfg) -> "Clock":
+        mode = getattr(clock_cfg, "mode", "wall")
+        if mode != "wall":
+            return DrivenClock(mode, clock_cfg.rate)
         return cls(clock_cfg.rate, clock_cfg.epoch)
+
+    def attach(self, session, namespace: str, source: str) -> None:
+        """Called by common.bus.Bus with its Zenoh session; a wall clock needs nothing from the bus."""
 
     def now(self) -> float:
         """Pipeline time [s]."""
@@ -53,6 +84,8 @@ class Rate:
             raise ValueError("sample time must be > 0")
         self.dt, self.clock, self.name = dt, clock, name
         self.log = log or logging.getLogger(name)
+        if clock.mode == "lockstep":
+            clock.register_loop(name)
         self._next = clock.now()
         self.ticks = 0
         self.overruns = 0
@@ -63,8 +96,16 @@ class Rate:
 
     def sleep(self, stop: threading.Event | None = None) -> bool:
         """Wait for the next tick. Returns False if `stop` was set."""
+        if self.clock.mode == "lockstep":
+            if not self.clock.wait_tick(self.name, stop):
+                return False
+            self.ticks += 1
+            self.lag = 0.0
+            return True
         self._next += self.dt
         now = self.clock.now()
+        if self.clock.mode == "follow" and now < self._next - 2 * self.dt:
+            self._next = now + self.dt          # the replay jumped back in time (--loop): restart the grid
         if now < self._next:
             if not self.clock.sleep(self._next - now, stop):
                 return False
@@ -84,4 +125,116 @@ class Rate:
                                  self.name, self.overruns, self.ticks, self.dt, self.worst_lag)
             self._last_report = now
             self.worst_lag = 0.0
+        return True
+
+
+class DrivenClock(Clock):
+    """Pipeline time published by a replay on <namespace>/@clock ("follow" and "lockstep" modes)."""
+
+    def __init__(self, mode: str = "follow", rate: float = 1.0):
+        if mode not in ("follow", "lockstep"):
+            raise ValueError(f"unknown driven clock mode {mode!r}")
+        super().__init__(rate, 0.0)
+        self.mode = mode
+        self._cond = threading.Condition()
+        self._t: float | None = None
+        self._loops: set[str] = set()       # Rate loops of this process (lockstep)
+        self._waiting: set[str] = set()     # loops blocked in wait_tick
+        self._ticks: set[str] = set()       # ticks given and not yet taken
+        self._await: set[str] = set()       # loops released by update `_seq` that are not back yet
+        self._seq = -1
+        self._session = None
+        self._ack_key = ""
+        self._log = logging.getLogger("pillars.clock")
+
+    # ---- bus side -------------------------------------------------------------------------------------
+    def attach(self, session, namespace: str, source: str) -> None:
+        self._session = session
+        key = f"{namespace}/{CLOCK_KEY}"
+        self._ack_key = f"{namespace}/{ACK_KEY}/{source}"
+        self._sub = session.declare_subscriber(key, in_order(lambda sample: self.on_update(sample.payload.to_bytes())))
+        try:                                   # the replay answers with its current time (no tick)
+            for reply in session.get(key, timeout=5.0):
+                if reply.ok is not None:
+                    self.set_time(msgpack.unpackb(reply.ok.payload.to_bytes())["t"])
+        except Exception as e:                 # no replay yet: the first update will bring the time
+            self._log.debug("clock query failed: %s", e)
+
+    def set_time(self, t: float) -> None:
+        with self._cond:
+            self._t = float(t)
+            self._cond.notify_all()
+
+    def on_update(self, payload: bytes) -> None:
+        try:
+            u = msgpack.unpackb(payload)
+            t, seq, tick = float(u["t"]), int(u.get("seq", -1)), list(u.get("tick", ()))
+        except Exception as e:
+            self._log.error("malformed clock update dropped: %s", e)
+            return
+        with self._cond:
+            self._t = t
+            if self.mode == "lockstep" and seq >= 0:
+                self._seq = seq
+                self._ticks.update(tick)
+                self._await = set(tick)
+            self._cond.notify_all()
+            done = self.mode == "lockstep" and seq >= 0 and not self._await
+        if done:
+            self._ack()
+
+    def _ack(self) -> None:
+        if self._session is None:
+            return
+        with self._cond:
+            body = {"seq": self._seq, "t": self._t, "loops": sorted(self._loops), "waiting": sorted(self._waiting)}
+        try:
+            self._session.put(self._ack_key, msgpack.packb(body))
+        except Exception as e:
+            self._log.error("clock acknowledgement failed: %s", e)
+
+    # ---- process side ---------------------------------------------------------------------------------
+    def now(self) -> float:
+        with self._cond:
+            if self._t is None:
+                self._cond.wait_for(lambda: self._t is not None, timeout=FIRST_TIME_TIMEOUT)
+                if self._t is None:
+                    raise RuntimeError(f"clock mode {self.mode!r}: no time received on @clock "
+                                       f"within {FIRST_TIME_TIMEOUT:.0f} s (is `pillars replay` running?)")
+            return self._t
+
+    def sleep(self, dt: float, stop: threading.Event | None = None) -> bool:
+        """Wait until the driven time has advanced by dt (or `stop`)."""
+        deadline = self.now() + dt
+        with self._cond:
+            while self._t < deadline:
+                if stop is not None and stop.is_set():
+                    return False
+                self._cond.wait(0.05)
+        return not (stop is not None and stop.is_set())
+
+    def register_loop(self, name: str) -> None:
+        with self._cond:
+            if name in self._loops:
+                raise ValueError(f"two Rate loops named {name!r} in one lockstep process")
+            self._loops.add(name)
+
+    def wait_tick(self, name: str, stop: threading.Event | None = None) -> bool:
+        """Lockstep: block until the replay ticks loop `name`; acknowledge when all released loops are back."""
+        with self._cond:
+            self._waiting.add(name)
+            back = name in self._await
+            self._await.discard(name)
+            done = back and not self._await
+            hello = not back and name not in self._ticks
+        if done or hello:      # `hello`: a loop waiting for the first time tells the replay it is ready
+            self._ack()
+        with self._cond:
+            while name not in self._ticks:
+                if stop is not None and stop.is_set():
+                    self._waiting.discard(name)
+                    return False
+                self._cond.wait(0.05)
+            self._ticks.discard(name)
+            self._waiting.discard(name)
         return True

@@ -56,13 +56,25 @@ class ClockConfig(_Section):
     """Simulation time = rate * (wall time - epoch).  rate 1 and epoch 0 is plain wall time."""
     rate: float = Field(1.0, gt=0, le=20)
     epoch: float = Field(0.0, ge=0)
+    # "wall": the formula above.  "follow": time is whatever `pillars replay` last published on
+    # <namespace>/@clock.  "lockstep": likewise, and every Rate loop ticks only when the replay says so
+    # (`pillars replay REC --service NAME`; see common/clock.py).
+    mode: Literal["wall", "follow", "lockstep"] = "wall"
 
 
 class PerceptionConfig(_Section):
     dt: float = Field(0.2, gt=0)                                   # Δt_perc
-    algo: Literal["marker"] = "marker"                             # Algo_perc
+    algo: Literal["marker", "hog", "marker+hog"] = "marker"        # Algo_perc (hog: persons, services/perception/person.py)
     max_boxes: int = Field(5, ge=1, le=5)                          # the 8085 frame carries 5 boxes
     min_box_area_px: int = Field(12, ge=1)
+    horizon_row: float = Field(0.525, gt=0, lt=1)                  # horizon row / image height (level camera: cy/480)
+    hog_upscale: float = Field(1.25, gt=0, le=4)                   # image scale before HOG (64x128 window vs far persons)
+    hog_scale: float = Field(1.05, gt=1, le=2)                     # HOG pyramid factor (smaller: slower, more recall)
+    hog_hit_threshold: float = -0.3                                # SVM margin a window needs
+    hog_win_stride: int = Field(8, ge=1, le=64)                    # window stride [px]
+    hog_pad_frac: float = Field(0.0, ge=0, le=1)                   # top/bottom padding (near persons' windows; costly)
+    hog_nms_iou: float = Field(0.3, gt=0, le=1)                    # non-maximum suppression overlap
+    hog_body_frac: tuple[float, float] = (0.5, 0.8)                # body share of the HOG window (w, h)
 
 
 class MappingConfig(_Section):
@@ -75,9 +87,23 @@ class MappingConfig(_Section):
     alpha: float = Field(0.5, gt=0, le=1)                          # position update weight: max(alpha, 1/n_obs)
 
 
+class EkfConfig(_Section):
+    """Algo_Robot = ekf (services/estimation/ekf.py): unicycle model with state (x, y, θ, v, w), white-noise
+    accelerations as process noise, the odometry's (x, y, θ, v, w) as measurement.  The σ are standard
+    deviations.  It filters white measurement noise; odometry drift (a random walk) it cannot see."""
+    sigma_xy: float = Field(0.02, gt=0)                            # x, y measurement noise [m]
+    sigma_theta: float = Field(0.02, gt=0)                         # θ measurement noise [rad]
+    sigma_v: float = Field(0.05, gt=0)                             # v measurement noise [m/s]
+    sigma_w: float = Field(0.05, gt=0)                             # w measurement noise [rad/s]
+    sigma_accel: float = Field(0.5, gt=0)                          # process: linear acceleration [m/s²]
+    sigma_alpha: float = Field(1.0, gt=0)                          # process: angular acceleration [rad/s²]
+    max_gap: float = Field(1.0, gt=0)                              # longer x_imu gap -> restart at the measurement [s]
+
+
 class EstimationConfig(_Section):
     dt: float = Field(0.05, gt=0)                                  # Δt_eR
-    algo: Literal["default"] = "default"                           # Algo_Robot (ekf: issue 3)
+    algo: Literal["default", "ekf"] = "default"                    # Algo_Robot: Eq. 3-5 only, or + EKF
+    ekf: EkfConfig = EkfConfig()                                   # used when algo is ekf
     state_timeout: float = Field(0.5, gt=0)                        # x_imu older than this -> x_v invalid
     restart_jump_min: float = Field(1.0, gt=0)                     # odometry jump [m] that means a restart
     restart_turn_min: float = Field(1.0, gt=0)                     # odometry heading jump [rad] likewise
@@ -107,7 +133,7 @@ class PlanningConfig(_Section):
     psi_max: float = Field(0.8, gt=0, le=math.pi)                  # ψ_max: turn limit relative to the parent edge
     max_iter: int = Field(700, ge=10)
     goal_sample_rate: float = Field(0.05, ge=0, lt=1)
-    rewire_gamma: float = Field(1.5, gt=0)                         # r = min(gamma*sqrt(ln n/n), rewire_max)
+    rewire_gamma: float = Field(3.0, gt=0)                         # r = min(gamma*sqrt(ln n/n), rewire_max); RRT* needs gamma > 2*sqrt(1.5*area/pi) ≈ 3.4 (original 1.5)
     rewire_max: float = Field(0.4, gt=0)
     goal_tolerance: float = Field(0.2, gt=0)                       # goal region radius for the tree
     arrive_tolerance: float = Field(0.15, gt=0)                    # robot this close to the goal -> goal_reached
@@ -116,6 +142,7 @@ class PlanningConfig(_Section):
     time_budget: float = Field(0.5, gt=0)                          # anytime limit per plan [s]
     seed: int = 0
     search_margin: float = Field(0.03, ge=0)                       # tree searched with radius + this (resampling rounds corners)
+    smooth_rms: tuple[float, ...] = (0.05, 0.03, 0.015)            # step 8 spline: RMS deviations tried, smoothest first [m]
     improvement: float = Field(0.10, ge=0, lt=1)                   # keep the previous plan unless the new one is this much faster
     max_offset: float = Field(0.35, gt=0)                          # robot further than this from the old plan -> not kept
     input_timeout: float = Field(1.0, gt=0)                        # x_v older than this -> no plan
@@ -137,11 +164,19 @@ class ControlConfig(_Section):
     w_dr: float = Field(0.45, ge=0, le=1)                          # w_dR
     q: tuple[float, float, float] = (0.3, 0.3, 0.4)                # Q split x, y, θ (sums to 1)
     dr: tuple[float, float] = (0.5, 0.5)                           # dR split v, w (sums to 1)
-    e_max: tuple[float, float, float] = (0.2, 0.2, 0.05236)        # normalising max errors x, y [m], θ [rad]
+    # Normalising max errors x, y [m], θ [rad] (paper-era §b.2).  With them Q ≈ (4.1, 4.1, 80): a lateral
+    # offset from the path costs little against the heading error needed to remove it, so on a straight
+    # path at 0.25 m/s it decays very slowly: time constant ~260 s at N = 6 (70 s at N = 20), while a heading
+    # error goes in ~1 s.  e_max[1] = 0.1 (the original's HEAD) gives 66 s / 18 s, 0.05 gives 13 s / 5 s.
+    # In the pipeline every new path (each Δt_path) starts at the robot's position, which limits the offset.
+    e_max: tuple[float, float, float] = (0.2, 0.2, 0.05236)
     dv_max: float = Field(0.25, gt=0)                              # max |Δv| per second [m/s²] (per step: ·dt)
     dw_max: float = Field(0.5, gt=0)                               # max |Δw| per second [rad/s²]
     path_timeout: float = Field(3.0, gt=0)                         # path older than this -> stop
     state_timeout: float = Field(0.5, gt=0)                        # x_v older than this -> stop
+    qp_solver: Literal["qpoases", "qrqp"] = "qpoases"              # QP solver inside the SQP (fallbacks: mpc.py)
+    sqp_tol: float = Field(1e-2, gt=0)                             # SQP stationarity |∇L|∞ (gives v, w to ~1e-4)
+    sqp_max_iter: int = Field(30, ge=1)                            # SQP iterations per solve (warm: 1-2 used)
 
     @model_validator(mode="after")
     def _weights(self):

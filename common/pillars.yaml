@@ -18,14 +18,33 @@ robot:
 clock:
   rate: 1.0
   epoch: 0.0
+  mode: wall
 perception:
   dt: 0.2
   algo: marker
   max_boxes: 5
   min_box_area_px: 12
+  horizon_row: 0.525
+  hog_upscale: 1.25
+  hog_scale: 1.05
+  hog_hit_threshold: -0.3
+  hog_win_stride: 8
+  hog_pad_frac: 0.0
+  hog_nms_iou: 0.3
+  hog_body_frac:
+  - 0.5
+  - 0.8
 estimation:
   dt: 0.05
   algo: default
+  ekf:
+    sigma_xy: 0.02
+    sigma_theta: 0.02
+    sigma_v: 0.05
+    sigma_w: 0.05
+    sigma_accel: 0.5
+    sigma_alpha: 1.0
+    max_gap: 1.0
   state_timeout: 0.5
   restart_jump_min: 1.0
   restart_turn_min: 1.0
@@ -64,7 +83,7 @@ planning:
   psi_max: 0.8
   max_iter: 700
   goal_sample_rate: 0.05
-  rewire_gamma: 1.5
+  rewire_gamma: 3.0
   rewire_max: 0.4
   goal_tolerance: 0.2
   arrive_tolerance: 0.15
@@ -73,6 +92,10 @@ planning:
   time_budget: 0.5
   seed: 0
   search_margin: 0.03
+  smooth_rms:
+  - 0.05
+  - 0.03
+  - 0.015
   improvement: 0.1
   max_offset: 0.35
   input_timeout: 1.0
@@ -98,6 +121,9 @@ control:
   dw_max: 0.5
   path_timeout: 3.0
   state_timeout: 0.5
+  qp_solver: qpoases
+  sqp_tol: 0.01
+  sqp_max_iter: 30
 gateway:
   command_period: 0.05
   command_deadline: 0.6

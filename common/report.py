@@ -37,9 +37,10 @@ def plot_run(png: Path, scn, cfg, truth: dict, messages: dict) -> Path:
         ax.add_patch(Circle((o["x"], o["y"]), o["radius"], color="tab:green", alpha=0.8,
                             label="objects (truth)" if i == 0 else None))
     for i, p in enumerate(truth.get("persons", [])):
-        ax.plot(p["x"], p["y"], color="tab:purple", lw=1, label="person (truth)" if i == 0 else None)
-        if p["x"]:
-            ax.add_patch(Circle((p["x"][-1], p["y"][-1]), p["radius"], color="tab:purple", alpha=0.4))
+        track = p.get("track", p)          # truth.json keeps a person's walked positions under "track"
+        ax.plot(track["x"], track["y"], color="tab:purple", lw=1, label="person (truth)" if i == 0 else None)
+        if track["x"]:
+            ax.add_patch(Circle((track["x"][-1], track["y"][-1]), p["radius"], color="tab:purple", alpha=0.4))
     maps = messages.get("map_obj", [])
     if maps and maps[-1].objects:
         ax.plot([o.x for o in maps[-1].objects], [o.y for o in maps[-1].objects], "x", color="darkgreen",

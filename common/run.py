@@ -35,6 +35,7 @@ class RunResult:
     died: list[str] = field(default_factory=list)
     killed: dict[str, float] = field(default_factory=dict)   # process -> pipeline time it was killed
     truth: dict = field(default_factory=dict)
+    messages: dict = field(default_factory=dict, repr=False)   # BusTap snapshot: topic -> decoded messages
 
     def summary(self) -> str:
         lines = [
@@ -112,12 +113,15 @@ def up(config_path: str | None = None, robot_host: str | None = None, scenario: 
 def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 1.0,
                  config_path: str | None = None, echo: bool = False, overrides: dict | None = None,
                  plot: bool = True, kill_after: dict[str, float] | None = None,
-                 scenario_overrides: dict | None = None) -> RunResult:
+                 scenario_overrides: dict | None = None, record: Path | str | None = None,
+                 record_keys: list[str] | None = None) -> RunResult:
     """Run one scenario headless through every process and return what the ground truth says.
 
     kill_after: {process name: pipeline seconds} kills that process mid-run (robustness tests).
     scenario_overrides: merged into the scenario (e.g. {"duration_max": 20}); the run folder keeps the
-    scenario exactly as run, so the run can be repeated."""
+    scenario exactly as run, so the run can be repeated.
+    record: MCAP file to record the run into (common.record; record_keys: Table 1 names, default all),
+    from before the pillars start to the end of the run."""
     import yaml
 
     from common.config import deep_merge
@@ -151,6 +155,16 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
         nonlocal tap
         from common.tap import BusTap
         tap = BusTap(endpoint, cfg.namespace, clock)
+        if record:   # its own process: arrival times not delayed by this one's work
+            from common.processes import ProcessSpec
+            from common.record import READY_LINE
+            rec = launcher.start(ProcessSpec("recorder", "common.record", "tool"),
+                                 ["--config", str(cfg_file), str(record), *(record_keys or [])])
+            deadline = time.monotonic() + STARTUP_TIMEOUT
+            while not any(READY_LINE in ln for ln in rec.lines) and rec.alive() and time.monotonic() < deadline:
+                time.sleep(0.05)
+            if not any(READY_LINE in ln for ln in rec.lines):
+                raise RuntimeError("the recorder did not start:\n" + "\n".join(rec.lines[-20:]))
 
     try:
         _start_stack(launcher, cfg, cfg_file,
@@ -181,6 +195,8 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
         snapshot = tap.snapshot() if tap else {}
         if tap:
             tap.close()
+        if record:
+            launcher.stop("recorder", timeout=30.0)     # SIGTERM: it closes the file (summary section)
         launcher.stop_all()
     truth_path = out_dir / "truth.json"
     truth = json.loads(truth_path.read_text()) if truth_path.exists() else {}
@@ -193,7 +209,7 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     result = RunResult(
         scenario=scn.name, outcome=outcome, goal_reached=outcome == "goal_reached",
         collisions=len(truth.get("collisions", [])), path_length=float(truth.get("path_length", 0.0)),
-        duration=duration, run_dir=out_dir, died=died, killed=killed, truth=truth,
+        duration=duration, run_dir=out_dir, died=died, killed=killed, truth=truth, messages=snapshot,
         cpu={k: c / max(w, 1e-9) for k, (c, w) in cpu.items()})
     if plot and truth:
         result.png = plot_run(out_dir / "run.png", scn, cfg, truth, snapshot)

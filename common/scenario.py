@@ -44,12 +44,27 @@ class Person(_S):
 
 
 class Noise(_S):
-    """Sensor and actuation noise of the simulated robot (issue 5 sets plausible defaults)."""
-    odom_xy_std: float = Field(0.0, ge=0)          # odometry random walk: error std after D m is std*sqrt(D) [m/sqrt(m)]
-    odom_theta_std: float = Field(0.0, ge=0)       # heading random walk [rad/sqrt(m)]
-    depth_std: float = Field(0.0, ge=0)            # relative depth error (fraction of range)
-    p_miss: float = Field(0.0, ge=0, le=1)         # probability a valid box gives no position
-    actuation_lag: float = Field(0.1, ge=0, le=2)  # first-order time constant of v and w [s]
+    """Sensor and actuation noise of the simulated robot, seeded by the scenario's seed.
+
+    Defaults are plausible for a Loomo (README, "Simulated noise"): wheel odometry on a hard floor drifts about
+    1 cm per metre driven and a few tenths of a degree per metre; the RealSense depth error is about 2 % of the
+    range at 1-4 m; a box now and then gives no usable depth (occlusion, holes), and rarely a depth from the
+    wrong surface; a self-balancing base follows (v, w) commands with a first-order lag of about 0.15 s.
+    Set them all to 0 for a noise-free world."""
+    odom_xy_std: float = Field(0.01, ge=0)          # odometry random walk: error std after D m is std*sqrt(D) [m/sqrt(m)]
+    odom_theta_std: float = Field(0.005, ge=0)      # heading random walk [rad/sqrt(m)]
+    depth_std: float = Field(0.02, ge=0)            # relative depth error (fraction of range)
+    p_miss: float = Field(0.05, ge=0, le=1)         # probability a valid box gives no position (missed detection)
+    p_spurious: float = Field(0.01, ge=0, le=1)     # probability a valid box's depth comes from a wrong surface:
+    #                                                 a position on the box's bearing at a uniform range 0.5-6 m
+    actuation_lag: float = Field(0.15, ge=0, le=2)  # first-order time constant of v and w [s]
+
+    @classmethod
+    def none(cls, **kw) -> "Noise":
+        """A noise-free robot (exact odometry and depth, no misses), with `kw` set explicitly."""
+        base = dict(odom_xy_std=0.0, odom_theta_std=0.0, depth_std=0.0, p_miss=0.0, p_spurious=0.0,
+                    actuation_lag=0.0)
+        return cls(**{**base, **kw})
 
 
 class Scenario(_S):

@@ -8,14 +8,26 @@ Cost, Eq. 12, over k = 1..N predicted states against the reference:
     Q_k = w_Q·q_k / e_max_k²,  dR_k = w_dR·dr_k / (du_max_k·Δt)²,  Δu_0 = u_0 − u_previous.
     dr[0] weights Δv and dr[1] weights Δw (the original swapped them, §f.1).
 Bounds: 0 ≤ v ≤ v_max, |w| ≤ w_max, |Δv| ≤ dv_max·Δt, |Δw| ≤ dw_max·Δt (every step, the first one too).
-Solver: nlpsol sqpmethod + qrqp with the exact Hessian, warm-started from the previous solution shifted by
-one step; if it fails, sqpmethod with a convexified Hessian, then ipopt; if all fail (or the inputs are not
-finite) the result is a safe deceleration flagged as fallback, never NaN.
+
+Decision variables: the rates z = [Δv_0..Δv_{N-1}, Δw_0..Δw_{N-1}], u_i = u_previous + Σ_{j≤i} Δu_j.  The same
+problem as over u, but the rate limits, the constraints active most often (a start from rest or a stop
+ramps v at dv_max for many steps), become simple bounds, and the rarely active v, w limits the linear
+constraints; the active-set QP then has little to do.
+Solver: nlpsol sqpmethod with the exact Hessian and qpOASES (control.qp_solver), warm-started from the
+previous solution shifted by one step (its first command has been applied, the last is repeated).  Without
+a previous solution the guess is the reference's own feed-forward (v from the point spacing, w from the
+heading change), rate-limited from the previous command.  If the solve fails: sqpmethod with qrqp and a
+convexified Hessian, then ipopt; if all fail (or the inputs are not finite) the result is a safe
+deceleration flagged as fallback, never NaN.
 """
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import logging
 import math
+import os
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -23,6 +35,29 @@ import casadi as ca
 import numpy as np
 
 log = logging.getLogger("control.mpc")
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """qpOASES prints its banner on fd 1 whenever a solver is built; keep stdout (benchmark tables, CLI
+    output) clean.  Does nothing if fd 1 cannot be redirected."""
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError):
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        try:                                    # the banner sits in C's stdout buffer until flushed
+            ctypes.CDLL(None).fflush(None)
+        except (OSError, AttributeError):
+            pass
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 @dataclass
@@ -41,7 +76,7 @@ class MPCResult:
 
 
 class MPC:
-    def __init__(self, control_cfg, robot_cfg, n_horizon: int | None = None, max_sqp_iter: int = 30):
+    def __init__(self, control_cfg, robot_cfg, n_horizon: int | None = None):
         c = control_cfg
         self.N = N = int(n_horizon or c.n_horizon)
         self.dt = dt = float(c.dt)
@@ -51,8 +86,9 @@ class MPC:
         self.dw = float(c.dw_max) * dt
         self.Q = np.array([c.w_q * q / e ** 2 for q, e in zip(c.q, c.e_max)])
         self.dR = np.array([c.w_dr * c.dr[0] / self.dv ** 2, c.w_dr * c.dr[1] / self.dw ** 2])
-        self._build(max_sqp_iter)
+        self._build(c.qp_solver, c.sqp_tol, c.sqp_max_iter)
         self._u_warm: np.ndarray | None = None
+        self.last_guess: np.ndarray | None = None  # the u-space starting point of the last solve
 
     # -- construction (once) ----------------------------------------------------------------------------------
     def _rollout(self, x0, V, W):
@@ -65,13 +101,8 @@ class MPC:
             xs.append(ca.vertcat(x, y, th))
         return xs
 
-    def _build(self, max_sqp_iter: int) -> None:
+    def _cost(self, x0, ref, u_prev, V, W):
         N = self.N
-        U = ca.SX.sym("u", 2 * N)                 # [v_0..v_{N-1}, w_0..w_{N-1}]
-        x0 = ca.SX.sym("x0", 3)
-        ref = ca.SX.sym("ref", 3 * (N + 1))       # row-major (N+1) x 3
-        u_prev = ca.SX.sym("u_prev", 2)
-        V, W = U[:N], U[N:]
         xs = self._rollout(x0, V, W)
         Qx, Qy, Qt = (float(q) for q in self.Q)
         J = 0
@@ -86,35 +117,48 @@ class MPC:
         dV = ca.vertcat(V[0] - u_prev[0], V[1:] - V[:-1])
         dW = ca.vertcat(W[0] - u_prev[1], W[1:] - W[:-1])
         J += float(self.dR[0]) * ca.sumsqr(dV) + float(self.dR[1]) * ca.sumsqr(dW)
-        g = ca.vertcat(dV, dW)
+        return J, xs
+
+    def _build(self, qp_solver: str, tol: float, max_iter: int) -> None:
+        N = self.N
+        x0 = ca.SX.sym("x0", 3)
+        ref = ca.SX.sym("ref", 3 * (N + 1))       # row-major (N+1) x 3
+        u_prev = ca.SX.sym("u_prev", 2)
         p = ca.vertcat(x0, ref, u_prev)
-        nlp = {"x": U, "p": p, "f": J, "g": g}
-        sqp_opts = {
-            "qpsol": "qrqp",
-            "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
-                              "error_on_fail": False},
-            "max_iter": max_sqp_iter,
-            "print_header": False, "print_iteration": False, "print_status": False, "print_time": False,
-            "error_on_fail": False,
-        }
-        # exact Hessian: 3-4 SQP iterations from a warm start.  If the QP is not convex there, the same
-        # method with the Hessian's negative eigenvalues clipped is tried, then ipopt.
-        self.solver = ca.nlpsol("mpc_sqp", "sqpmethod", nlp, sqp_opts)
-        self.solver_convex = ca.nlpsol("mpc_sqp_convex", "sqpmethod", nlp,
-                                       dict(sqp_opts, convexify_strategy="eigen-clip"))
-        self.solver_ipopt = ca.nlpsol("mpc_ipopt", "ipopt", nlp, {
-            "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 200,
-            "error_on_fail": False,
-        })
+        # the cost over u (for scoring any control sequence) ...
+        U = ca.SX.sym("u", 2 * N)                 # [v_0..v_{N-1}, w_0..w_{N-1}]
+        J_u, xs = self._cost(x0, ref, u_prev, U[:N], U[N:])
+        self.cost = ca.Function("cost", [x0, ref, u_prev, U], [J_u])
         self.predict = ca.Function("predict", [x0, U], [ca.horzcat(*xs).T])
-        self.lbx = np.concatenate([np.zeros(N), -self.w_max * np.ones(N)])
-        self.ubx = np.concatenate([self.v_max * np.ones(N), self.w_max * np.ones(N)])
-        self.lbg = np.concatenate([-self.dv * np.ones(N), -self.dw * np.ones(N)])
-        self.ubg = np.concatenate([self.dv * np.ones(N), self.dw * np.ones(N)])
+        # ... and the same cost over the rates z, which the solver works on
+        Z = ca.SX.sym("z", 2 * N)
+        V = u_prev[0] + ca.cumsum(Z[:N])
+        W = u_prev[1] + ca.cumsum(Z[N:])
+        J_z, _ = self._cost(x0, ref, u_prev, V, W)
+        nlp = {"x": Z, "p": p, "f": J_z, "g": ca.vertcat(V, W)}
+        sqp = {"max_iter": int(max_iter), "tol_du": float(tol), "print_header": False, "print_iteration": False,
+               "print_status": False, "print_time": False, "error_on_fail": False}
+        qrqp = {"qpsol": "qrqp", "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                                                   "error_on_fail": False}}
+        qpoases = {"qpsol": "qpoases", "qpsol_options": {"printLevel": "none", "error_on_fail": False}}
+        main = qpoases if qp_solver == "qpoases" else qrqp
+        with _quiet_stdout():
+            self.solver = ca.nlpsol("mpc_sqp", "sqpmethod", nlp, dict(sqp, **main))
+            # not convex at the current iterate: the Hessian's negative eigenvalues clipped
+            self.solver_convex = ca.nlpsol("mpc_sqp_convex", "sqpmethod", nlp,
+                                           dict(sqp, convexify_strategy="eigen-clip", **qrqp))
+            self.solver_ipopt = ca.nlpsol("mpc_ipopt", "ipopt", nlp, {
+                "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 200,
+                "error_on_fail": False,
+            })
+        self.lbz = np.concatenate([-self.dv * np.ones(N), -self.dw * np.ones(N)])
+        self.ubz = -self.lbz
+        self.lbu = np.concatenate([np.zeros(N), -self.w_max * np.ones(N)])
+        self.ubu = np.concatenate([self.v_max * np.ones(N), self.w_max * np.ones(N)])
 
     # -- per cycle ---------------------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Forget the warm start (after a stop or a new path)."""
+        """Forget the warm start (after a stop)."""
         self._u_warm = None
 
     def _clip_prev(self, u_prev) -> np.ndarray:
@@ -132,21 +176,61 @@ class MPC:
         pred = np.zeros((0, 3))
         if x0 is not None and np.all(np.isfinite(np.asarray(x0, dtype=float))):
             U = np.concatenate([np.full(self.N, v), np.full(self.N, w)])
-            pred = np.array(self.predict(np.asarray(x0, dtype=float), U))
+            pred = self.rollout(np.asarray(x0, dtype=float), U)
         st = 0.0 if t0 is None else time.perf_counter() - t0
         return MPCResult(v, w, pred, f"fallback: {reason}"[:64], st, False,
                          np.column_stack([np.full(self.N, v), np.full(self.N, w)]))
 
-    def _enforce(self, U: np.ndarray, up: np.ndarray) -> np.ndarray:
-        """Project a solver result onto the bounds exactly (solver tolerances leave ~1e-9 violations)."""
+    def feedforward(self, ref, u_prev) -> np.ndarray:
+        """The controls that drive the reference itself (v from the point spacing, w from the heading
+        change), rate-limited from u_prev: the guess when there is no previous solution."""
+        ref = np.asarray(ref, dtype=float).reshape(self.N + 1, 3)
+        v = np.hypot(np.diff(ref[:, 0]), np.diff(ref[:, 1])) / self.dt
+        dth = np.diff(ref[:, 2])
+        w = np.arctan2(np.sin(dth), np.cos(dth)) / self.dt
+        return self._enforce(np.concatenate([v, w]), self._clip_prev(u_prev))
+
+    def initial_guess(self, u_prev, ref=None) -> np.ndarray:
+        """The solver's starting point in u = [v_0..v_{N-1}, w_0..w_{N-1}]: the previous solution shifted by one
+        step (its first command has been applied; the last one is repeated).  Without one (start, after a stop
+        or a failure) the reference's feed-forward, or the previous command held if there is no reference."""
         N = self.N
-        V, W = U[:N].copy(), U[N:].copy()
-        pv, pw = up
+        if self._u_warm is not None:
+            Vw, Ww = self._u_warm[:N], self._u_warm[N:]
+            return np.concatenate([Vw[1:], Vw[-1:], Ww[1:], Ww[-1:]])
+        if ref is not None:
+            return self.feedforward(ref, u_prev)
+        up = self._clip_prev(u_prev)
+        return np.concatenate([np.full(N, up[0]), np.full(N, up[1])])
+
+    def rollout(self, x0, U) -> np.ndarray:
+        """Eq. 10 from x0 with U = [v..., w...]: (N+1, 3) states (numpy; the same as `predict`)."""
+        N, dt = self.N, self.dt
+        U = np.asarray(U, dtype=float)
+        th = x0[2] + np.cumsum(U[N:]) * dt
+        out = np.empty((N + 1, 3))
+        out[0] = x0
+        out[1:, 0] = x0[0] + np.cumsum(U[:N] * dt * np.cos(th))
+        out[1:, 1] = x0[1] + np.cumsum(U[:N] * dt * np.sin(th))
+        out[1:, 2] = th
+        return out
+
+    def _enforce(self, U: np.ndarray, up: np.ndarray) -> np.ndarray:
+        """Project a control sequence onto the bounds exactly, step by step (solver tolerances leave ~1e-9
+        violations)."""
+        N = self.N
+        U = np.asarray(U, dtype=float).tolist()          # plain floats: a 2N-step loop in microseconds
+        pv, pw = float(up[0]), float(up[1])
+        dv, dw, v_max, w_max = self.dv, self.dw, self.v_max, self.w_max
         for i in range(N):
-            V[i] = min(max(V[i], pv - self.dv, 0.0), pv + self.dv, self.v_max)
-            W[i] = min(max(W[i], pw - self.dw, -self.w_max), pw + self.dw, self.w_max)
-            pv, pw = V[i], W[i]
-        return np.concatenate([V, W])
+            pv = U[i] = min(max(U[i], pv - dv, 0.0), pv + dv, v_max)
+            pw = U[N + i] = min(max(U[N + i], pw - dw, -w_max), pw + dw, w_max)
+        return np.array(U)
+
+    def _rates(self, U: np.ndarray, up: np.ndarray) -> np.ndarray:
+        N = self.N
+        z = np.concatenate([np.diff(U[:N], prepend=up[0]), np.diff(U[N:], prepend=up[1])])
+        return np.clip(z, self.lbz, self.ubz)
 
     def solve(self, x0, ref, u_prev=(0.0, 0.0)) -> MPCResult:
         t0 = time.perf_counter()
@@ -160,13 +244,9 @@ class MPC:
         if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(ref))):
             return self.fallback(u_prev, "non-finite input", x0, t0)
         up = self._clip_prev(u_prev)
-        if self._u_warm is not None:
-            Vw, Ww = self._u_warm[:N], self._u_warm[N:]
-            guess = np.concatenate([Vw[1:], Vw[-1:], Ww[1:], Ww[-1:]])     # shifted by one step
-        else:
-            guess = np.concatenate([np.full(N, up[0]), np.full(N, up[1])])
+        self.last_guess = guess = self.initial_guess(up, ref)
         p = np.concatenate([x0, ref.reshape(-1), up])
-        args = dict(x0=guess, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
+        args = dict(x0=self._rates(guess, up), p=p, lbx=self.lbz, ubx=self.ubz, lbg=self.lbu, ubg=self.ubu)
         status = "?"
         solvers = (("sqp", self.solver), ("sqp-convex", self.solver_convex), ("ipopt", self.solver_ipopt))
         for name, solver in solvers:
@@ -174,14 +254,15 @@ class MPC:
                 sol = solver(**args)
                 st = solver.stats()
                 status = f"{name}: {st.get('return_status', '?')}"
-                U = np.array(sol["x"]).reshape(-1)
-                if st.get("success", False) and np.all(np.isfinite(U)):
+                z = np.array(sol["x"]).reshape(-1)
+                if st.get("success", False) and np.all(np.isfinite(z)):
+                    U = np.concatenate([up[0] + np.cumsum(z[:N]), up[1] + np.cumsum(z[N:])])
                     U = self._enforce(U, up)
                     self._u_warm = U
-                    pred = np.array(self.predict(x0, U))
+                    pred = self.rollout(x0, U)
                     return MPCResult(float(U[0]), float(U[N]), pred, status[:64], time.perf_counter() - t0,
                                      True, np.column_stack([U[:N], U[N:]]))
             except RuntimeError as e:           # CasADi raises on evaluation errors
                 status = f"error: {e}"[:64]
-            log.debug("mpc: %s failed (%s)", solver.name(), status)
+            log.debug("mpc: %s failed (%s)", name, status)
         return self.fallback(u_prev, status, x0, t0)

@@ -1,7 +1,9 @@
-"""State estimation pillar (paper §3.2): x_imu -> x_v (Eq. 3-5) and Simple Mapping p_obj -> map_obj."""
+"""State estimation pillar (paper §3.2): x_imu -> x_v (Eq. 3-5, optionally + EKF) and Simple Mapping
+p_obj -> map_obj."""
 from .mapping import LOOMO_FOV_HALF, MAPPING_ALGOS, SimpleMapping, make_mapping
+from .ekf import EKFRobotStateEstimator, UnicycleEKF
 from .pose_history import PoseHistory
 from .robot_state import ROBOT_STATE_ALGOS, RobotState, RobotStateEstimator, make_robot_state_estimator
 
 __all__ = ["LOOMO_FOV_HALF", "MAPPING_ALGOS", "SimpleMapping", "make_mapping", "PoseHistory",
-           "ROBOT_STATE_ALGOS", "RobotState", "RobotStateEstimator", "make_robot_state_estimator"]
+           "EKFRobotStateEstimator", "UnicycleEKF", "ROBOT_STATE_ALGOS", "RobotState", "RobotStateEstimator", "make_robot_state_estimator"]

@@ -103,7 +103,8 @@ class RobotStateEstimator:
         return self._last
 
 
-# Algo_Robot registry: config estimation.algo -> estimator class ("ekf" joins here in issue 3).
+# Algo_Robot registry: config estimation.algo -> estimator class.  "ekf" (ekf.py, which builds on this
+# module) adds itself; the package __init__ imports it, so the registry is complete whenever it is used.
 ROBOT_STATE_ALGOS: dict[str, type] = {
     RobotStateEstimator.name: RobotStateEstimator,
 }

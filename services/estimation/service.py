@@ -1,7 +1,7 @@
 """State estimation service: x_imu -> x_v (every estimation.dt) and, if mapping is active,
 p_obj + x_v history -> map_obj (every estimation.mapping.dt).
 
-* Every x_imu is run through the estimator as it arrives (so restarts are judged on consecutive
+* Every x_imu is run through the estimator (estimation.algo: Eq. 3-5, or Eq. 3-5 + EKF) as it arrives (so restarts are judged on consecutive
   messages and the pose history is complete); the loop publishes the newest estimate with the stamp of
   the x_imu it comes from.  Nothing is published before the first x_imu.  An estimate older than
   estimation.state_timeout goes out with header.valid False (and a warning): consumers must stop.
@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import threading
 from collections import deque
+
+import numpy as np
 
 from common.clock import Rate
 from common.service import ServiceContext, service_main
@@ -82,16 +84,21 @@ def run(ctx: ServiceContext) -> None:
     history = PoseHistory()
     lock = threading.Lock()
     newest = {"state": None}
+    warn = _Throttle(ctx.clock)
 
     def on_x_imu(msg) -> None:
         with lock:
-            state = estimator.update(msg)
+            try:
+                state = estimator.update(msg)
+            except (ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
+                if warn("bad_x_imu"):
+                    ctx.log.error("estimation: x_imu seq %d rejected: %s", msg.header.seq, e)
+                return
             newest["state"] = state
         history.add(state.stamp, state.pose)
 
     ctx.bus.subscribe("x_imu", on_x_imu)
     pub = ctx.bus.publisher("x_v")
-    warn = _Throttle(ctx.clock)
     ctx.log.info("estimation: algo %s, dt %.3fs, mapping %s", cfg.algo, cfg.dt,
                  "on" if cfg.mapping.active else "off")
 

@@ -30,8 +30,13 @@ def bboxes_to_boxes(msg: m.BBoxes, width: int, height: int) -> list[lp.Box]:
     return [lp.Box(b.cx * sx, b.cy * sy, b.w * sx, b.h * sy, 1.0) for b in msg.boxes[:lp.N_SLOTS]]
 
 
-def positions_to_objects(slots: list[tuple[float, float] | None]) -> list[m.ObjectPosition]:
-    return [m.ObjectPosition(x=p[0], y=p[1], label="object") for p in slots if p is not None]
+def positions_to_objects(slots: list[tuple[float, float] | None],
+                         labels: list[str] | None = None) -> list[m.ObjectPosition]:
+    """Answered slots -> p_obj objects.  The robot protocol has no class (only a 0/1 valid flag), so the label of
+    slot i is that of box i of the box frame the positions answer (`labels`), "object" when unknown."""
+    labels = labels or []
+    return [m.ObjectPosition(x=p[0], y=p[1], label=labels[i] if i < len(labels) else "object")
+            for i, p in enumerate(slots) if p is not None]
 
 
 class LoomoGateway:
@@ -48,8 +53,9 @@ class LoomoGateway:
         self._positions = lp.FrameValidator("positions (+3)", lp.decode_positions, self.log)
         self._positions_pred = lp.FrameValidator("positions (+4)", lp.decode_positions, self.log)
         self.counts = {"camera": 0, "x_imu": 0, "p_obj": 0, "bboxes_sent": 0, "cmds_sent": 0, "bboxes_refused": 0}
-        # image stamps of box frames sent and not yet answered (FIFO; cleared when either port reconnects)
-        self._box_stamps: deque[float] = deque(maxlen=8)
+        # (image stamp, box labels by slot) of box frames sent and not yet answered (FIFO; cleared when either
+        # port reconnects): the answer's positions get the stamp and the labels of the boxes they come from
+        self._box_stamps: deque[tuple[float, list[str]]] = deque(maxlen=8)
         self._box_lock = threading.Lock()
         g = cfg.gateway
         handlers = {lp.PORT_IMAGE: self._on_image, lp.PORT_STATE: self._on_state,
@@ -120,7 +126,7 @@ class LoomoGateway:
         with self._box_lock:
             if self.clients[lp.PORT_BOXES].send(frame):
                 self.counts["bboxes_sent"] += 1
-                self._box_stamps.append(msg.image_stamp)
+                self._box_stamps.append((msg.image_stamp, [b.label for b in msg.boxes[:lp.N_SLOTS]]))
 
     # -- robot -> pipeline ------------------------------------------------------------------------------------
     def _on_image(self, frame: bytes) -> None:
@@ -140,6 +146,6 @@ class LoomoGateway:
         if slots is None:
             return
         with self._box_lock:
-            stamp = self._box_stamps.popleft() if self._box_stamps else self.clock.now()
-        self._pub_p_obj.publish(stamp=stamp, objects=positions_to_objects(slots))
+            stamp, labels = self._box_stamps.popleft() if self._box_stamps else (self.clock.now(), [])
+        self._pub_p_obj.publish(stamp=stamp, objects=positions_to_objects(slots, labels))
         self.counts["p_obj"] += 1

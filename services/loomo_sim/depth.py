@@ -13,7 +13,8 @@ Simplifications against the original: the depth image is co-registered with the 
 intrinsics), so there is no pitch-dependent homography, no +50 % box height, no 5x weighting of the top
 centre, no edge rate limit and no head yaw (the head is fixed looking forward).
 Noise (scenario.noise, seeded): z is scaled by (1 + N(0, depth_std)); with probability p_miss a valid box gives
-no return.
+no return; with probability p_spurious its depth comes from a wrong surface (uniform over SPURIOUS_RANGE), so
+the position is on the box's bearing at a wrong range (a spurious detection).
 """
 from __future__ import annotations
 
@@ -29,13 +30,14 @@ from .camera import DEPTH_MAX_MM, PinholeCamera
 N_BINS = 15
 PAD = 1.2
 MIN_PIXELS = 20
+SPURIOUS_RANGE = (0.5, 6.0)   # [m] z-depth of a spurious return
 
 
 class DepthLookup:
     def __init__(self, camera: PinholeCamera, depth_std: float = 0.0, p_miss: float = 0.0,
-                 rng: np.random.Generator | None = None):
+                 rng: np.random.Generator | None = None, p_spurious: float = 0.0):
         self.cam = camera
-        self.depth_std, self.p_miss = depth_std, p_miss
+        self.depth_std, self.p_miss, self.p_spurious = depth_std, p_miss, p_spurious
         self.rng = rng or np.random.default_rng(0)
         self._rng_lock = threading.Lock()     # called from the box port's thread
         self._edges = np.linspace(0.0, DEPTH_MAX_MM, N_BINS + 1)
@@ -69,6 +71,8 @@ class DepthLookup:
         with self._rng_lock:
             if self.p_miss > 0 and self.rng.random() < self.p_miss:
                 return None
+            if self.p_spurious > 0 and self.rng.random() < self.p_spurious:
+                z = float(self.rng.uniform(*SPURIOUS_RANGE))
             if self.depth_std > 0:
                 z *= 1.0 + self.depth_std * float(self.rng.standard_normal())
         if z <= 0:

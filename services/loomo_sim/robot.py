@@ -42,7 +42,7 @@ class SimRobot:
         self.renderer = SceneRenderer(self.camera)
         self.world = World(scenario, cfg)
         self.lookup = DepthLookup(self.camera, scenario.noise.depth_std, scenario.noise.p_miss,
-                                  np.random.default_rng([scenario.seed, 1]))
+                                  np.random.default_rng([scenario.seed, 1]), p_spurious=scenario.noise.p_spurious)
         self.recorder = TruthRecorder(self.world)
         self.goal = GoalMonitor(tuple(cfg.planning.goal), cfg.planning.arrive_tolerance + 0.05)
         self._cmd_lock = threading.Lock()

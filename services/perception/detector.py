@@ -172,13 +172,18 @@ class MarkerDetector:
         return y1 + stop
 
 
-# Algo_perc registry: config perception.algo -> detector class (a person detector joins here later).
+# Algo_perc registry: config perception.algo -> detector class; make_detector adds the person detectors of
+# person.py ("hog", "marker+hog"); a learned detector joins here later.
 DETECTORS: dict[str, type] = {
     MarkerDetector.name: MarkerDetector,
 }
 
 
 def make_detector(perception_cfg):
+    if not any(k != MarkerDetector.name for k in DETECTORS):
+        from .person import HogPersonDetector, MarkerAndPersonDetector   # cv2's HOG, loaded when asked for
+        DETECTORS.update({HogPersonDetector.name: HogPersonDetector,
+                          MarkerAndPersonDetector.name: MarkerAndPersonDetector})
     try:
         cls = DETECTORS[perception_cfg.algo]
     except KeyError:

@@ -3,7 +3,7 @@
 Every obstacle lives in the "world" frame (the X_V start frame) with times in seconds *from now* (the moment
 the plan is made).  A static object is one point, valid at all times.  A predicted one is a polyline in time:
 its position at time t is the linear interpolation of its points, held constant before the first and after
-the last point.  Each obstacle is interpolated at the time of each path point on its own (original bug §f.3
+the last point.  Each obstacle is interpolated at the robot's own time on each path segment (original bug §f.3
 picked one global "nearest time" for all objects), and an id is never used as a time (original bug §f.5).
 """
 from __future__ import annotations
@@ -68,17 +68,26 @@ def positions_at(obstacles: list[Obstacle], t: float) -> np.ndarray:
     return np.array([[float(v) for v in ob.position(t)] for ob in obstacles])
 
 
-CHECK_STEP = 0.05          # max relative displacement robot↔obstacle between two collision samples [m]
+ESCAPE_EPS = 1e-3         # robot inside a safety circle: it may not get closer than (current distance − this) [m]
+
+
+def seg_origin_dist(p0: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Distance from the origin to the segments p0 → p0 + d (complex arrays, broadcast): exact, no sampling."""
+    dd = (d * d.conjugate()).real
+    u = np.clip(-(p0 * d.conjugate()).real / np.where(dd > 0.0, dd, 1.0), 0.0, 1.0)
+    return np.abs(p0 + u * d)
 
 
 class ObstacleSet:
-    """Vectorised clearance queries against a list of obstacles.
+    """Vectorised, exact clearance queries against a list of obstacles.
 
-    Paths are checked at samples; so that nothing slips between two samples, (a) samples are at most
-    CHECK_STEP apart along the path *and* CHECK_STEP / (fastest obstacle speed) apart in time, and (b) every
-    circle is enlarged by `margin`, the largest depth a straight chord of ≤ 2·CHECK_STEP relative motion can
-    reach inside a circle while both its ends are outside.  So a path that passes the check stays outside
-    every safety radius, not only at the samples.
+    The robot moves along a straight segment a→b at constant speed between times t_a and t_b; an obstacle
+    moves linearly between its trajectory points.  Between consecutive obstacle time stamps the *relative*
+    position is therefore linear in time, so the smallest distance over the segment is the distance from
+    the origin to a few relative segments, in closed form: nothing can slip between two samples, and each
+    obstacle is interpolated at the robot's own time on the segment (per object, never a global nearest
+    time, original bug §f.3).  Static obstacles are points valid at all times (segment–point distance, not
+    the infinite line, §f.4).
 
     `escape_from`: the robot's current position.  If the robot is already inside an obstacle's safety circle
     (estimation noise, a person stepping close), a plan that enters the circle would be impossible and the
@@ -91,77 +100,91 @@ class ObstacleSet:
     def __init__(self, obstacles: list[Obstacle], escape_from=None, inflate: float = 0.0):
         self.obstacles = list(obstacles)
         radii = np.array([ob.radius for ob in self.obstacles], dtype=float) + inflate
-        r_ref = max(float(radii.min()) if len(radii) else 1.0, 0.1)
-        self.margin = (2 * CHECK_STEP) ** 2 / (8 * r_ref)
         self.escaping: list[int] = []
         if escape_from is not None and self.obstacles:
             p0 = positions_at(self.obstacles, 0.0)
             d0 = np.hypot(p0[:, 0] - escape_from[0], p0[:, 1] - escape_from[1])
-            inside = d0 < radii + 2 * self.margin
+            inside = d0 < radii + ESCAPE_EPS
             if np.any(inside):
                 self.escaping = [self.obstacles[i].id for i in np.flatnonzero(inside)]
                 log.debug("robot inside the safety radius of obstacle(s) %s: escape mode", self.escaping)
-            radii = np.where(inside, np.maximum(0.0, d0 - 2 * self.margin), radii)
+            radii = np.where(inside, np.maximum(0.0, d0 - ESCAPE_EPS), radii)
         self.radii = radii
-        v_max = 0.0
-        for ob in self.obstacles:
-            if not ob.is_static:
-                v_max = max(v_max, float(np.max(np.hypot(np.diff(ob.x), np.diff(ob.y)) / np.diff(ob.t))))
-        self.time_step = CHECK_STEP / v_max if v_max > 1e-9 else math.inf
         static = [i for i, ob in enumerate(self.obstacles) if ob.is_static]
-        self._static_xy = np.array([[self.obstacles[i].x[0], self.obstacles[i].y[0]] for i in static]).reshape(-1, 2)
-        self._static_r = radii[static] if static else np.zeros(0)
-        self._dynamic = [i for i, ob in enumerate(self.obstacles) if not ob.is_static]
+        dynamic = [i for i, ob in enumerate(self.obstacles) if not ob.is_static]
+        # static obstacles as complex positions (x + iy): one vectorised segment–point distance for all
+        self.static_z = np.array([self.obstacles[i].x[0] + 1j * self.obstacles[i].y[0] for i in static],
+                                 dtype=complex)
+        self.static_r = radii[static] if static else np.zeros(0)
+        # moving obstacles: trajectory (t, x + iy), radius, and a bounding circle of the whole trajectory
+        # (every position it can take lies in it) so that far-away ones are skipped without interpolation
+        self.dynamic = [(self.obstacles[i].t, self.obstacles[i].x + 1j * self.obstacles[i].y, float(radii[i]))
+                        for i in dynamic]
+        self.dynamic_z = np.array([z.mean() for _, z, _ in self.dynamic], dtype=complex)
+        self.dynamic_reach = np.array([r + float(np.max(np.abs(z - z.mean()))) for _, z, r in self.dynamic])
 
     def __len__(self):
         return len(self.obstacles)
 
     def clearance(self, x: np.ndarray, y: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Smallest (distance − safety radius) over all obstacles, per point; +inf with no obstacles."""
-        x = np.asarray(x, dtype=float)
-        y = np.asarray(y, dtype=float)
-        t = np.broadcast_to(np.asarray(t, dtype=float), x.shape)
-        out = np.full(x.shape, np.inf)
-        if len(self._static_xy):
-            d = np.hypot(x[..., None] - self._static_xy[:, 0], y[..., None] - self._static_xy[:, 1])
-            out = np.minimum(out, np.min(d - self._static_r, axis=-1))
-        for i in self._dynamic:
-            ox, oy = self.obstacles[i].position(t)
-            out = np.minimum(out, np.hypot(x - ox, y - oy) - self.radii[i])
+        """Points: smallest (distance − safety radius) over all obstacles at each point's time; +inf if none."""
+        z = np.asarray(x, dtype=float) + 1j * np.asarray(y, dtype=float)
+        t = np.broadcast_to(np.asarray(t, dtype=float), z.shape)
+        out = np.full(z.shape, np.inf)
+        if len(self.static_z):
+            out = np.minimum(out, np.min(np.abs(z[..., None] - self.static_z) - self.static_r, axis=-1))
+        for tt, oz, r in self.dynamic:
+            o = np.interp(t, tt, oz.real) + 1j * np.interp(t, tt, oz.imag)
+            out = np.minimum(out, np.abs(z - o) - r)
         return out
 
     def collides(self, x, y, t) -> np.ndarray:
-        """Per sample: inside some obstacle's safety circle (+ the sampling margin) at that sample's time."""
-        return self.clearance(x, y, t) <= self.margin
+        """Per point: inside some obstacle's safety circle at that point's time."""
+        return self.clearance(x, y, t) <= 0.0
 
-
-def densify(xy: np.ndarray, t: np.ndarray, step: float = CHECK_STEP,
-            time_step: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
-    """Insert points so consecutive samples are at most `step` apart and `time_step` apart in time (time
-    interpolated linearly), so a collision check cannot step over an obstacle between two path points."""
-    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-    t = np.asarray(t, dtype=float).reshape(-1)
-    if len(xy) < 2:
-        return xy, t
-    seg = np.hypot(*np.diff(xy, axis=0).T)
-    n = np.ceil(seg / step)
-    if math.isfinite(time_step):
-        n = np.maximum(n, np.ceil(np.abs(np.diff(t)) / time_step))
-    n = np.maximum(1, n).astype(int)
-    idx = np.repeat(np.arange(len(seg)), n)
-    frac = np.concatenate([np.arange(k) / k for k in n])
-    pts = xy[idx] + frac[:, None] * (xy[idx + 1] - xy[idx])
-    ts = t[idx] + frac * (t[idx + 1] - t[idx])
-    return np.vstack([pts, xy[-1:]]), np.append(ts, t[-1])
+    def segment_clearance(self, a, b, t_a, t_b) -> np.ndarray:
+        """Segments a[i]→b[i] (complex x + iy) driven from time t_a[i] to t_b[i]: exact smallest
+        (distance − safety radius) over all obstacles; +inf if none.  (The PRRT* loop uses scalar versions
+        of the same closed forms on the one or two obstacles an edge can reach, prrt_star._moving_free.)"""
+        a, b = np.broadcast_arrays(np.atleast_1d(np.asarray(a, dtype=complex)),
+                                   np.atleast_1d(np.asarray(b, dtype=complex)))
+        t_a = np.broadcast_to(np.asarray(t_a, dtype=float), a.shape)
+        t_b = np.broadcast_to(np.asarray(t_b, dtype=float), a.shape)
+        out = np.full(a.shape, np.inf)
+        d = b - a
+        sz, sr = self.static_z, self.static_r
+        if len(sz):
+            out = np.minimum(out, np.min(seg_origin_dist(a[:, None] - sz, d[:, None]) - sr, axis=1))
+        dyn = self.dynamic
+        if dyn:
+            dur = t_b - t_a
+            moving = dur > 0.0
+            safe_dur = np.where(moving, dur, 1.0)
+        for tt, oz, r in dyn:
+            # time grid per segment: its ends plus the obstacle's time stamps inside it (sorted by clipping)
+            g = np.concatenate([t_a[:, None], np.clip(tt[None, :], t_a[:, None], t_b[:, None]), t_b[:, None]],
+                               axis=1)
+            frac = (g - t_a[:, None]) / safe_dur[:, None]
+            # a zero-duration segment (a jump at one instant): one piece a→b with the obstacle where it is then
+            frac = np.where(moving[:, None], frac, 0.0)
+            frac[~moving, -1] = 1.0
+            rel = a[:, None] + frac * d[:, None] - (np.interp(g, tt, oz.real) + 1j * np.interp(g, tt, oz.imag))
+            out = np.minimum(out, np.min(seg_origin_dist(rel[:, :-1], np.diff(rel, axis=1)), axis=1) - r)
+        return out
 
 
 def path_collides(xy, t, obstacles, escape_from=None) -> bool:
-    """True if the timed polyline (points xy at times t) enters any safety circle at the matching time."""
+    """True if the timed polyline (points xy at times t, straight and at constant speed between them) enters
+    any safety circle at the matching time; exact, see ObstacleSet."""
     obs = obstacles if isinstance(obstacles, ObstacleSet) else ObstacleSet(obstacles, escape_from)
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    t = np.asarray(t, dtype=float).reshape(-1)
     if len(obs) == 0 or len(xy) == 0:
         return False
-    pts, ts = densify(xy, t, CHECK_STEP, obs.time_step)
-    return bool(np.any(obs.collides(pts[:, 0], pts[:, 1], ts)))
+    z = xy[:, 0] + 1j * xy[:, 1]
+    if len(z) == 1:
+        return bool(np.any(obs.collides(xy[:, 0], xy[:, 1], t)))
+    return bool(np.any(obs.segment_clearance(z[:-1], z[1:], t[:-1], t[1:]) <= 0.0))
 
 
 # ---- building the obstacle list from messages --------------------------------------------------------------

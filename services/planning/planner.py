@@ -77,12 +77,11 @@ class Planner:
         self.search_margin = cfg.planning.search_margin  # searched with radii + this; resampling rounds corners
         self._prev: np.ndarray | None = None       # last published path, t relative to _prev_stamp
         self._prev_stamp = 0.0
-        self._prev_idx = 0
         self._arrived = False
         self.last_prrt = None                      # the last PRRTResult (tree, raw and smoothed path)
 
     def reset(self) -> None:
-        self._prev, self._prev_idx, self._arrived = None, 0, False
+        self._prev, self._arrived = None, False
 
     # ------------------------------------------------------------------------------------------------------
     def resample(self, poly, heading: float) -> np.ndarray:
@@ -93,16 +92,19 @@ class Planner:
             return True
         return path_collides(pts[:, :2], pts[:, T], obs)
 
-    def _remaining_previous(self, pose, obs: ObstacleSet) -> np.ndarray | None:
-        """The part of the last path from the robot's closest point on, re-timed from now, if still free."""
+    def _remaining_previous(self, pose, now: float, obs: ObstacleSet) -> np.ndarray | None:
+        """The part of the last path from the robot's closest point on, re-timed from now, if still free.
+        The closest point is searched only up to where the robot could be by now (its time stamp plus the
+        time to cover max_offset), so a path that comes back near itself cannot make the plan skip ahead."""
         if self._prev is None or len(self._prev) < 2:
             return None
         P = self._prev
-        lo = min(self._prev_idx, len(P) - 1)
-        d2 = (P[lo:, X] - pose[0]) ** 2 + (P[lo:, Y] - pose[1]) ** 2
+        t_reach = (now - self._prev_stamp) + self.max_offset / self.pcfg.speed
+        hi = max(1, int(np.searchsorted(P[:, T], t_reach, side="right")))
+        d2 = (P[:hi, X] - pose[0]) ** 2 + (P[:hi, Y] - pose[1]) ** 2
         # heading as a tie-break between coincident (turn-in-place) points
-        d2 = d2 + 0.01 * wrap(P[lo:, THETA] - pose[2]) ** 2
-        i = lo + int(np.argmin(d2))
+        d2 = d2 + 0.01 * wrap(P[:hi, THETA] - pose[2]) ** 2
+        i = int(np.argmin(d2))
         if math.hypot(P[i, X] - pose[0], P[i, Y] - pose[1]) > self.max_offset:
             return None
         rest = P[i:].copy()
@@ -114,9 +116,9 @@ class Planner:
 
     def _commit(self, status, pts, goal, now, obstacles, iters, t0, smoothed=False) -> PlanOutput:
         if status in ("straight", "rrt", "hold"):
-            self._prev, self._prev_stamp, self._prev_idx = pts, now, 0
+            self._prev, self._prev_stamp = pts, now
         else:
-            self._prev, self._prev_idx = None, 0
+            self._prev = None
         return PlanOutput(status, pts, goal, now, obstacles, iters, time.perf_counter() - t0, smoothed)
 
     def update(self, x_v, obstacles: list[Obstacle], now: float) -> PlanOutput:
@@ -157,7 +159,7 @@ class Planner:
                         break
                 if new_pts is None:
                     log.info("planning: PRRT* path fails the check after resampling; not used")
-        prev = self._remaining_previous(pose, obs)
+        prev = self._remaining_previous(pose, now, obs)
         if new_pts is not None:
             if prev is not None and new_pts[-1, T] > (1.0 - self.improvement) * prev[-1, T]:
                 return self._commit("rrt", prev, goal, now, obstacles, iters, t0)

@@ -6,13 +6,18 @@ on it, so predicted trajectories (T_obj) are avoided where the obstacle will be,
 Differences from the original code, on purpose (original-system.md §c.4, §f):
 * the straight-line test checks the *segment* start→goal (not the infinite line, §f.4) at t = distance/speed;
 * the turn limit ψ_max is the turn relative to the *parent* edge (the original clamped the absolute heading);
-* each obstacle is interpolated at each edge point's own time (§f.3), ids are never times (§f.5);
+* each obstacle is interpolated at the robot's own time along each edge (§f.3), ids are never times (§f.5);
 * the rotation before the smoothing spline is in radians (§f.2), and a smoothed path is only used if it is
-  still collision-free.
-Nodes live in preallocated numpy arrays; nearest/neighbour queries and collision checks are vectorised.
+  still collision-free;
+* collision checks are exact (closed-form distance between the robot's segment and each obstacle's
+  piecewise-linear motion, services/planning/obstacles.py), where the original tested sample points only.
+Speed (benchmarks/bench_planning.py): whole-tree distance passes are vectorised numpy over a preallocated
+array; the handful of neighbours per iteration are handled as Python scalars; samples that steer into a
+static circle are rejected first; an edge is checked only against the obstacles it can reach.
 """
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from dataclasses import dataclass, field
@@ -21,24 +26,24 @@ import numpy as np
 from scipy.interpolate import UnivariateSpline
 
 from common.geometry import wrap
-from services.planning.obstacles import CHECK_STEP, ObstacleSet, path_collides
+from services.planning.obstacles import ObstacleSet, path_collides
+
+SPLINE_STEP = 0.05          # the smoothing spline is evaluated this densely along the path [m]
 
 
-def straight_line_collides(start_xy, goal_xy, obstacles, speed: float, step: float = CHECK_STEP,
-                           t0: float = 0.0, escape_from=None) -> bool:
-    """Paper steps 1-2: does the segment start→goal, driven at `speed` from time t0, enter a safety circle?"""
+def straight_line_collides(start_xy, goal_xy, obstacles, speed: float, t0: float = 0.0,
+                           escape_from=None) -> bool:
+    """Paper steps 1-2: does the SEGMENT start→goal (not the infinite line, §f.4), driven at `speed` from
+    time t0, enter a safety circle?  Each obstacle is taken where it will be when the robot is there
+    (t = t0 + distance / speed), exactly (ObstacleSet.segment_clearance)."""
     start = np.asarray(start_xy, dtype=float)
     goal = np.asarray(goal_xy, dtype=float)
     obs = obstacles if isinstance(obstacles, ObstacleSet) else ObstacleSet(obstacles, escape_from)
     if len(obs) == 0:
         return False
     L = float(np.hypot(*(goal - start)))
-    step = min(step, speed * obs.time_step)            # moving obstacles: fine enough in time as well
-    n = max(2, int(math.ceil(L / step)) + 1)
-    s = np.linspace(0.0, L, n)                         # distance along the SEGMENT only (§f.4)
-    u = s / L if L > 0 else np.zeros(n)
-    pts = start + u[:, None] * (goal - start)
-    return bool(np.any(obs.collides(pts[:, 0], pts[:, 1], t0 + s / speed)))
+    a, b = complex(start[0], start[1]), complex(goal[0], goal[1])
+    return bool(obs.segment_clearance(np.array([a]), np.array([b]), t0, t0 + L / speed)[0] <= 0.0)
 
 
 def polyline_times(poly: np.ndarray, speed: float, t0: float = 0.0) -> np.ndarray:
@@ -47,6 +52,56 @@ def polyline_times(poly: np.ndarray, speed: float, t0: float = 0.0) -> np.ndarra
 
 def polyline_length(poly: np.ndarray) -> float:
     return float(np.sum(np.hypot(*np.diff(np.asarray(poly, dtype=float), axis=0).T))) if len(poly) > 1 else 0.0
+
+
+# Per-edge checks inside the PRRT* loop: plain Python on complex scalars, because an edge can reach one or two
+# obstacles at most and numpy's per-call cost would dominate.  The same closed forms as ObstacleSet.
+def _origin_dist(p: complex, d: complex) -> float:
+    """Distance from the origin to the segment p → p + d."""
+    dd = d.real * d.real + d.imag * d.imag
+    u = -(p.real * d.real + p.imag * d.imag) / dd if dd > 0.0 else 0.0
+    u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
+    return abs(p + u * d)
+
+
+def _segment_free(a: complex, b: complex, circles) -> bool:
+    """Segment a→b stays outside every static (centre, radius) circle (segment–point distance)."""
+    d = b - a
+    for o, r in circles:
+        if _origin_dist(a - o, d) <= r:
+            return False
+    return True
+
+
+def _position(ts: list, zs: list, t: float) -> complex:
+    """Position at time t on a trajectory (times ts, complex positions zs), held outside its span."""
+    if t <= ts[0]:
+        return zs[0]
+    if t >= ts[-1]:
+        return zs[-1]
+    j = bisect.bisect_right(ts, t)
+    return zs[j - 1] + (zs[j] - zs[j - 1]) * ((t - ts[j - 1]) / (ts[j] - ts[j - 1]))
+
+
+def _moving_free(a: complex, b: complex, t_a: float, t_b: float, moving) -> bool:
+    """Segment a→b driven from t_a to t_b stays outside every moving obstacle [(times, positions, radius)]:
+    each obstacle is interpolated at the robot's own time; between its time stamps the relative motion is
+    linear, so each piece is an exact segment–origin distance."""
+    d = b - a
+    dur = t_b - t_a
+    for ts, zs, r in moving:
+        p0 = a - _position(ts, zs, t_a)
+        if dur <= 0.0:
+            if _origin_dist(p0, d) <= r:
+                return False
+            continue
+        lo, hi = bisect.bisect_right(ts, t_a), bisect.bisect_left(ts, t_b)
+        for s in ts[lo:hi] + [t_b]:                       # the obstacle's time stamps inside (t_a, t_b), then t_b
+            p1 = a + d * ((s - t_a) / dur) - _position(ts, zs, s)
+            if _origin_dist(p0, p1 - p0) <= r:
+                return False
+            p0 = p1
+    return True
 
 
 @dataclass
@@ -70,7 +125,16 @@ class PRRTStar:
     """PRRT*: `plan(start_xy, start_heading, goal_xy, obstacles) -> PRRTResult`.
 
     `planning_cfg` is cfg.planning.  `rng` is a numpy Generator or None; with None each plan is seeded from
-    planning.seed + plan counter, so a run with the same inputs is reproducible plan by plan."""
+    planning.seed + plan counter, so a run with the same inputs is reproducible plan by plan.
+
+    Implementation: node positions are complex numbers (x + iy) in a preallocated numpy array; the nearest
+    node and the neighbours within r come from one vectorised distance pass over the whole tree each (with
+    at most max_iter nodes, a brute-force pass over a contiguous array is several times cheaper than one
+    cKDTree query, let alone rebuilding the tree as it grows).  The few neighbours found (typically < 15)
+    are then handled as Python scalars (turn limit, cost, lazy cheapest-first collision check, rewiring),
+    where numpy's per-call overhead would dominate.  Samples that steer into a static safety circle are
+    rejected before the neighbour search, and an edge is collision-checked only against the obstacles whose
+    circle (for a moving one: the bounding circle of its whole trajectory) it can reach; the check is exact."""
 
     def __init__(self, planning_cfg, rng: np.random.Generator | None = None, align_threshold: float = math.pi / 2):
         self.cfg = planning_cfg
@@ -83,24 +147,10 @@ class PRRTStar:
             return self._rng_fixed
         return np.random.default_rng([self.cfg.seed, self.plan_count])
 
-    # -- helpers ----------------------------------------------------------------------------------------------
-    def _edges_free(self, obs: ObstacleSet, a: np.ndarray, b: np.ndarray, t_a: np.ndarray) -> np.ndarray:
-        """Batch check of edges a[i]→b[i] starting at times t_a[i]; True = collision-free."""
-        if len(obs) == 0 or len(a) == 0:
-            return np.ones(len(a), dtype=bool)
-        d = np.hypot(*(b - a).T)
-        step = min(CHECK_STEP, self.cfg.speed * obs.time_step)
-        n = max(2, int(math.ceil(float(d.max()) / step)) + 1)
-        u = np.linspace(0.0, 1.0, n)                                  # spacing <= CHECK_STEP on every edge
-        px = a[:, 0:1] + u * (b[:, 0:1] - a[:, 0:1])
-        py = a[:, 1:2] + u * (b[:, 1:2] - a[:, 1:2])
-        pt = t_a[:, None] + u * (d[:, None] / self.cfg.speed)
-        return ~np.any(obs.collides(px, py, pt), axis=1)
-
-    def _turn_ok(self, parent_heading: np.ndarray, edge_heading: np.ndarray, is_root: np.ndarray,
-                 root_free: bool) -> np.ndarray:
-        ok = np.abs(wrap(edge_heading - parent_heading)) <= self.cfg.psi_max + 1e-9
-        return ok | (is_root & root_free)
+    def rewire_radius(self, n_nodes: np.ndarray) -> np.ndarray:
+        """r = min(gamma * sqrt(ln n / n), rewire_max) with n = nodes + 1 (the original's connect_circle_dist)."""
+        n = np.asarray(n_nodes, dtype=float) + 1.0
+        return np.minimum(self.cfg.rewire_gamma * np.sqrt(np.log(n) / n), self.cfg.rewire_max)
 
     # -- the algorithm ----------------------------------------------------------------------------------------
     def plan(self, start_xy, start_heading: float, goal_xy, obstacles, t0: float = 0.0,
@@ -113,116 +163,165 @@ class PRRTStar:
         goal = np.asarray(goal_xy, dtype=float)
         obs = obstacles if isinstance(obstacles, ObstacleSet) else ObstacleSet(
             obstacles, start if escape_from == "start" else escape_from)
-        speed = cfg.speed
+        inv_speed = 1.0 / cfg.speed
+        d_max = cfg.d_max
+        cos_psi = math.cos(cfg.psi_max) - 1e-12          # turn ≤ ψ_max  <=>  cos(turn) ≥ cos ψ_max (ψ_max ≤ π)
+        budget = cfg.time_budget
         x0, x1, y0, y1 = cfg.work_area
-        n_max = cfg.max_iter + 1
-        xy = np.empty((n_max, 2))
-        parent = np.full(n_max, -1, dtype=int)
-        cost = np.empty(n_max)                  # arrival time at the node [s from now]
-        heading = np.empty(n_max)               # heading of the edge into the node (root: the robot's heading)
-        xy[0] = start
-        cost[0] = t0
-        heading[0] = float(start_heading)
+        max_iter = cfg.max_iter
+        n_max = max_iter + 1
+        # The tree: positions in a numpy array (the two whole-tree distance passes per iteration are
+        # vectorised) mirrored in Python lists with everything else; per iteration only the few neighbours
+        # within r are touched, where plain Python on scalars beats numpy's per-call cost.
+        Z = np.empty(n_max, dtype=complex)               # node positions x + iy
+        Zl: list[complex] = []                           # the same, as Python complex
+        C: list[float] = []                              # arrival time at the node [s from now] = cost
+        Uc: list[complex] = []                           # conj(unit direction of the edge into the node)
+        parent: list[int] = []
+        children: list[list[int]] = []
+        z_start = complex(start[0], start[1])
+        Z[0] = z_start
+        Zl.append(z_start)
+        C.append(float(t0))
+        Uc.append(complex(math.cos(start_heading), -math.sin(start_heading)))
+        parent.append(-1)
+        children.append([])
         n = 1
+        r_tab = self.rewire_radius(np.arange(n_max + 1)).tolist()
         # A differential-drive robot facing away from the goal turns in place first (see resample_path),
         # so its current heading only limits the root's edges when the goal lies in front of it.
         to_goal = math.atan2(goal[1] - start[1], goal[0] - start[0])
         root_free = abs(float(wrap(to_goal - start_heading))) > self.align_threshold
         # all random numbers drawn up front (same stream every run with the same seed)
-        use_goal = rng.random(cfg.max_iter) < cfg.goal_sample_rate
-        samples = np.column_stack([rng.uniform(x0, x1, cfg.max_iter), rng.uniform(y0, y1, cfg.max_iter)])
-        samples[use_goal] = goal
+        use_goal = rng.random(max_iter) < cfg.goal_sample_rate
+        samples = rng.uniform(x0, x1, max_iter) + 1j * rng.uniform(y0, y1, max_iter)
+        samples[use_goal] = complex(goal[0], goal[1])
+        samples = samples.tolist()
+        static_list = list(zip(obs.static_z.tolist(), obs.static_r.tolist()))
+        # moving obstacles: (bounding-circle centre, its radius + safety radius, (times, positions, radius))
+        dynamic_list = [(complex(bz), float(br), (tt.tolist(), oz.tolist(), float(r)))
+                        for bz, br, (tt, oz, r) in zip(obs.dynamic_z, obs.dynamic_reach, obs.dynamic)]
         it = 0
-        for it in range(1, cfg.max_iter + 1):
-            if time.perf_counter() - t_start > cfg.time_budget:
+        for it in range(1, max_iter + 1):
+            if time.perf_counter() - t_start > budget:      # anytime: keep the best tree found so far
                 it -= 1
                 break
             # 1. sample (goal bias), nearest node, steer up to d_max
             q = samples[it - 1]
-            d2 = np.einsum("ij,ij->i", xy[:n] - q, xy[:n] - q)
-            i_near = int(np.argmin(d2))
-            dist = math.sqrt(d2[i_near])
+            d = np.abs(Z[:n] - q)
+            i_near = int(d.argmin())
+            dist = float(d[i_near])
             if dist < 1e-6:
                 continue
-            step = min(cfg.d_max, dist)
-            new = xy[i_near] + (q - xy[i_near]) * (step / dist)
+            if dist <= d_max:
+                new, step, dn = q, dist, d                  # the sample itself: its distances are known
+            else:
+                z_near = Zl[i_near]
+                new, step = z_near + (q - z_near) * (d_max / dist), d_max
+                dn = None
+            r = r_tab[n]
+            reach = r if r > step else step                 # no edge into `new` is longer than this
+            # cheap rejection: a node inside a static safety circle can have no free edge; and the static
+            # obstacles an edge into `new` can reach at all (triangle inequality), the only ones checked below
+            rel = []
+            for o, ro in static_list:
+                gap = abs(new - o) - ro
+                if gap <= 0.0:
+                    break
+                if gap <= reach:
+                    rel.append((o, ro))
+            else:
+                gap = 1.0
+            if gap <= 0.0:
+                continue
+            mov = [traj for bz, br, traj in dynamic_list if abs(new - bz) - br <= reach]
             # 4. neighbours within r (always including the nearest node)
-            r = min(cfg.rewire_gamma * math.sqrt(math.log(n + 1) / (n + 1)), cfg.rewire_max)
-            dn = np.hypot(*(xy[:n] - new).T)
-            near = np.flatnonzero(dn <= r)
-            if i_near not in near:
-                near = np.append(near, i_near)
-            # candidate parents: turn limit w.r.t. their incoming edge, then cheapest collision-free
-            h_edge = np.arctan2(new[1] - xy[near, 1], new[0] - xy[near, 0])
-            ok = self._turn_ok(heading[near], h_edge, near == 0, root_free)
-            if not np.any(ok):
+            if dn is None:
+                dn = np.abs(Z[:n] - new)
+            near = (dn <= r).nonzero()[0]
+            dnl = dn[near].tolist()
+            near = near.tolist()
+            if step > r:
+                near.append(i_near)
+                dnl.append(step)
+            # ψ_max: turn relative to each candidate parent's incoming edge (not an absolute heading):
+            # cos(turn) = Re(dz · conj(u_parent)) / |dz|; 2. cost = time = distance / speed
+            cands = []
+            for k, dk in zip(near, dnl):
+                dz = new - Zl[k]
+                if dk > 1e-9 and ((dz * Uc[k]).real >= cos_psi * dk or (root_free and k == 0)):
+                    cands.append((C[k] + dk * inv_speed, k, dk))
+            if not cands:
                 continue
-            cand = near[ok]
-            c_new = cost[cand] + dn[cand] / speed
-            order = np.argsort(c_new)
-            cand, c_new, h_cand = cand[order], c_new[order], h_edge[ok][order]
-            # 2-3. cost = time; collision at the time the robot is on the edge
-            free = self._edges_free(obs, xy[cand], np.broadcast_to(new, (len(cand), 2)), cost[cand])
-            if not np.any(free):
+            cands.sort()
+            # 3. choose the parent: the cheapest candidate whose edge is collision-free at the time the robot
+            # is on it (checked lazily, cheapest first, only against the obstacles it can reach, exactly)
+            chosen = None
+            for cand in cands:
+                k = cand[1]
+                if rel and not _segment_free(Zl[k], new, rel):
+                    continue
+                if mov and not _moving_free(Zl[k], new, C[k], cand[0], mov):
+                    continue
+                chosen = cand
+                break
+            if chosen is None:
                 continue
-            j = int(np.argmax(free))
+            # 5. append the node under the cheapest free parent
+            c_n, p, dp = chosen
+            u_n = (new - Zl[p]) / dp
+            u_nc = u_n.conjugate()
             k_new = n
-            xy[k_new] = new
-            parent[k_new] = cand[j]
-            cost[k_new] = c_new[j]
-            heading[k_new] = h_cand[j]
+            Z[k_new] = new
+            Zl.append(new)
+            C.append(c_n)
+            Uc.append(u_nc)
+            parent.append(p)
+            children.append([])
+            children[p].append(k_new)
             n += 1
-            # 6. rewire neighbours through the new node where it is cheaper and the turn limits still hold
-            others = near[near != cand[j]]
-            others = others[others != 0]
-            if len(others):
-                c_via = cost[k_new] + dn[others] / speed
-                better = c_via < cost[others] - 1e-9
-                others, c_via = others[better], c_via[better]
-            if len(others):
-                h_via = np.arctan2(xy[others, 1] - new[1], xy[others, 0] - new[0])
-                ok = np.abs(wrap(h_via - heading[k_new])) <= cfg.psi_max + 1e-9
-                others, c_via, h_via = others[ok], c_via[ok], h_via[ok]
-            if len(others):
-                free = self._edges_free(obs, np.broadcast_to(new, (len(others), 2)), xy[others],
-                                        np.full(len(others), cost[k_new]))
-                for k, ck, hk in zip(others[free], c_via[free], h_via[free]):
-                    children = np.flatnonzero(parent[:n] == k)
-                    if len(children) and np.any(np.abs(wrap(heading[children] - hk)) > cfg.psi_max + 1e-9):
-                        continue                    # re-parenting k would break its children's turn limit
-                    if self._is_ancestor(parent, int(k), k_new):
-                        continue
-                    delta = cost[k] - ck
-                    parent[k] = k_new
-                    heading[k] = hk
-                    self._shift_subtree(parent, cost, n, int(k), delta)
-        return self._finish(xy, parent, cost, heading, n, it, start, goal, obs, t_start, root_free)
+            # 6. rewire neighbours through the new node where that is cheaper and the turn limits hold
+            # (the parent and the root can never be cheaper through the new node)
+            rew = []
+            for k, dk in zip(near, dnl):
+                cv = c_n + dk * inv_speed
+                if cv < C[k] - 1e-9 and dk > 1e-9:
+                    uk = (Zl[k] - new) / dk                   # unit direction new → k
+                    if (uk * u_nc).real >= cos_psi:
+                        rew.append((k, cv, uk))
+            for k, cv, uk in rew:
+                if cv >= C[k] - 1e-9:               # an earlier rewire in this loop already made k cheaper
+                    continue
+                if rel and not _segment_free(new, Zl[k], rel):
+                    continue
+                if mov and not _moving_free(new, Zl[k], c_n, cv, mov):
+                    continue
+                ch = children[k]
+                if ch and any((Uc[c] * uk).real < cos_psi for c in ch):
+                    continue                        # re-parenting k would break its children's turn limit
+                # no cycle: k is dearer than the new node (C[k] > cv > c_n), every ancestor of it is cheaper
+                children[parent[k]].remove(k)
+                parent[k] = k_new
+                children[k_new].append(k)
+                Uc[k] = uk.conjugate()
+                delta = C[k] - cv
+                stack = [k]                         # costs are additive: the whole subtree arrives earlier
+                while stack:
+                    x = stack.pop()
+                    C[x] -= delta
+                    stack.extend(children[x])
+        xy = np.column_stack([Z[:n].real, Z[:n].imag])
+        return self._finish(xy, np.array(parent, dtype=int), np.array(C), n, it, goal, obs, t_start)
 
     @staticmethod
-    def _is_ancestor(parent: np.ndarray, k: int, node: int) -> bool:
-        while node >= 0:
-            if node == k:
-                return True
-            node = parent[node]
-        return False
-
-    @staticmethod
-    def _shift_subtree(parent, cost, n, k, delta):
-        """Lower the arrival time of k and all its descendants by delta (costs are additive)."""
-        frontier = np.array([k])
-        par = parent[:n]
-        while len(frontier):
-            cost[frontier] -= delta
-            frontier = np.flatnonzero(np.isin(par, frontier))
-
-    def _branch(self, parent, i) -> list[int]:
+    def _branch(parent, i) -> list[int]:
         idx = []
         while i >= 0:
             idx.append(i)
-            i = parent[i]
+            i = int(parent[i])
         return idx[::-1]
 
-    def _finish(self, xy, parent, cost, heading, n, it, start, goal, obs, t_start, root_free) -> PRRTResult:
+    def _finish(self, xy, parent, cost, n, it, goal, obs, t_start) -> PRRTResult:
         cfg = self.cfg
         speed = cfg.speed
         dg = np.hypot(*(xy[:n] - goal).T)
@@ -230,7 +329,8 @@ class PRRTStar:
         total = cost[in_goal] + dg[in_goal] / speed
         best_path, best_cost = None, math.inf
         # cheapest first; each candidate's whole branch is re-checked with its final timing, because rewiring
-        # makes a subtree earlier and its edges were checked at their old times (moving obstacles)
+        # makes a subtree earlier and its edges were checked at their old times (moving obstacles), and the
+        # last edge to the goal itself was never checked
         for i in in_goal[np.argsort(total)]:
             idx = self._branch(parent, int(i))
             poly = xy[idx]
@@ -245,7 +345,7 @@ class PRRTStar:
                          iterations=int(it), plan_time=0.0, n_nodes=n,
                          tree_xy=xy[:n].copy(), tree_parent=parent[:n].copy())
         if found:
-            res.smoothed = smooth_path(best_path, obs, speed, t0=cost[0])
+            res.smoothed = smooth_path(best_path, obs, speed, t0=cost[0], levels=cfg.smooth_rms)
         res.plan_time = time.perf_counter() - t_start
         return res
 
@@ -257,7 +357,7 @@ def _rotate(xy: np.ndarray, angle: float) -> np.ndarray:
 
 
 def smooth_path(path, obstacles, speed: float, t0: float = 0.0, levels=(0.05, 0.03, 0.015),
-                step: float = CHECK_STEP) -> np.ndarray | None:
+                step: float = SPLINE_STEP) -> np.ndarray | None:
     """Steps 7-8: rotate by −angle(start→goal) so x runs along the path, fit a smoothing spline y(x) where x
     increases strictly, evaluate it densely and rotate back.  Tries the smoothest level first (RMS deviation
     `levels` [m]) and returns the first result that is still collision-free, else None (keep the raw path)."""

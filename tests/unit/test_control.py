@@ -9,7 +9,7 @@ import pytest
 
 from common import messages as m
 from common.config import load_config
-from services.control import MPC, Controller, PathTracker
+from services.control import MPC, ControlOutput, Controller, PathTracker
 
 CFG = load_config()
 C, R = CFG.control, CFG.robot
@@ -130,6 +130,80 @@ def test_weights_are_normalised_as_in_the_paper():
     # original-system.md §b.2: Q = [4.125, 4.125, 80.25], dR = [57.6, 14.4] at the paper-era parameters
     np.testing.assert_allclose(mpc.Q, [4.125, 4.125, 80.25], rtol=1e-3)
     np.testing.assert_allclose(mpc.dR, [57.6, 14.4], rtol=1e-6)
+
+
+def test_warm_start_is_the_previous_solution_shifted():
+    """The next solve starts from the previous plan shifted by one step (its first command has been applied),
+    not from the unshifted plan the original reused (§c.5 step 7)."""
+    mpc = MPC(C, R, n_horizon=6)
+    N = mpc.N
+    P = model_path(0.0, 40)
+    x = np.zeros(3)
+    res = mpc.solve(x, P[:N + 1, :3], (0.0, 0.0))            # from rest: v ramps, so the plan is not constant
+    assert res.success
+    U = np.concatenate([res.u[:, 0], res.u[:, 1]])
+    assert np.ptp(res.u[:, 0]) > 0.1                          # shifted and unshifted differ by a lot
+    x = step(x, res.v, res.w)
+    res2 = mpc.solve(x, P[1:N + 2, :3], (res.v, res.w))
+    assert res2.success
+    shifted = np.concatenate([U[1:N], U[N - 1:N], U[N + 1:], U[-1:]])
+    np.testing.assert_allclose(mpc.last_guess, shifted, atol=1e-12)
+    assert not np.allclose(mpc.last_guess, U, atol=1e-3)
+    # after a reset (a stop) the guess is the reference's feed-forward, rate-limited from the last command
+    mpc.reset()
+    mpc.solve(np.zeros(3), P[:N + 1, :3], (0.0, 0.0))
+    ramp = np.minimum(C.dv_max * DT * np.arange(1, N + 1), CFG.planning.speed)
+    np.testing.assert_allclose(mpc.last_guess[:N], ramp, atol=1e-9)
+    np.testing.assert_allclose(mpc.last_guess[N:], 0.0, atol=1e-9)
+
+
+def test_lateral_offset_decays_with_bounded_error():
+    """From 0.2 m beside a straight path the closed loop converges without overshoot or constraint violation.
+    The paper-era weights (e_max_y = 0.2 m) make the lateral decay very slow (common/config.py, ControlConfig):
+    the test uses a tighter lateral normalisation through the config, the law is unchanged."""
+    P = model_path(0.0, 90)
+    mpc = MPC(control_cfg(e_max=(0.2, 0.05, C.e_max[2])), R, n_horizon=20)
+    xs, us, fb, ref = closed_loop(P, (0.0, 0.2, 0.0), mpc)
+    assert fb == 0 and ref.goal_reached
+    y = xs[:, 1]
+    assert y.max() <= 0.2 + 1e-9 and y.min() > -0.02           # no overshoot to the other side
+    assert y[int(10 / DT)] < 0.04                               # 10 s: under a fifth of the offset
+    assert abs(y[-1]) < 0.01
+    assert np.abs(xs[:, 2]).max() < 0.3
+    assert_bounds(us)
+    # the paper-era default also reduces the offset, only slowly, and never diverges
+    xs, us, fb, _ = closed_loop(P, (0.0, 0.2, 0.0), MPC(C, R, n_horizon=6))
+    assert fb == 0 and 0.0 < xs[-1, 1] < 0.2 and np.all(np.diff(xs[5:, 1]) <= 1e-6)
+    assert_bounds(us)
+
+
+def test_solver_failure_gives_a_logged_safe_deceleration(caplog):
+    """Every solver failing (here: all three raise) -> the Controller publishes the safe deceleration with
+    status solver_fallback and logs it; the message is finite."""
+    ctl = Controller(CFG)
+    P = model_path(0.0, 40)
+
+    def broken(**kw):
+        raise RuntimeError("simulated solver crash")
+    ctl.mpc.solver = ctl.mpc.solver_convex = ctl.mpc.solver_ipopt = broken
+    ctl.u_prev = np.array([0.3, -0.2])
+    with caplog.at_level("WARNING", logger="control"):
+        out = ctl.update(path_msg(P), 0.1, xv_msg(np.zeros(3)), 0.0)
+    assert out.status == "solver_fallback" and out.solver_status.startswith("fallback")
+    assert out.v == pytest.approx(0.3 - C.dv_max * DT) and out.w == pytest.approx(-0.2 + C.dw_max * DT)
+    assert any("MPC failed" in r.getMessage() for r in caplog.records)
+    msg = m.ControlCmds(header=hdr(1.0), **out.fields())
+    assert all(math.isfinite(v) for v in (msg.v, msg.w)) and len(msg.predicted) == ctl.mpc.N + 1
+    # decelerating to a standstill within v / (dv_max·Δt) cycles, never below 0
+    for _ in range(10):
+        out = ctl.update(path_msg(P), 0.1, xv_msg(np.zeros(3)), 0.0)
+    assert out.v == 0.0 and out.w == 0.0
+    # NaN in the state never reaches the wire
+    out = ctl.update(path_msg(P), 0.1, np.array([np.nan, 0.0, 0.0]), 0.0)
+    assert out.status == "stop_stale_input" and (out.v, out.w) == (0.0, 0.0)
+    out = ControlOutput(float("nan"), float("inf"), "ok", predicted=np.array([[np.nan, 0, 0], [1, 2, 3]]))
+    f = out.fields()
+    assert (f["v"], f["w"]) == (0.0, 0.0) and len(f["predicted"]) == 1
 
 
 def test_fallback_on_bad_input_is_finite_and_decelerates():

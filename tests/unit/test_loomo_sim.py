@@ -77,7 +77,7 @@ def _cfg(**over):
 
 
 def test_odometry_starts_at_start_odom_and_tracks_truth():
-    sc = Scenario(name="t", robot=RobotStart(start_odom=(2.0, -1.5, 0.6)), noise=Noise(actuation_lag=0.0))
+    sc = Scenario(name="t", robot=RobotStart(start_odom=(2.0, -1.5, 0.6)), noise=Noise.none())
     world = World(sc, _cfg())
     assert world.odom.pose == (2.0, -1.5, 0.6)        # not zero: the estimation must calibrate (Eq. 3-5)
     for _ in range(300):
@@ -90,7 +90,7 @@ def test_odometry_starts_at_start_odom_and_tracks_truth():
 
 def test_odometry_noise_is_seeded():
     def run(seed):
-        sc = Scenario(name="t", seed=seed, noise=Noise(odom_xy_std=0.05, odom_theta_std=0.05, actuation_lag=0))
+        sc = Scenario(name="t", seed=seed, noise=Noise.none(odom_xy_std=0.05, odom_theta_std=0.05))
         w = World(sc, _cfg())
         for _ in range(400):
             w.step(0.5, 0.0)
@@ -136,7 +136,7 @@ def test_collision_episodes_counted_once():
 
 
 def test_world_counts_collision_with_object_and_person():
-    sc = Scenario(name="t", objects=[StaticObject(x=1.0, y=0.0)], noise=Noise(actuation_lag=0.0),
+    sc = Scenario(name="t", objects=[StaticObject(x=1.0, y=0.0)], noise=Noise.none(),
                   persons=[Person(start=(3.0, 3.0), goal=(3.0, -3.0), speed=1.0)])
     w = World(sc, _cfg())
     for _ in range(400):
@@ -374,3 +374,37 @@ def test_run_ends_goal_reached_and_records_truth():
     tr = truth["trace"]
     assert max(tr["v_cmd"]) == pytest.approx(0.4) and abs(tr["v"][-1]) < 0.02
     assert 2.0 < truth["duration"] < 10.0
+
+
+# ---- noise defaults (issue 5) --------------------------------------------------------------------------------
+def test_default_noise_is_on_seeded_and_none_turns_it_off():
+    n = Noise()
+    assert n.odom_xy_std > 0 and n.depth_std > 0 and 0 < n.p_miss < 0.2 and 0 < n.p_spurious < 0.05
+    assert 0.05 <= n.actuation_lag <= 0.3
+    z = Noise.none()
+    assert all(v == 0 for v in z.model_dump().values())
+    assert Noise.none(p_miss=0.5).p_miss == 0.5
+
+
+def test_spurious_returns_lie_on_the_bearing_at_a_wrong_range():
+    cam = PinholeCamera.loomo(4)
+    img, depth = SceneRenderer(cam).render([RenderBody("object", 2.0, 0.4, 0.12, 0.6)])
+    box = _box_from_yellow(img)
+    lk = DepthLookup(cam, p_spurious=1.0, rng=np.random.default_rng(5))
+    pts = np.array([lk.position(box, depth) for _ in range(200)])
+    bearing = math.atan2(0.4, 2.0)
+    assert np.allclose(np.arctan2(pts[:, 1], pts[:, 0]), bearing, atol=math.radians(2))
+    assert pts[:, 0].min() < 1.0 and pts[:, 0].max() > 4.0       # uniform over 0.5-6 m of depth
+    clean = DepthLookup(cam, p_spurious=0.0).position(box, depth)
+    assert math.hypot(clean[0] - 2.0, clean[1] - 0.4) < 0.05
+
+
+def test_same_seed_same_noise_different_seed_different():
+    def odom_after(seed):
+        sc = Scenario(name="t", seed=seed)
+        w = World(sc, _cfg())
+        for _ in range(300):
+            w.step(0.4, 0.1)
+        return w.odom.pose
+    assert odom_after(3) == odom_after(3)
+    assert odom_after(3) != odom_after(4)

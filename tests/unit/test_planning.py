@@ -158,7 +158,8 @@ def test_prrt_paths_never_enter_a_safety_radius_over_random_layouts():
     pl = Planner(cfg)
     rng = np.random.default_rng(1234)
     found = 0
-    for trial in range(100):
+    n_layouts = 300
+    for trial in range(n_layouts):
         obs = random_layout(rng)
         heading = rng.uniform(-0.5, 0.5)
         pl.reset()
@@ -174,7 +175,7 @@ def test_prrt_paths_never_enter_a_safety_radius_over_random_layouts():
             assert min_clearance(res.path, polyline_times(res.path, PC.speed), obs) >= 0.0, trial
             if res.smoothed is not None:
                 assert min_clearance(res.smoothed, polyline_times(res.smoothed, PC.speed), obs) >= 0.0, trial
-    assert found >= 60                     # most layouts are passable (some are blocked for real)
+    assert found >= 0.6 * n_layouts        # most layouts are passable (some are blocked for real)
 
 
 def test_static_objects_layout_is_solved_around_the_markers():
@@ -375,3 +376,273 @@ def test_planning_service_publishes_paths_over_zenoh():
     assert p.obstacles and p.obstacles[0].id == 4 and p.obstacles[0].radius == PC.safety_radius_object
     xy = np.array([[q.x, q.y] for q in p.points])
     assert np.hypot(xy[:, 0] - 1.5, xy[:, 1] - 0.5).min() >= PC.safety_radius_object
+
+
+# ---- exact collision checks --------------------------------------------------------------------------------
+def test_exact_segment_check_agrees_with_fine_sampling():
+    """ObstacleSet.segment_clearance (closed form) vs 20 000 samples per segment, with static and moving
+    obstacles, zero-duration segments and segments that start before / end after a trajectory's span."""
+    from services.planning.obstacles import ObstacleSet
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for trial in range(200):
+        tt = np.concatenate([[0.0], np.sort(rng.uniform(0.1, 5.0, rng.integers(1, 5)))])
+        mover = Obstacle(id=1, radius=0.3, t=tt, x=rng.uniform(-1, 1, len(tt)), y=rng.uniform(-1, 1, len(tt)))
+        obs = ObstacleSet([mover, Obstacle.static(2, *rng.uniform(-1, 1, 2), 0.2)])
+        a, b = rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2)
+        ta = rng.uniform(0, 4)
+        tb = ta + (rng.uniform(0, 3) if trial % 5 else 0.0)
+        exact = obs.segment_clearance(np.array([complex(*a)]), np.array([complex(*b)]), ta, tb)[0]
+        u = np.linspace(0.0, 1.0, 20001)
+        sampled = obs.clearance(a[0] + u * (b[0] - a[0]), a[1] + u * (b[1] - a[1]), ta + u * (tb - ta)).min()
+        assert exact <= sampled + 1e-9                       # never optimistic
+        worst = max(worst, sampled - exact)
+    assert worst < 1e-3                                      # and not pessimistic either
+
+
+def test_a_chord_through_a_circle_between_two_edge_points_collides():
+    # both ends 0.2 m apart and outside the circle, the middle 5 mm inside: a check at the edge's points only
+    # (the original's path_resolution = expand_dis = 0.2) misses it
+    from services.planning.obstacles import path_collides
+    r = 0.5
+    y = 0.495
+    ob = [Obstacle.static(1, 0.0, 0.0, r)]
+    edge = np.array([[-0.1, y], [0.1, y]])
+    assert np.hypot(*edge.T).min() > r                          # both ends outside
+    assert path_collides(edge, [0.0, 0.8], ob)
+    # a very fast person crossing the robot's segment between two 5 cm samples is caught as well
+    fast = Obstacle(id=2, radius=0.3, t=[0.0, 4.0], x=[0.5, 0.5], y=[-20.0, 20.0], label="person")
+    assert path_collides(np.array([[0.0, 0.0], [1.0, 0.0]]), [0.0, 4.0], [fast])
+
+
+# ---- bugs of the original (original-system.md §f) that must not come back ---------------------------------
+def test_bug_f3_each_object_is_interpolated_at_its_own_time_not_a_global_nearest_time():
+    """§f.3: the original chose, for each check time, the obstacles whose time stamp is globally nearest.
+    Here a static object sits on the line (robot there at t = 4 s) and a far-away person has trajectory
+    stamps up to 8 s: a global nearest-time selection at t = 4 s sees only the person and calls the line
+    free.  And a person crossing the line between two sparse stamps must be taken where it is then."""
+    start, goal = (0.0, 0.0), (3.0, 0.0)
+    t_arrive = 1.0 / PC.speed                                    # at x = 1 after 4 s
+    on_line = Obstacle.static(1, 1.0, 0.0, PC.safety_radius_object)
+    t = np.arange(0.0, 8.01, 1.0)
+    far = Obstacle(id=2, radius=PC.safety_radius_person, t=t, x=np.full_like(t, -3.0), y=np.full_like(t, 2.0),
+                   label="person")
+    assert straight_line_collides(start, goal, [on_line, far], PC.speed)
+    out = Planner(cfg_with(goal=goal, work_area=(0.0, 3.0, -1.2, 1.2))).update((0.0, 0.0, 0.0), [on_line, far], 0.0)
+    assert out.status == "rrt"
+    assert min_clearance(out.points[:, :2], out.points[:, 4], [on_line, far]) >= 0.0
+    # crossing at x = 0.5: stamps at 0 s (y = -2) and 4 s (y = +2); it is on the line at 2 s, when the robot
+    # is there.  The nearest stamp (0 s or 4 s) puts it 2 m away.
+    crosser = Obstacle(id=3, radius=PC.safety_radius_person, t=[0.0, 4.0], x=[0.5, 0.5], y=[-2.0, 2.0],
+                       label="person")
+    assert straight_line_collides(start, goal, [crosser], PC.speed)
+    # ... and not when the robot comes 3 s later (it has left by then)
+    assert not straight_line_collides(start, goal, [crosser], PC.speed, t0=3.0)
+    assert t_arrive == pytest.approx(4.0)
+
+
+def test_bug_f5_mapped_objects_are_valid_at_every_time_whatever_their_id():
+    """§f.5: the original put the map id into the time field, so object k counted only near t = k s.  Here
+    ids 2, 7 and 40 sit on the way; every path keeps clear of all three at all times, and the published
+    obstacles carry t = 0 (valid from now on), not the id."""
+    mo = m.MapObj(header=hdr(), objects=[
+        m.MappedObject(id=i, x=x, y=y, label="object", first_seen=0, last_seen=10, n_obs=5)
+        for i, (x, y) in zip((2, 7, 40), ((0.9, 0.30), (1.6, 0.53), (2.3, 0.77)))])
+    obs = obstacles_from_map_obj(mo, PC)
+    for ob in obs:
+        assert ob.is_static and list(ob.t) == [0.0]
+    # a person's prediction makes times matter (a t_obj with stamps 0..2 s)
+    person = Obstacle(id=9, radius=PC.safety_radius_person, t=[0.0, 1.0, 2.0], x=[1.0, 1.0, 1.0],
+                      y=[-1.6, -1.7, -1.8], label="person")
+    out = Planner(CFG).update((0.0, 0.0, 0.0), merge_obstacles(obs, [person]), 0.0)
+    assert out.status == "rrt"
+    assert min_clearance(out.points[:, :2], out.points[:, 4], obs + [person]) >= 0.0
+    published = [o for o in out.path_fields()["obstacles"] if o.id in (2, 7, 40)]
+    assert sorted(o.id for o in published) == [2, 7, 40] and all(o.t == 0.0 for o in published)
+
+
+def test_bug_f4_straight_line_is_a_segment_timed_by_distance_over_speed():
+    """§f.4: the original tested the infinite line through start and goal and timed its 20 points by
+    i·Δt_control.  An object just beyond the goal on the line's extension must not block it, and a person
+    crossing where the robot will be at distance / speed must."""
+    start, goal = (0.0, 0.0), (3.0, 0.0)
+    beyond = Obstacle.static(1, 3.7, 0.0, PC.safety_radius_object)
+    assert not straight_line_collides(start, goal, [beyond], PC.speed)
+    out = Planner(cfg_with(goal=goal)).update((0.0, 0.0, 0.0), [beyond], 0.0)
+    assert out.status == "straight"
+    # the robot reaches x = 1.5 at 6 s: a person walking through there then blocks the line
+    assert straight_line_collides(start, goal, [crossing(1.5 / PC.speed, x_cross=1.5)], PC.speed)
+    # a person standing at x = 2.05 only from 2.5 s to 3.5 s (the robot is at x < 0.9 then) does not; the
+    # original timed point 13 of 20 (x = 2.05) by 13 · Δt_control = 3.25 s and would have seen it there
+    visitor = Obstacle(id=6, radius=PC.safety_radius_person, t=[0.0, 2.4, 2.5, 3.5, 3.6],
+                       x=[2.05] * 5, y=[10.0, 10.0, 0.0, 0.0, 10.0], label="person")
+    assert 13 * CFG.control.dt == pytest.approx(3.25)
+    assert not straight_line_collides(start, goal, [visitor], PC.speed)
+
+
+def test_bug_turn_limit_absolute_clamp_would_never_reach_a_goal_to_the_side():
+    """§c.4 step 6.3: the original clamped the absolute heading of each edge to ±ψ_max.  A goal straight to
+    the robot's left behind an object needs headings near π/2: with an absolute clamp no edge ever moves
+    left of ±0.8 rad and there is no path.  The relative limit finds one, and no tree edge turns more
+    than ψ_max relative to its parent."""
+    goal = (0.0, 3.0)
+    obs = [Obstacle.static(1, 0.0, 1.5, PC.safety_radius_object)]
+    pc = cfg_with(goal=goal, work_area=(-1.5, 1.5, -0.3, 3.3)).planning
+    res = PRRTStar(pc).plan((0.0, 0.0), math.pi / 2, goal, obs)
+    assert res.found
+    assert min_clearance(res.path, polyline_times(res.path, PC.speed), obs) >= 0.0
+    xy, par = res.tree_xy, res.tree_parent
+    head = np.arctan2(xy[1:, 1] - xy[par[1:], 1], xy[1:, 0] - xy[par[1:], 0])
+    parent_head = np.where(par[1:] == 0, math.pi / 2, np.concatenate([[math.pi / 2], head])[par[1:]])
+    assert np.abs(np.angle(np.exp(1j * (head - parent_head)))).max() <= pc.psi_max + 1e-6
+    assert np.abs(head).max() > pc.psi_max + 0.5
+
+
+def test_bug_f2_smoothing_rotation_in_radians_on_a_path_straight_up():
+    """§f.2: rotating by goal_angle *degrees* (1.57° for a path along +y) leaves x nearly constant, so the
+    spline y(x) cannot be fitted; in radians the path lies along x and is smoothed."""
+    goal = np.array([0.0, 2.0])
+    yy = np.linspace(0.0, 2.0, 12)
+    zig = np.column_stack([0.03 * np.sin(np.arange(12) * 2.3), yy])
+    zig[0], zig[-1] = 0.0, goal
+    sm = smooth_path(zig, [], PC.speed)
+    assert sm is not None
+    assert np.all(np.diff(sm[:, 1]) > 0) and np.abs(sm[:, 0]).max() < 0.03
+    assert np.allclose(sm[-1], goal)
+    bad = _rotate(zig, -math.radians(math.pi / 2))             # what the degree bug does
+    assert np.sum(np.diff(bad[:, 0]) <= 1e-6) >= 3              # x not increasing: points would be dropped
+
+
+# ---- optimality ---------------------------------------------------------------------------------------------
+def tangent_arc_tangent(d, r):
+    """Shortest path between two points at distance d on opposite sides of a circle of radius r centred on
+    the segment between them, both d/2 from the centre: two tangents and the arc between them."""
+    h = d / 2
+    return 2 * math.sqrt(h * h - r * r) + r * (math.pi - 2 * math.acos(r / h))
+
+
+def test_prrt_star_is_within_a_few_percent_of_the_optimum_around_one_circle():
+    r = PC.safety_radius_object
+    opt = tangent_arc_tangent(3.0, r)                      # 3.168 m for r = 0.5
+    lengths = []
+    for seed in range(5):
+        cfg = cfg_with(goal=(3.0, 0.0), work_area=(0.0, 3.0, -1.2, 1.2), seed=seed, time_budget=5.0)
+        pl = Planner(cfg)
+        obs = [Obstacle.static(1, 1.5, 0.0, r)]
+        out = pl.update((0.0, 0.0, 0.0), obs, 0.0)
+        assert out.status == "rrt"
+        assert min_clearance(out.points[:, :2], out.points[:, 4], obs) >= 0.0
+        L = float(np.sum(np.hypot(*np.diff(out.points[:, :2], axis=0).T)))
+        assert L >= opt - 1e-6                             # nothing shorter exists (else it cut the circle)
+        assert L <= 1.06 * opt, (seed, L, opt)
+        lengths.append(L)
+    assert np.mean(lengths) <= 1.035 * opt, (lengths, opt)
+
+
+def test_prrt_star_in_an_empty_layout_gives_the_straight_line():
+    # the planner takes the straight line itself; PRRT* alone (forced) gets within 2 % of it as well
+    out = Planner(CFG).update((0.0, 0.0, 0.0), [], 0.0)
+    assert out.status == "straight"
+    L = float(np.sum(np.hypot(*np.diff(out.points[:, :2], axis=0).T)))
+    assert L == pytest.approx(math.hypot(3.0, 1.0), rel=1e-3)          # heading 0 -> 0.32 rad: one clamped turn
+    lateral = np.abs(out.points[:, 0] * 1.0 - out.points[:, 1] * 3.0) / math.hypot(3.0, 1.0)
+    assert lateral.max() < 0.02
+    for seed in range(3):
+        res = PRRTStar(cfg_with(seed=seed).planning).plan((0.0, 0.0), math.atan2(1.0, 3.0), PC.goal, [])
+        assert res.found
+        L = float(np.sum(np.hypot(*np.diff(res.best, axis=0).T)))
+        assert math.hypot(3.0, 1.0) - 1e-9 <= L <= 1.02 * math.hypot(3.0, 1.0), (seed, L)
+
+
+# ---- anytime, no path, control --------------------------------------------------------------------------------
+def test_time_budget_stops_the_search_early_and_keeps_the_best_so_far():
+    obs = static_layout()
+    full = PRRTStar(PC).plan((0.0, 0.0), 0.0, PC.goal, obs)
+    assert full.iterations == PC.max_iter
+    short = PRRTStar(cfg_with(time_budget=1e-4).planning).plan((0.0, 0.0), 0.0, PC.goal, obs)
+    assert short.iterations < PC.max_iter
+    assert short.n_nodes <= full.n_nodes
+    if short.found:                                          # whatever it returns is still collision-free
+        assert min_clearance(short.path, polyline_times(short.path, PC.speed), obs) >= 0.0
+
+
+def test_no_path_is_published_empty_and_control_stops_on_it():
+    from services.control.controller import Controller
+    obs = static_layout()
+    pl, ctl = Planner(CFG), Controller(CFG)
+    first = pl.update((0.0, 0.0, 0.0), obs, 0.0)
+    assert first.status == "rrt"
+    xv = m.XV(header=hdr(0.0), x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0)
+    drive = ctl.update(m.Path(header=hdr(0.0), **first.path_fields()), 0.0, xv, 0.0)
+    assert drive.status in ("ok", "solver_fallback")
+    # the goal gets blocked (a person stands on it): no plan, no hold through the person
+    blocker = Obstacle.static(9, PC.goal[0], PC.goal[1], PC.safety_radius_person, "person")
+    out = Planner(cfg_with(max_iter=100)).update((0.0, 0.0, 0.0), obs + [blocker], 0.9)
+    assert out.status == "no_path" and len(out.points) == 0
+    out = pl.update((0.0, 0.0, 0.0), obs + [blocker], 0.9)
+    assert out.status == "no_path" and len(out.points) == 0     # the held plan ends in the person: dropped
+    msg = m.Path(header=hdr(0.9), **out.path_fields())
+    msg = m.decode(m.encode(msg), m.Path)
+    assert msg.status == "no_path" and msg.points == []
+    stop = ctl.update(msg, 0.0, xv, 0.0)
+    assert stop.status == "stop_no_path" and stop.v == 0.0 and stop.w == 0.0
+
+
+def test_held_plan_is_dropped_when_a_prediction_crosses_it_later():
+    """Hold keeps the previous plan only while it is collision-free *at the predicted times*."""
+    obs = static_layout()
+    pl = Planner(CFG)
+    first = pl.update((0.0, 0.0, 0.0), obs, 0.0)
+    assert first.status == "rrt"
+    pl.prrt.cfg = cfg_with(max_iter=10, time_budget=1e-9).planning       # the search finds nothing now
+    k = len(first.points) * 2 // 3
+    q = first.points[k]
+    t_there = q[4]
+    # a person who will stand on the plan's point k exactly when the robot gets there, and far away before
+    walker = Obstacle(id=8, radius=PC.safety_radius_person, t=[0.0, t_there, t_there + 5],
+                      x=[q[0] + 4.0, q[0], q[0]], y=[q[1], q[1], q[1]], label="person")
+    assert pl.update((0.0, 0.0, 0.0), obs, 0.5).status == "hold"
+    out = pl.update((0.0, 0.0, 0.0), obs + [walker], 1.0)
+    assert out.status == "no_path" and len(out.points) == 0
+    # the same person arriving there long after the robot has passed does not drop it
+    pl2 = Planner(CFG)
+    pl2.update((0.0, 0.0, 0.0), obs, 0.0)
+    pl2.prrt.cfg = pl.prrt.cfg
+    late = Obstacle(id=8, radius=PC.safety_radius_person, t=[0.0, t_there + 30, t_there + 35],
+                    x=[q[0] + 4.0, q[0], q[0]], y=[q[1], q[1], q[1]], label="person")
+    assert pl2.update((0.0, 0.0, 0.0), obs + [late], 1.0).status == "hold"
+
+
+def test_prrt_star_grows_around_a_predicted_person_not_through_it():
+    """The tree's edges are checked against each moving obstacle at the edge's own times: a person walking
+    slowly across the straight line must be passed (a tree grown through it would leave no free branch)."""
+    t = np.arange(0.0, PC.horizon + 1e-9, 0.5)
+    person = Obstacle(id=4, radius=PC.safety_radius_person, t=t, x=1.5 + 0.0 * t, y=0.45 - 0.1 * t,
+                      label="person")
+    for seed in range(3):
+        res = PRRTStar(cfg_with(seed=seed).planning).plan((0.0, 0.0), 0.0, PC.goal, [person])
+        assert res.found, seed
+        assert min_clearance(res.path, polyline_times(res.path, PC.speed), [person]) >= 0.0
+        # the tree is not a straight shot through the person's place: most nodes keep clear of where it
+        # is at their own arrival time
+        xy, par = res.tree_xy, res.tree_parent
+        times = np.zeros(len(xy))
+        for i in range(1, len(xy)):
+            times[i] = times[par[i]] + math.hypot(*(xy[i] - xy[par[i]])) / PC.speed
+        px, py = person.position(times)
+        inside = np.mean(np.hypot(xy[:, 0] - px, xy[:, 1] - py) < person.radius)
+        assert inside < 0.04, inside             # (rewiring makes some subtrees earlier afterwards)
+
+
+def test_planner_switches_to_a_new_plan_that_is_clearly_faster():
+    """Hysteresis: the previous plan is kept unless the new one is `improvement` (10 %) faster; here the
+    big obstacle that forced a wide detour is gone, so the new, much shorter plan replaces it."""
+    obs = static_layout()
+    pl = Planner(cfg_with(work_area=(0.0, 3.0, -2.0, 1.0)))
+    big = Obstacle.static(7, 1.6, 0.2, 1.0)
+    detour = pl.update((0.0, 0.0, 0.0), obs + [big], 0.0)
+    assert detour.status == "rrt"
+    out = pl.update((0.0, 0.0, 0.0), obs, 0.9)
+    assert out.status == "rrt"
+    assert out.duration < (1.0 - PC.improvement) * (detour.duration - 0.9)
+    assert min_clearance(out.points[:, :2], out.points[:, 4], obs) >= 0.0

@@ -120,6 +120,21 @@ def test_pobj_tracker_world_frame_and_ids():
     assert [o.id for o in obs] == [2]
 
 
+def test_pobj_tracker_reads_all_five_slots_and_places_them_in_the_world():
+    """§f.7: the original read only 4 of the 5 p_obj slots; §f.8: without mapping it published the robot-frame
+    positions as global.  Five persons, robot at (2, 1) facing -x: all five come out, in world coordinates."""
+    tr = PObjTracker(range_max=10.0, motion_max=0.5, memory=1.0)
+    pose = (2.0, 1.0, math.pi)
+    slots = [m.ObjectPosition(x=1.0 + i, y=0.8 * (i - 2), label="person") for i in range(5)]
+    obs = tr.update(slots, pose, 3.0)
+    assert len(obs) == 5
+    world = sorted((round(o.x, 9), round(o.y, 9)) for o in obs)
+    # body (bx, by) with the robot facing -x: world = (2 - bx, 1 - by)
+    expected = sorted((round(2.0 - (1.0 + i), 9), round(1.0 - 0.8 * (i - 2), 9)) for i in range(5))
+    assert world == expected
+    assert (-3.0, -0.6) in world                        # the fifth slot
+
+
 # ---- the service over Zenoh --------------------------------------------------------------------------------
 def free_port() -> int:
     with socket.socket() as s:

@@ -1,0 +1,212 @@
+"""`pillars experiment NAME --runs 20`: the paper's §4.2 experiments, repeated with seeds, on the simulated Loomo.
+
+Every run goes through the whole process pipeline (`common.run.run_scenario`: router, simulated Loomo, gateway,
+pillars; Zenoh and the socket protocol, nothing bypassed).  Run i of a batch has seed seed0 + i: it seeds the
+simulator's noise (scenario.seed) and the planner's sampling (planning.seed); the same seeds are used for every
+variant, so PRRT* and RRT* meet the same noise.  A run folder keeps scenario.yaml and config.yaml exactly as run:
+`pillars run RUN/scenario.yaml --config RUN/config.yaml` repeats it (the noise sequences are identical; the
+processes' scheduling is not, so a repeat is close, not bit-identical).
+
+Runs go `--jobs` at a time, each at clock rate `--rate` (pipeline time runs rate x wall time, see README
+"Time and the simulation clock").  Honesty check: every pillar's Rate loop logs how many ticks overran their dt;
+runs.csv has the share per run and the report prints the median and worst, so a batch run too fast shows.
+
+Output (--out, default experiments/): OUT/NAME/runs.csv (one row per run), OUT/NAME/experiment.json, OUT/NAME/
+<variant>-<i>/ (run folders), OUT/NAME/fig_*.png and traces_*.png, and OUT/report.md with the tables of every
+experiment found under OUT beside the paper's.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common import experiment_report as er
+
+log = logging.getLogger("pillars.experiment")
+
+
+@dataclass(frozen=True)
+class Variant:
+    key: str                       # run folder prefix and CSV "variant"
+    label: str
+    overrides: dict = field(default_factory=dict)   # pipeline configuration overrides
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    scenario: str                  # scenario file name in scenarios/
+    variants: tuple[Variant, ...]
+    rate: float                    # default clock rate (measured: no pillar overruns its dt at this rate, 2 jobs)
+    jobs: int = 2
+    description: str = ""
+
+
+PERSON_VARIANTS = (Variant("prrt", "PRRT* (Prediction on)", {"prediction": {"active": True}}),
+                   Variant("rrt", "RRT* (Prediction off)", {"prediction": {"active": False}}))
+
+EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
+    Experiment("no_detections", "no_detections",
+               (Variant("v025", "v = 0.25 m/s", {"planning": {"speed": 0.25}}),
+                Variant("v050", "v = 0.5 m/s", {"planning": {"speed": 0.5}})), rate=2.0,
+               description="Paper §4.2.1, Tables 14-16: no obstacles, goal (3, 1) needs a heading change."),
+    Experiment("static_objects", "static_objects", (Variant("rrt", "RRT* (Object)"),), rate=2.0,
+               description="Paper §4.2.2, Tables 17-19: three markers on the straight path (Figure 8)."),
+    Experiment("person", "person", PERSON_VARIANTS, rate=1.5,
+               description="Paper §4.2.3, Tables 20-25: one person from (1.0, 0.2) towards (5.0, 1.0) at 0.25 m/s."),
+    Experiment("person_crossing", "person_crossing", PERSON_VARIANTS, rate=1.5,
+               description="Crossing person (2.0, -1.0) -> (1.4, 2.0) at 0.25 m/s, meeting the robot mid-way."),
+    Experiment("person_head_on", "person_head_on", PERSON_VARIANTS, rate=1.5,
+               description="Head-on person (3, 1) -> (0, 0) at 0.25 m/s (the original code's notes)."),
+)}
+
+
+def run_one(exp: Experiment, variant: Variant, i: int, seed: int, exp_dir: Path, rate: float,
+            extra_overrides: dict | None = None, scenario_overrides: dict | None = None) -> dict:
+    """One seeded run through the whole pipeline; returns its runs.csv row (and leaves series.json)."""
+    from common.config import deep_merge
+    from common.run import run_scenario
+    run_dir = exp_dir / f"{variant.key}-{i:02d}"
+    overrides = deep_merge(deep_merge(variant.overrides, {"planning": {"seed": seed}}), extra_overrides or {})
+    t0 = time.monotonic()
+    row = {"variant": variant.key, "run": i, "seed": seed, "run_dir": str(run_dir.relative_to(exp_dir))}
+    try:
+        res = run_scenario(exp.scenario, run_dir, rate=rate, overrides=overrides, plot=False,
+                           scenario_overrides=deep_merge({"seed": seed}, scenario_overrides or {}))
+    except Exception as e:          # one broken run must not lose the batch; it shows as "failed"
+        log.error("run %s-%02d failed: %s", variant.key, i, e)
+        row.update(outcome="failed", died=str(e)[:200], wall_s=time.monotonic() - t0)
+        return row
+    series = er.series_from_messages(res.messages)
+    (run_dir / "series.json").write_text(json.dumps(series))
+    if res.truth:
+        from common.config import load_config
+        cfg = load_config(run_dir / "config.yaml")
+        row.update(er.run_metrics(res.truth, series, cfg.control.path_timeout))
+    else:
+        row.update(outcome="failed")
+    share, worst = er.overruns_from_logs(run_dir / "logs")
+    row.update(overrun_share=round(share, 4), worst_overrun=worst, died=" ".join(res.died),
+               wall_s=round(time.monotonic() - t0, 1))
+    return row
+
+
+def run_experiment(name: str, runs: int = 20, out: Path | str = "experiments", rate: float | None = None,
+                   jobs: int | None = None, seed0: int = 1, variants: list[str] | None = None,
+                   overrides: dict | None = None, scenario_overrides: dict | None = None, progress: bool = True,
+                   figures: bool = True) -> Path:
+    """Run the batch of experiment `name`, write its CSV, figures and the report; returns the report path."""
+    exp = EXPERIMENTS[name]
+    rate = rate or exp.rate
+    jobs = max(1, jobs or exp.jobs)
+    out = Path(out)
+    exp_dir = out / name
+    exp_dir.mkdir(parents=True, exist_ok=True)
+    chosen = [v for v in exp.variants if not variants or v.key in variants]
+    tasks = [(v, i, seed0 + i) for v in chosen for i in range(runs)]
+    rows: list[dict] = []
+    t_start = time.monotonic()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(tasks), desc=f"{name} ({len(chosen)}x{runs} runs, rate {rate:g}, {jobs} jobs)",
+                   unit="run")
+    lock = threading.Lock()
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        futs = [pool.submit(run_one, exp, v, i, s, exp_dir, rate, overrides, scenario_overrides) for v, i, s in tasks]
+        for f in as_completed(futs):
+            row = f.result()
+            with lock:
+                rows.append(row)
+                if bar:
+                    bar.set_postfix_str(f"{row['variant']}-{row['run']:02d} {row.get('outcome')} "
+                                        f"coll {row.get('collisions', '?')}")
+                    bar.update(1)
+    if bar:
+        bar.close()
+    wall = time.monotonic() - t_start
+    rows.sort(key=lambda r: (r["variant"], r["run"]))
+    er.write_csv(exp_dir / "runs.csv", rows)
+    (exp_dir / "experiment.json").write_text(json.dumps({
+        "name": name, "scenario": exp.scenario, "description": exp.description, "runs": runs, "rate": rate,
+        "jobs": jobs, "seed0": seed0, "variants": [v.key for v in chosen], "wall_s": round(wall, 1),
+        "overrides": overrides or {}, "scenario_overrides": scenario_overrides or {}}, indent=2))
+    if figures:
+        write_figures(exp, exp_dir, chosen, rows)
+    report = out / "report.md"
+    report.write_text(er.build_report(out))
+    return report
+
+
+def write_figures(exp: Experiment, exp_dir: Path, chosen, rows: list[dict]) -> None:
+    """Per variant: the median-length run in the manner of Figures 6-10, and all traces together."""
+    from common.config import load_config
+    for v in chosen:
+        vr = [r for r in rows if r["variant"] == v.key and (exp_dir / r["run_dir"] / "truth.json").exists()]
+        if not vr:
+            continue
+        cfg = load_config(exp_dir / vr[0]["run_dir"] / "config.yaml")
+        area = cfg.planning.work_area
+        # the figure shows a run with a collision if there is one (what went wrong), else the median length
+        hit = [r for r in vr if r.get("collisions", 0)]
+        pick = hit[0] if hit else sorted(vr, key=lambda r: r.get("path_length", 0))[len(vr) // 2]
+        er.figure_run(exp_dir / f"fig_{v.key}.png", exp_dir / pick["run_dir"], area, f"{exp.name} {v.label}")
+        er.figure_traces(exp_dir / f"traces_{v.key}.png", [exp_dir / r["run_dir"] for r in vr], area,
+                         f"{exp.name} {v.label}")
+
+
+def _parse_set(items: list[str]) -> dict:
+    import yaml
+
+    from common.config import deep_merge
+    out: dict = {}
+    for it in items or []:
+        key, _, val = it.partition("=")
+        if not key or not _:
+            raise SystemExit(f"--set expects KEY=VALUE, got {it!r}")
+        d: dict = {}
+        cur = d
+        parts = key.split(".")
+        for p in parts[:-1]:
+            cur = cur.setdefault(p, {})
+        cur[parts[-1]] = yaml.safe_load(val)
+        out = deep_merge(out, d)
+    return out
+
+
+def _cmd(a) -> int:
+    from common.service import setup_logging
+    setup_logging("WARNING")
+    if a.report_only:
+        p = Path(a.out) / "report.md"
+        p.write_text(er.build_report(Path(a.out)))
+        print(p)
+        return 0
+    names = list(EXPERIMENTS) if a.name == "all" else [a.name]
+    for n in names:
+        report = run_experiment(n, a.runs, a.out, a.rate, a.jobs, a.seed, a.variant or None, _parse_set(a.set),
+                                _parse_set(a.scenario_set) or None)
+        print(f"{n}: {Path(a.out) / n / 'runs.csv'}; report {report}")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("experiment", help="repeat a paper §4.2 experiment with seeds and report Tables 15-26")
+    p.add_argument("name", choices=[*EXPERIMENTS, "all"])
+    p.add_argument("--runs", type=int, default=20, help="runs per variant (paper: 20)")
+    p.add_argument("--out", default="experiments", help="report folder (default experiments/)")
+    p.add_argument("--rate", type=float, help="clock speed-up (default: the experiment's measured honest rate)")
+    p.add_argument("--jobs", type=int, help="runs in parallel (default 2: the machine's cores)")
+    p.add_argument("--seed", type=int, default=1, help="seed of run 0; run i has seed + i")
+    p.add_argument("--variant", action="append", help="only this variant (repeatable), e.g. prrt")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="pipeline configuration override, e.g. planning.algo=straight")
+    p.add_argument("--scenario-set", action="append", metavar="KEY=VALUE",
+                   help="scenario override, e.g. noise.p_spurious=0")
+    p.add_argument("--report-only", action="store_true", help="rebuild OUT/report.md from the runs already there")
+    p.set_defaults(fn=_cmd)

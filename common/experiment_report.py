@@ -1,0 +1,548 @@
+"""Metrics, tables and figures of `pillars experiment` (paper §4.2, Tables 15-26, Figures 6-10).
+
+Everything here is computed from the runs' files: truth.json (the simulator's ground truth) and series.json
+(what the pipeline published, saved from the run's bus tap).  Definitions (also in the report):
+
+* Table 15, MSE between planned and estimated states: for every x_v sample while a plan is being followed
+  (newest path straight or rrt, younger than control.path_timeout), the planned state is the newest path
+  interpolated at the same pipeline time (points carry t after the path's stamp; after its last point the
+  last point holds).  The error (x_v - planned) is taken in the planned state's local frame, as the paper's
+  MPC does (§4.2.1: x along the path = speed error, y across = lateral error), θ wrapped.  MSE = mean of the
+  squared errors over the run [m², rad²]; RMSE is its square root [m, rad].  The paper prints "MSE [m]"; we
+  give both, and compare the paper's numbers with both.
+* Table 16, rates of the control outputs: mean |Δv| and |Δw| between consecutive control_cmds while driving.
+* Collisions (Tables 18, 21, 24, 26): ground-truth contacts (robot footprint circle vs object / person circle)
+  counted by the simulator; a table cell is the number of runs in which that body was hit.
+* Path length (Tables 19, 22, 25, 26): the distance the robot drove (truth).  Side: at the robot's closest
+  approach to object 1 (the first in x) or to the person, "right" if the body was on the robot's left, i.e.
+  the robot passed on its right (looking along its direction of travel).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+# ---- the paper's numbers (paper.md §4.2) -------------------------------------------------------------------
+PAPER = {
+    "t15": {"0.25": {"x": 0.026, "y": 0.018, "theta": 0.084}, "0.5": {"x": 0.049, "y": 0.054, "theta": 0.137}},
+    "t16": {"0.25": {"v": 0.055, "w": 0.004}, "0.5": {"v": 0.135, "w": 0.004}},
+    "t18": [2, 0, 0],
+    "t19": {"min": 3.36, "max": 3.88, "mean": 3.52, "side": ("Right", "Left", "Right")},
+    "t21": 2, "t22": {"min": 3.48, "max": 4.27, "mean": 3.9, "side": ("Left", "Right", "Right")},
+    "t24": 4, "t25": {"min": 3.57, "max": 4.16, "mean": 3.86, "side": ("Left", "Right", "Right")},
+    "t26": {"object": (3.57, 0.15, 2), "prrt": (3.9, 0.23, 2), "rrt": (3.86, 0.18, 4)},
+}
+
+CSV_FIELDS = ("variant", "run", "seed", "outcome", "goal_reached", "duration", "path_length", "collisions",
+              "hits", "min_clearance", "side", "mse_x", "mse_y", "mse_theta", "du_v", "du_w", "n_plans",
+              "n_rrt_plans", "n_person_pobj", "overrun_share", "worst_overrun", "died", "wall_s", "run_dir")
+
+
+def wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+# ---- series saved from the bus tap ---------------------------------------------------------------------------
+def series_from_messages(messages: dict) -> dict:
+    """The parts of a run's BusTap snapshot the metrics and figures need, as plain JSON-able lists."""
+    def hdr(m):
+        return m.header.stamp
+    out = {"x_v": [[hdr(m), m.x, m.y, m.theta, m.v, m.w] for m in messages.get("x_v", []) if m.header.valid]}
+    out["path"] = [{"stamp": hdr(p), "status": p.status,
+                    "points": [[q.x, q.y, q.theta, q.v, q.t] for q in p.points],
+                    "obstacles": [[o.x, o.y, o.radius, o.t, o.id] for o in p.obstacles]}
+                   for p in messages.get("path", [])]
+    out["control_cmds"] = [{"stamp": hdr(c), "v": c.v, "w": c.w, "status": c.status,
+                            "predicted": [[s.x, s.y, s.theta] for s in c.predicted]}
+                           for c in messages.get("control_cmds", [])]
+    out["map_obj"] = [{"stamp": hdr(mm), "objects": [[o.id, o.x, o.y, o.label] for o in mm.objects]}
+                      for mm in messages.get("map_obj", [])]
+    out["t_obj"] = [{"stamp": hdr(t), "trajectories": [{"id": tr.id, "label": tr.label,
+                                                        "points": [[q.x, q.y, q.t] for q in tr.points]}
+                                                       for tr in t.trajectories]}
+                    for t in messages.get("t_obj", [])]
+    out["p_obj"] = [[hdr(p), [[o.x, o.y, o.label] for o in p.objects]] for p in messages.get("p_obj", [])]
+    return out
+
+
+# ---- per-run metrics ------------------------------------------------------------------------------------------
+def planned_vs_estimated(series: dict, path_timeout: float = 3.0) -> dict:
+    """Table 15 errors (see the module docstring). Returns arrays ex (along), ey (across), eth and their MSE."""
+    paths = sorted((p for p in series.get("path", []) if p["status"] in ("straight", "rrt") and len(p["points"]) > 1),
+                   key=lambda p: p["stamp"])
+    xv = np.asarray(series.get("x_v", []), dtype=float).reshape(-1, 6)
+    ex, ey, eth = [], [], []
+    if paths and len(xv):
+        stamps = np.array([p["stamp"] for p in paths])
+        for t, x, y, th, _, _ in xv:
+            k = int(np.searchsorted(stamps, t, side="right")) - 1
+            if k < 0 or t - stamps[k] > path_timeout:
+                continue
+            pts = np.asarray(paths[k]["points"], dtype=float)
+            tau = t - stamps[k]
+            px, py = np.interp(tau, pts[:, 4], pts[:, 0]), np.interp(tau, pts[:, 4], pts[:, 1])
+            pth = np.interp(tau, pts[:, 4], np.unwrap(pts[:, 2]))
+            dx, dy = x - px, y - py
+            c, s = math.cos(pth), math.sin(pth)
+            ex.append(c * dx + s * dy)
+            ey.append(-s * dx + c * dy)
+            eth.append(float(wrap(th - pth)))
+    ex, ey, eth = np.array(ex), np.array(ey), np.array(eth)
+    mse = (lambda e: float(np.mean(e ** 2)) if len(e) else float("nan"))
+    return {"ex": ex, "ey": ey, "eth": eth, "mse_x": mse(ex), "mse_y": mse(ey), "mse_theta": mse(eth)}
+
+
+def control_rates(series: dict) -> tuple[float, float]:
+    cmds = sorted((c for c in series.get("control_cmds", []) if c["status"] == "ok"), key=lambda c: c["stamp"])
+    if len(cmds) < 2:
+        return float("nan"), float("nan")
+    v = np.array([c["v"] for c in cmds])
+    w = np.array([c["w"] for c in cmds])
+    return float(np.mean(np.abs(np.diff(v)))), float(np.mean(np.abs(np.diff(w))))
+
+
+def _closest(truth: dict, bx, by) -> tuple[float, str]:
+    """Smallest centre distance robot-body over the run and the side the robot passed on."""
+    tr = truth["trace"]
+    x, y, th = (np.asarray(tr[k], dtype=float) for k in ("x", "y", "theta"))
+    bx = np.broadcast_to(np.asarray(bx, dtype=float), x.shape)
+    by = np.broadcast_to(np.asarray(by, dtype=float), x.shape)
+    d = np.hypot(bx - x, by - y)
+    i = int(np.argmin(d))
+    cross = math.cos(th[i]) * (by[i] - y[i]) - math.sin(th[i]) * (bx[i] - x[i])
+    return float(d[i]), ("Right" if cross > 0 else "Left")
+
+
+def bodies(truth: dict) -> list[tuple[str, int, object, object, float]]:
+    """(kind, index, x, y, radius) of every object (scalars) and person (trace-aligned tracks)."""
+    out = []
+    objs = truth.get("objects", [])
+    for i, o in enumerate(objs):
+        out.append(("object", i, o["x"], o["y"], o["radius"]))
+    for i, p in enumerate(truth.get("persons", [])):
+        tr = p.get("track", {})
+        n = len(truth["trace"]["x"])
+        px, py = np.asarray(tr.get("x", []), float), np.asarray(tr.get("y", []), float)
+        if len(px) == n:
+            out.append(("person", i, px, py, p["radius"]))
+    return out
+
+
+def driving_time(truth: dict) -> float:
+    """Pipeline seconds from the first motion command to the end of the run (start-up is not driving)."""
+    tr = truth.get("trace", {})
+    moving = [t for t, v, w in zip(tr.get("t", []), tr.get("v_cmd", []), tr.get("w_cmd", []))
+              if abs(v) > 1e-3 or abs(w) > 1e-3]
+    return round(float(truth.get("duration", 0.0)) - (moving[0] if moving else 0.0), 3)
+
+
+def run_metrics(truth: dict, series: dict, path_timeout: float = 3.0) -> dict:
+    """One row of runs.csv from a run's truth and series."""
+    coll = truth.get("collisions", [])
+    hits = {}
+    for c in coll:
+        key = f"{c['kind']}{c['index'] + 1}"
+        hits[key] = hits.get(key, 0) + 1
+    fp = truth.get("footprint_radius", 0.25)
+    clear, side = {}, ""
+    bl = bodies(truth)
+    # object 1 = the first object in x (paper Table 18), else the first person
+    objs = sorted([b for b in bl if b[0] == "object"], key=lambda b: b[2])
+    first = objs[0] if objs else next((b for b in bl if b[0] == "person"), None)
+    for kind, i, bx, by, r in bl:
+        d, s = _closest(truth, bx, by)
+        clear[f"{kind}{i + 1}"] = round(d - r - fp, 4)
+        if first is not None and (kind, i) == first[:2]:
+            side = s
+    e = planned_vs_estimated(series, path_timeout)
+    du_v, du_w = control_rates(series)
+    plans = series.get("path", [])
+    return {
+        "seed": truth.get("seed"), "outcome": truth.get("outcome", "failed"),
+        "goal_reached": truth.get("outcome") == "goal_reached",
+        "duration": driving_time(truth), "path_length": truth.get("path_length", 0.0),
+        "collisions": len(coll), "hits": json.dumps(hits, sort_keys=True),
+        "min_clearance": json.dumps(clear, sort_keys=True), "side": side,
+        "mse_x": e["mse_x"], "mse_y": e["mse_y"], "mse_theta": e["mse_theta"], "du_v": du_v, "du_w": du_w,
+        "n_plans": sum(1 for p in plans if p["status"] in ("straight", "rrt")),
+        "n_rrt_plans": sum(1 for p in plans if p["status"] == "rrt"),
+        # p_obj messages with at least one person (did the detector see the person at all?)
+        "n_person_pobj": sum(1 for p in series.get("p_obj", []) if any(o[2] == "person" for o in p[1])),
+    }
+
+
+def overruns_from_logs(log_dir: Path) -> tuple[float, str]:
+    """Share of pillar ticks that overran their dt (the Rate class's last report per loop) and the worst loop."""
+    import re
+    pat = re.compile(r"(\S+): (\d+) of (\d+) ticks overran dt=([0-9.]+)s")
+    last: dict[str, tuple[int, int]] = {}
+    for f in sorted(Path(log_dir).glob("*.log")):
+        for line in f.read_text(errors="replace").splitlines():
+            m = pat.search(line)
+            if m:
+                last[m.group(1)] = (int(m.group(2)), int(m.group(3)))
+    if not last:
+        return 0.0, ""
+    n_over = sum(a for a, _ in last.values())
+    n = sum(b for _, b in last.values())
+    worst = max(last, key=lambda k: last[k][0] / max(1, last[k][1]))
+    return (n_over / max(1, n)), f"{worst} {last[worst][0]}/{last[worst][1]}"
+
+
+# ---- CSV ------------------------------------------------------------------------------------------------------
+def write_csv(path: Path, rows: list[dict]) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CSV_FIELDS, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+
+
+def read_csv(path: Path) -> list[dict]:
+    rows = []
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            for k in ("duration", "path_length", "mse_x", "mse_y", "mse_theta", "du_v", "du_w", "overrun_share",
+                      "wall_s"):
+                r[k] = float(r[k]) if r.get(k) not in (None, "") else float("nan")
+            for k in ("run", "seed", "collisions", "n_plans", "n_rrt_plans", "n_person_pobj"):
+                r[k] = int(r[k]) if r.get(k) not in (None, "") else 0
+            r["goal_reached"] = r.get("goal_reached") in ("True", "true", "1")
+            r["hits"] = json.loads(r.get("hits") or "{}")
+            r["min_clearance"] = json.loads(r.get("min_clearance") or "{}")
+            rows.append(r)
+    return rows
+
+
+# ---- tables ---------------------------------------------------------------------------------------------------
+def _f(x, nd=3):
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{nd}f}"
+
+
+def _ms(vals, nd=3):
+    v = np.asarray([x for x in vals if not math.isnan(x)], dtype=float)
+    if not len(v):
+        return "–"
+    return f"{v.mean():.{nd}f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:.{nd}f}"
+
+
+def hit_runs(rows: list[dict], key: str) -> int:
+    """Number of runs in which body `key` (e.g. object1, person1) was hit at least once."""
+    return sum(1 for r in rows if r["hits"].get(key, 0) > 0)
+
+
+def completed(rows: list[dict]) -> list[dict]:
+    """Runs that reached the goal: path lengths (Tables 19, 22, 25, 26) are those of driven-through runs, as in
+    the paper; a run that stopped on the way (timeout) is counted apart, not averaged in."""
+    return [r for r in rows if r["goal_reached"]]
+
+
+def length_stats(rows: list[dict]) -> dict:
+    rows = completed(rows)
+    L = np.array([r["path_length"] for r in rows], dtype=float)
+    if not len(L):
+        return {}
+    i0, i1 = int(np.argmin(L)), int(np.argmax(L))
+    sides = [r["side"] for r in rows if r["side"]]
+    majority = max(set(sides), key=sides.count) if sides else "–"
+    return {"min": L[i0], "max": L[i1], "mean": L.mean(), "std": L.std(ddof=1) if len(L) > 1 else 0.0,
+            "side": (rows[i0]["side"] or "–", rows[i1]["side"] or "–", majority),
+            "n_right": sides.count("Right"), "n_left": sides.count("Left")}
+
+
+def table_lengths(title: str, rows: list[dict], paper: dict | None, planner: str) -> list[str]:
+    s = length_stats(rows)
+    out = [f"**{title}** ({len(rows)} runs, {len(completed(rows))} reached the goal and give the lengths; side: "
+           f"{s.get('n_right', 0)} right, {s.get('n_left', 0)} left)", "",
+           f"| {planner} | Minimum | Maximum | Average |", "|---|---|---|---|"]
+    if s:
+        pl = (lambda k: f" (paper {paper[k]:.2f} m)") if paper else (lambda k: "")
+        out.append(f"| Length | {s['min']:.2f} m{pl('min')} | {s['max']:.2f} m{pl('max')} | "
+                   f"{s['mean']:.2f} m{pl('mean')} |")
+        ps = paper["side"] if paper else ("", "", "")
+        out.append("| Side | " + " | ".join(f"{a}" + (f" (paper {b})" if b else "")
+                                           for a, b in zip(s["side"], ps)) + " |")
+    return out + [""]
+
+
+def table_collisions(title: str, rows: list[dict], keys: list[str], paper: list[int] | None) -> list[str]:
+    head = [k.replace("object", "Object ").replace("person", "Person ") for k in keys]
+    out = [f"**{title}** ({len(rows)} runs; cell = runs with at least one ground-truth contact)", "",
+           "| | " + " | ".join(head) + " |", "|---|" + "---|" * len(keys)]
+    out.append("| Collisions (ours) | " + " | ".join(str(hit_runs(rows, k)) for k in keys) + " |")
+    if paper is not None:
+        out.append("| Collisions (paper) | " + " | ".join(str(p) for p in paper) + " |")
+    return out + [""]
+
+
+def anova(groups: dict[str, list[float]]) -> tuple[float, float] | None:
+    from scipy.stats import f_oneway
+    g = [np.asarray(v, dtype=float) for v in groups.values() if len(v) >= 2]
+    if len(g) < 2 or all(np.ptp(x) == 0 for x in g):
+        return None
+    res = f_oneway(*g)
+    return float(res.statistic), float(res.pvalue)
+
+
+def build_report(root: Path) -> str:
+    """Markdown report of every experiment found under `root` (one folder per experiment with runs.csv)."""
+    root = Path(root)
+    exps = {p.parent.name: read_csv(p) for p in sorted(root.glob("*/runs.csv"))}
+    meta = {p.parent.name: json.loads(p.read_text()) for p in sorted(root.glob("*/experiment.json"))}
+
+    def rows_of(exp, variant):
+        return [r for r in exps.get(exp, []) if r["variant"] == variant]
+
+    L = ["# Experiments of paper §4.2 in simulation", "",
+         "Generated by `pillars experiment` from the runs' files (runs.csv in each experiment folder, one row per "
+         "run; every run folder keeps scenario.yaml, config.yaml, truth.json, series.json and the logs).", "",
+         "Definitions: see `common/experiment_report.py` (module docstring). Collisions are ground truth from the "
+         "simulator; path length is the distance the robot drove.", ""]
+    for name, m in meta.items():
+        rows = exps.get(name, [])
+        L.append(f"- `{name}`: {len(rows)} runs, clock rate {m.get('rate')}, {m.get('jobs')} in parallel, "
+                 f"batch wall time {m.get('wall_s', 0):.0f} s, goal reached in "
+                 f"{sum(r['goal_reached'] for r in rows)}/{len(rows)}, pillar ticks overrunning their dt: "
+                 f"median {100 * float(np.median([r['overrun_share'] for r in rows] or [0])):.1f} %, worst "
+                 f"{100 * max([r['overrun_share'] for r in rows] or [0]):.1f} %; seeds "
+                 f"{min([r['seed'] for r in rows] or [0])}..{max([r['seed'] for r in rows] or [0])}")
+    L.append("")
+
+    if "no_detections" in exps:
+        L += ["## 4.2.1 No detections (Tables 14-16)", "",
+              "Table 14: Prediction off, Mapping off, detector marker (the paper's Minion).", "",
+              "**Table 15: MSE between planned and estimated states** (mean ± σ over runs; RMSE = √MSE in brackets)",
+              "", "| MSE | v=0.25 m/s (ours) | paper | v=0.5 m/s (ours) | paper |", "|---|---|---|---|---|"]
+        for k, unit in (("x", "m²"), ("y", "m²"), ("theta", "rad²")):
+            cells = []
+            for v in ("0.25", "0.5"):
+                rows = rows_of("no_detections", f"v{v.replace('.', '')}")
+                vals = [r[f"mse_{k}"] for r in rows]
+                mean = float(np.nanmean(vals)) if vals else float("nan")
+                cells += [f"{_ms(vals)} [{unit}] (RMSE {_f(math.sqrt(mean) if mean == mean else mean)})",
+                          f"{PAPER['t15'][v][k]}"]
+            L.append(f"| {k} | " + " | ".join(cells) + " |")
+        L += ["", "**Table 16: rate of control outputs** (mean |Δu| per control step)", "",
+              "| Δu | v=0.25 m/s (ours) | paper | v=0.5 m/s (ours) | paper |", "|---|---|---|---|---|"]
+        for k, unit in (("v", "m/s"), ("w", "rad/s")):
+            cells = []
+            for v in ("0.25", "0.5"):
+                rows = rows_of("no_detections", f"v{v.replace('.', '')}")
+                cells += [f"{_ms([r[f'du_{k}'] for r in rows], 4)} {unit}", f"{PAPER['t16'][v][k]}"]
+            L.append(f"| {k} | " + " | ".join(cells) + " |")
+        L += ["", "Figures: `no_detections/fig_v025.png`, `no_detections/fig_v050.png` (Figures 6-7), "
+              "`no_detections/traces_*.png` (all runs).", ""]
+
+    if "static_objects" in exps:
+        rows = rows_of("static_objects", "rrt")
+        L += ["## 4.2.2 Static objects (Tables 17-19)", "",
+              "Table 17: Prediction off, Mapping on, detector marker.", ""]
+        L += table_collisions("Table 18: collisions per object", rows, ["object1", "object2", "object3"],
+                              PAPER["t18"])
+        L += table_lengths("Table 19: RRT* path lengths", rows, PAPER["t19"], "RRT*")
+        L += ["Figures: `static_objects/fig_rrt.png` (Figures 8-9), `static_objects/traces_rrt.png`.", ""]
+
+    for exp, title in (("person", "4.2.3 Person (Tables 20-25)"),
+                       ("person_crossing", "Crossing person (variant of 4.2.3)"),
+                       ("person_head_on", "Head-on person (variant of 4.2.3, original code's set-up)")):
+        if exp not in exps:
+            continue
+        paper = exp == "person"
+        L += [f"## {title}", "", exps_desc(meta.get(exp, {})), "",
+              "Tables 20 / 23: Mapping on, detector HOG (the paper's OpenPifPaf cannot run here); Prediction on "
+              "(PRRT*) / off (RRT*).", ""]
+        L += table_collisions("Table 21: person collisions, with Prediction (PRRT*)", rows_of(exp, "prrt"),
+                              ["person1"], [PAPER["t21"]] if paper else None)
+        L += table_lengths("Table 22: PRRT* path lengths", rows_of(exp, "prrt"), PAPER["t22"] if paper else None,
+                           "PRRT*")
+        L += table_collisions("Table 24: person collisions, without Prediction (RRT*)", rows_of(exp, "rrt"),
+                              ["person1"], [PAPER["t24"]] if paper else None)
+        L += table_lengths("Table 25: RRT* path lengths without Prediction", rows_of(exp, "rrt"),
+                           PAPER["t25"] if paper else None, "RRT*")
+        cl = {v: [r["min_clearance"].get("person1", float("nan")) for r in rows_of(exp, v)] for v in ("prrt", "rrt")}
+        seen = {v: [float(r.get("n_person_pobj", 0)) for r in rows_of(exp, v)] for v in ("prrt", "rrt")}
+        L += [f"Closest ground-truth clearance robot-person (footprint to body) [m]: PRRT* {_ms(cl['prrt'], 2)}, "
+              f"RRT* {_ms(cl['rrt'], 2)}. p_obj messages with the person per run (HOG saw him): PRRT* "
+              f"{_ms(seen['prrt'], 1)}, RRT* {_ms(seen['rrt'], 1)}.", "",
+              f"Figures: `{exp}/fig_prrt.png`, `{exp}/fig_rrt.png` (Figure 10), `{exp}/traces_*.png`.", ""]
+        if not paper:
+            L += t26(rows_of("static_objects", "rrt"), rows_of(exp, "prrt"), rows_of(exp, "rrt"), False, exp)
+
+    if "person" in exps or "static_objects" in exps:
+        L += t26(rows_of("static_objects", "rrt"), rows_of("person", "prrt"), rows_of("person", "rrt"), True,
+                 "person")
+    return "\n".join(L) + "\n"
+
+
+def exps_desc(m: dict) -> str:
+    return m.get("description", "")
+
+
+def t26(obj, prrt, rrt, with_paper: bool, exp: str) -> list[str]:
+    P = PAPER["t26"]
+    name = "Table 26: comparison" if with_paper else f"Table 26 equivalent for `{exp}`"
+    L = [f"## {name}", "", "| Evaluation | RRT* (Object) | PRRT* (Person) | RRT* (Person) |", "|---|---|---|---|"]
+
+    def cell(rows, k, fmt):
+        if not rows:
+            return "–"
+        L_ = np.array([r["path_length"] for r in completed(rows)] or [float("nan")], dtype=float)
+        val = {"mu": L_.mean(), "sd": L_.std(ddof=1) if len(L_) > 1 else 0.0,
+               "n": sum(1 for r in rows if r["collisions"] > 0)}[k]
+        return fmt(val)
+    idx = {"mu": 0, "sd": 1, "n": 2}
+    for k, label, fmt in (("mu", "μ Length [m]", lambda v: f"{v:.2f}"), ("sd", "σ Length [m]", lambda v: f"{v:.2f}"),
+                          ("n", "N Collisions (runs)", lambda v: f"{v:d}")):
+        cells = []
+        for rows, key in ((obj, "object"), (prrt, "prrt"), (rrt, "rrt")):
+            c = cell(rows, k, fmt)
+            if with_paper:
+                pv = P[key][idx[k]]
+                c += f" (paper {pv if k == 'n' else f'{pv:.2f}'})"
+            cells.append(c)
+        L.append(f"| {label} | " + " | ".join(cells) + " |")
+    L.append(f"| Runs (reached the goal) | {len(obj)} ({len(completed(obj))}) | {len(prrt)} ({len(completed(prrt))}) "
+             f"| {len(rrt)} ({len(completed(rrt))}) |")
+    L.append("")
+    lens = {k: [r["path_length"] for r in completed(v)] for k, v in (("object", obj), ("prrt", prrt), ("rrt", rrt))}
+    a3 = anova(lens)
+    a2 = anova({k: lens[k] for k in ("prrt", "rrt")})
+    L.append("One-way ANOVA of the path lengths (scipy.stats.f_oneway), as in §4.2.3:")
+    L.append("")
+    L.append(f"- all three groups: " + (f"F = {a3[0]:.2f}, p = {a3[1]:.3g}" if a3 else "not enough runs"))
+    L.append(f"- PRRT* (Person) vs RRT* (Person): " + (
+        f"F = {a2[0]:.2f}, p = {a2[1]:.3g} -> means {'differ' if a2[1] < 0.05 else 'not distinguishable'} at 5 %"
+        if a2 else "not enough runs"))
+    L.append("")
+    return L
+
+
+# ---- figures ----------------------------------------------------------------------------------------------------
+def _load_run(run_dir: Path) -> tuple[dict, dict]:
+    truth = json.loads((run_dir / "truth.json").read_text())
+    series = json.loads((run_dir / "series.json").read_text()) if (run_dir / "series.json").exists() else {}
+    return truth, series
+
+
+def figure_run(png: Path, run_dir: Path, work_area, title: str) -> Path:
+    """Figures 6-10 for one run: planned path (first avoiding plan and last plan), MPC predicted states,
+    detections (map) and predictions with their safety circles at the moment of the first avoiding plan, and
+    the robot's ground-truth trace; the person's true track."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Rectangle
+    truth, series = _load_run(run_dir)
+    t0 = truth.get("t0_pipeline", 0.0)
+    fig, ax = plt.subplots(figsize=(8.5, 6.5), dpi=110)
+    x0, x1, y0, y1 = work_area
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="0.5", label="work area"))
+    paths = [p for p in series.get("path", []) if p["status"] in ("straight", "rrt") and len(p["points"]) > 1]
+    show = next((p for p in paths if p["status"] == "rrt"), paths[0] if paths else None)
+    tr = truth.get("trace", {})
+    if show is not None:
+        pts = np.asarray(show["points"])
+        ax.plot(pts[:, 0], pts[:, 1], "--", color="tab:red", lw=1.8,
+                label=f"planned path ({'PRRT*/RRT*' if show['status'] == 'rrt' else 'straight'}, "
+                      f"t={show['stamp'] - t0:.1f} s)")
+        # obstacles as the planner saw them: current (t=0) solid, predictions dashed
+        first = True
+        for ox, oy, r, t, _ in show["obstacles"]:
+            ax.add_patch(Circle((ox, oy), r, fill=False, ls="-" if t == 0 else "--", color="tab:blue", lw=1.2,
+                                alpha=1.0 if t == 0 else 0.6,
+                                label=("safety circles (solid: detection, dashed: predictions)" if first else None)))
+            ax.plot(ox, oy, "o" if t == 0 else ".", color="tab:blue", ms=4)
+            first = False
+        # the robot's pose then
+        if tr.get("t"):
+            k = int(np.argmin(np.abs(np.asarray(tr["t"]) - (show["stamp"] - t0))))
+            ax.annotate("", xy=(tr["x"][k] + 0.25 * math.cos(tr["theta"][k]), tr["y"][k] + 0.25 * math.sin(tr["theta"][k])),
+                        xytext=(tr["x"][k], tr["y"][k]), arrowprops=dict(arrowstyle="->", color="tab:blue", lw=2))
+        # MPC predictions of the commands at that time
+        cmds = [c for c in series.get("control_cmds", []) if c["predicted"] and c["stamp"] >= show["stamp"]]
+        for j, c in enumerate(cmds[:12:2]):
+            pr = np.asarray(c["predicted"])
+            ax.plot(pr[:, 0], pr[:, 1], ".", color="tab:cyan", ms=4, label="MPC predicted states" if j == 0 else None)
+    if paths and paths[-1] is not show:
+        pts = np.asarray(paths[-1]["points"])
+        ax.plot(pts[:, 0], pts[:, 1], ":", color="tab:red", lw=1.2, label="last plan")
+    maps = series.get("map_obj", [])
+    if maps:
+        allx = [(o[1], o[2]) for mm in maps[::5] for o in mm["objects"]]
+        if allx:
+            a = np.asarray(allx)
+            ax.plot(a[:, 0], a[:, 1], "x", color="darkgreen", ms=3, alpha=0.4, label="mapped detections")
+    for i, o in enumerate(truth.get("objects", [])):
+        ax.add_patch(Circle((o["x"], o["y"]), o["radius"], color="tab:green", alpha=0.8,
+                            label="objects (truth)" if i == 0 else None))
+    for i, p in enumerate(truth.get("persons", [])):
+        track = p.get("track", {})
+        if track.get("x"):
+            ax.plot(track["x"], track["y"], color="tab:purple", lw=1, label="person (truth)" if i == 0 else None)
+            if show is not None and tr.get("t"):
+                k = int(np.argmin(np.abs(np.asarray(tr["t"]) - (show["stamp"] - t0))))
+                ax.add_patch(Circle((track["x"][k], track["y"][k]), p["radius"], color="tab:purple", alpha=0.4))
+    if tr.get("x"):
+        ax.plot(tr["x"], tr["y"], color="k", lw=1.8, label="robot trace (truth)")
+    for c in truth.get("collisions", []):
+        k = int(np.argmin(np.abs(np.asarray(tr["t"]) - c["t"])))
+        ax.plot(tr["x"][k], tr["y"][k], "r*", ms=14, label="collision" if c is truth["collisions"][0] else None)
+    gx, gy = truth.get("goal", (3.0, 1.0))
+    ax.plot(gx, gy, "rx", ms=12, mew=3, label="goal")
+    ax.set_aspect("equal")
+    ax.set_xlim(min(x0, -0.3) - 0.2, max(x1, gx) + 0.5)
+    ax.set_ylim(min(y0, -1.0) - 0.5, max(y1, gy) + 0.8)
+    ax.set_xlabel("x [m] (start frame)")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{title}: {truth.get('outcome')}, {len(truth.get('collisions', []))} collisions, "
+                 f"{truth.get('path_length', 0):.2f} m (seed {truth.get('seed')})")
+    ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(png)
+    plt.close(fig)
+    return png
+
+
+def figure_traces(png: Path, run_dirs: list[Path], work_area, title: str) -> Path:
+    """All runs of one variant: ground-truth traces (red = a run with a collision), objects, person tracks."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Rectangle
+    fig, ax = plt.subplots(figsize=(8.5, 6.0), dpi=110)
+    x0, x1, y0, y1 = work_area
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="0.5"))
+    truth = None
+    n_coll = 0
+    for d in run_dirs:
+        if not (d / "truth.json").exists():
+            continue
+        truth = json.loads((d / "truth.json").read_text())
+        tr = truth["trace"]
+        hit = bool(truth.get("collisions"))
+        n_coll += hit
+        ax.plot(tr["x"], tr["y"], color="tab:red" if hit else "k", lw=1.0, alpha=0.9 if hit else 0.45)
+        for p in truth.get("persons", []):
+            tk = p.get("track", {})
+            ax.plot(tk.get("x", []), tk.get("y", []), color="tab:purple", lw=0.6, alpha=0.3)
+    if truth:
+        for o in truth.get("objects", []):
+            ax.add_patch(Circle((o["x"], o["y"]), o["radius"], color="tab:green", alpha=0.8))
+        gx, gy = truth.get("goal", (3.0, 1.0))
+        ax.plot(gx, gy, "rx", ms=12, mew=3)
+    ax.set_aspect("equal")
+    ax.set_xlim(min(x0, -0.3) - 0.2, x1 + 0.5)
+    ax.set_ylim(y0 - 0.5, y1 + 0.8)
+    ax.set_title(f"{title}: {len(run_dirs)} runs, {n_coll} with a collision (red)")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(png)
+    plt.close(fig)
+    return png

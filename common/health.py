@@ -1,0 +1,101 @@
+"""Liveness checks for container healthchecks (compose.yaml) and scripts: exit 0 when healthy, 1 when not.
+
+    python -m common.health PROCESS          that process's Bus is up: its liveliness token
+                                             <namespace>/@alive/PROCESS is seen through the router
+    python -m common.health --router         the Zenoh router answers (a client session opens)
+    python -m common.health --listening PORT a TCP socket listens on PORT in this network namespace
+
+The router endpoint is --connect, else $PILLARS_ROUTER, else transport.connect; the namespace comes from
+the configuration ($PILLARS_CONFIG or the default).  --listening reads /proc/net/tcp{,6} and never
+connects: the simulated Loomo serves one client per port and a probe connection would replace the
+gateway's (common.loomo_protocol.ProtocolServer), so a connect-based check would break the robot link.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from common.config import ConfigError, load_config
+from common.deploy import env
+
+EXIT_OK, EXIT_UNHEALTHY, EXIT_CONFIG = 0, 1, 2
+TCP_LISTEN = "0A"    # the kernel's st value for LISTEN in /proc/net/tcp
+
+
+def listening_ports(proc_net: Path = Path("/proc/net")) -> set[int]:
+    """Local ports of the TCP sockets in LISTEN state in this network namespace."""
+    ports: set[int] = set()
+    for name in ("tcp", "tcp6"):
+        try:
+            lines = (proc_net / name).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            f = line.split()
+            if len(f) > 3 and f[3] == TCP_LISTEN:
+                ports.add(int(f[1].rsplit(":", 1)[1], 16))
+    return ports
+
+
+def process_alive(endpoint: str, namespace: str, process: str, timeout: float) -> tuple[bool, str]:
+    from common.bus import open_client
+    try:
+        session = open_client(endpoint)
+    except ConnectionError as e:
+        return False, str(e)
+    try:
+        key = f"{namespace}/@alive/{process}"
+        for reply in session.liveliness().get(key, timeout=timeout):
+            if reply.ok is not None:
+                return True, f"{key} alive"
+        return False, f"no liveliness token {key} at {endpoint}"
+    finally:
+        session.close()
+
+
+def router_alive(endpoint: str) -> tuple[bool, str]:
+    from common.bus import open_client
+    try:
+        open_client(endpoint).close()
+    except ConnectionError as e:
+        return False, str(e)
+    return True, f"router at {endpoint} answers"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m common.health", description=__doc__.split("\n\n")[0])
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("process", nargs="?", help="process name of the table (its Bus liveliness token)")
+    what.add_argument("--router", action="store_true", help="the Zenoh router answers a client session")
+    what.add_argument("--listening", type=int, metavar="PORT", help="a TCP socket listens on PORT")
+    p.add_argument("--config", help="configuration file (default: $PILLARS_CONFIG or common/pillars.yaml)")
+    p.add_argument("--connect", help="Zenoh router endpoint (default: $PILLARS_ROUTER or transport.connect)")
+    p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for the token (default 2)")
+    p.add_argument("-q", "--quiet", action="store_true")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.listening is not None:
+        ok = args.listening in listening_ports()
+        why = f"port {args.listening} {'is' if ok else 'is not'} listening"
+    else:
+        try:
+            cfg = load_config(args.config or env("PILLARS_CONFIG"))
+        except ConfigError as e:
+            print(f"health: {e}", file=sys.stderr)
+            return EXIT_CONFIG
+        endpoint = args.connect or env("PILLARS_ROUTER") or cfg.transport.connect
+        if args.router:
+            ok, why = router_alive(endpoint)
+        else:
+            ok, why = process_alive(endpoint, cfg.namespace, args.process, args.timeout)
+    if not args.quiet or not ok:
+        print(f"health: {'ok' if ok else 'UNHEALTHY'}: {why}", file=sys.stdout if ok else sys.stderr)
+    return EXIT_OK if ok else EXIT_UNHEALTHY
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,10 @@
+name: person_crossing
+description: "Crossing variant of paper 4.2.3: one person walks across the straight path from (2.0, -1.0) to (1.4, 2.0) at 0.25 m/s, timed to meet the robot near the middle of its way, so a planner that only knows where the person is now (RRT*) steers into where the person will be; PRRT* (Prediction on) plans against the predicted track. Mapping on, HOG detector."
+duration_max: 90.0
+goal: [3.0, 1.0]
+persons:
+  - {start: [2.0, -1.0], goal: [1.4, 2.0], speed: 0.25, continue_past_goal: true}
+config:
+  perception: {algo: hog, dt: 0.25}
+  estimation: {mapping: {active: true}}
+  prediction: {active: true}

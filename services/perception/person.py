@@ -1,0 +1,132 @@
+"""Person detector ("hog"): OpenCV's HOG + linear-SVM people detector (Dalal & Triggs, the INRIA model that
+ships inside OpenCV 4), standing in for the paper's OpenPifPaf, which cannot run here (environment notes).
+
+Steps per frame:
+1. upscale the image by `hog_upscale` (the 64x128 INRIA window needs a person about 100 px tall: at 320x240 that
+   is a person 3 m away; upscaling 1.25x reaches ~3.7 m, and the pyramid of detectMultiScale covers nearer ones
+   down to ~1.7 m, where the window with its margins no longer fits the 240 rows);
+2. optionally pad the image at the top and bottom (`hog_pad_frac` of its height, border replicated) so a near
+   person whose window sticks out of the image can be scored (off by default: at 0.15 it finds persons at
+   1.4-1.7 m too but costs about 2x the time, measured on the rendered figure);
+3. detectMultiScale (stride `hog_win_stride`, pyramid factor `hog_scale`, SVM threshold `hog_hit_threshold`),
+   then non-maximum suppression of overlapping windows (IoU > `hog_nms_iou`);
+4. ground-plane check: the camera is level, so a person standing on the floor always crosses the horizon row
+   (`horizon_row` x image height; the Loomo's cy / 480): windows that do not are dropped (false positives in
+   the floor texture or the background);
+5. the window is shrunk to the body (`hog_body_frac` of its width and height: the INRIA window has margins
+   around the person), so the robot's depth lookup sees the person's pixels, not the floor beside them.
+Score = logistic of the SVM margin.  Label "person".
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from .detector import Detection
+
+
+def nms(rects: np.ndarray, scores: np.ndarray, iou_max: float) -> list[int]:
+    """Greedy non-maximum suppression of (x, y, w, h) boxes; a box also goes when it lies mostly (> iou_max of
+    its own area) inside a better one (HOG gives nested windows at neighbouring scales)."""
+    x0, y0 = rects[:, 0], rects[:, 1]
+    x1, y1 = x0 + rects[:, 2], y0 + rects[:, 3]
+    area = rects[:, 2] * rects[:, 3]
+    keep: list[int] = []
+    for i in np.argsort(-scores):
+        ok = True
+        for j in keep:
+            iw = max(0.0, min(x1[i], x1[j]) - max(x0[i], x0[j]))
+            ih = max(0.0, min(y1[i], y1[j]) - max(y0[i], y0[j]))
+            inter = iw * ih
+            if inter / (area[i] + area[j] - inter) > iou_max or inter / area[i] > 0.7:
+                ok = False
+                break
+        if ok:
+            keep.append(int(i))
+    return keep
+
+
+class HogPersonDetector:
+    """`update(image_bgr) -> list[Detection]` (label "person"), highest score first."""
+
+    name = "hog"
+
+    def __init__(self, max_boxes: int = 5, upscale: float = 1.5, scale: float = 1.05, hit_threshold: float = 0.0,
+                 win_stride: int = 8, pad_frac: float = 0.15, nms_iou: float = 0.3, horizon_row: float = 0.525,
+                 body_frac: tuple[float, float] = (0.5, 0.8), min_box_area_px: int = 12):
+        if not hasattr(cv2, "HOGDescriptor"):
+            raise RuntimeError("this OpenCV has no HOGDescriptor (OpenCV 5 removed it): install "
+                               "opencv-python-headless<5")
+        if upscale <= 0 or scale <= 1.0 or win_stride < 1:
+            raise ValueError("hog upscale must be > 0, scale > 1 and win_stride >= 1")
+        self.max_boxes = int(max_boxes)
+        self.upscale, self.scale, self.hit_threshold = float(upscale), float(scale), float(hit_threshold)
+        self.win_stride, self.pad_frac, self.nms_iou = int(win_stride), float(pad_frac), float(nms_iou)
+        self.horizon_row = float(horizon_row)
+        self.body_frac = (float(body_frac[0]), float(body_frac[1]))
+        self.min_box_area_px = int(min_box_area_px)
+        self._hog = cv2.HOGDescriptor()
+        self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+
+    @classmethod
+    def from_config(cls, c) -> "HogPersonDetector":
+        return cls(c.max_boxes, c.hog_upscale, c.hog_scale, c.hog_hit_threshold, c.hog_win_stride, c.hog_pad_frac,
+                   c.hog_nms_iou, c.horizon_row, tuple(c.hog_body_frac), c.min_box_area_px)
+
+    def update(self, image_bgr: np.ndarray) -> list[Detection]:
+        img = np.asarray(image_bgr)
+        if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+            raise ValueError(f"expected an HxWx3 uint8 BGR image, got shape {img.shape} dtype {img.dtype}")
+        H, W = img.shape[:2]
+        k = self.upscale
+        big = img if k == 1.0 else cv2.resize(img, (int(round(W * k)), int(round(H * k))),
+                                              interpolation=cv2.INTER_LINEAR)
+        pad = int(round(self.pad_frac * big.shape[0]))
+        if pad:
+            big = cv2.copyMakeBorder(big, pad, pad, 0, 0, cv2.BORDER_REPLICATE)
+        s = self.win_stride
+        rects, weights = self._hog.detectMultiScale(big, hitThreshold=self.hit_threshold, winStride=(s, s),
+                                                    padding=(8, 8), scale=self.scale)
+        if len(rects) == 0:
+            return []
+        weights = np.asarray(weights, dtype=float).reshape(-1)
+        keep = nms(np.asarray(rects, dtype=float).reshape(-1, 4), weights, self.nms_iou)
+        horizon = self.horizon_row * H
+        out = []
+        for i in keep:
+            x, y, w, h = (float(v) for v in rects[i])
+            # back to the original image's pixels
+            cx, cy = (x + 0.5 * w) / k, (y - pad + 0.5 * h) / k
+            w, h = w / k, h / k
+            if not (cy - 0.5 * h <= horizon <= cy + 0.5 * h):
+                continue                          # not standing on the floor: cannot be a person
+            bw, bh = self.body_frac[0] * w, self.body_frac[1] * h
+            # clip to the image (a near person's window may stick out at the top or bottom)
+            x0, x1 = max(0.0, cx - 0.5 * bw), min(float(W), cx + 0.5 * bw)
+            y0, y1 = max(0.0, cy - 0.5 * bh), min(float(H), cy + 0.5 * bh)
+            if (x1 - x0) * (y1 - y0) < self.min_box_area_px:
+                continue
+            score = 1.0 / (1.0 + math.exp(-float(weights[i])))
+            out.append(Detection(0.5 * (x0 + x1), 0.5 * (y0 + y1), x1 - x0, y1 - y0, score, "person"))
+        out.sort(key=lambda d: d.score, reverse=True)
+        return out[:self.max_boxes]
+
+
+class MarkerAndPersonDetector:
+    """"marker+hog": the marker detector and the person detector on the same frame; persons first (they
+    matter most for safety when the five slots of the robot protocol are not enough)."""
+
+    name = "marker+hog"
+
+    def __init__(self, marker, person, max_boxes: int = 5):
+        self.marker, self.person, self.max_boxes = marker, person, int(max_boxes)
+
+    @classmethod
+    def from_config(cls, c) -> "MarkerAndPersonDetector":
+        from .detector import MarkerDetector
+        return cls(MarkerDetector.from_config(c), HogPersonDetector.from_config(c), c.max_boxes)
+
+    def update(self, image_bgr: np.ndarray) -> list[Detection]:
+        return (self.person.update(image_bgr) + self.marker.update(image_bgr))[:self.max_boxes]

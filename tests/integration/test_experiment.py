@@ -1,0 +1,45 @@
+"""`pillars experiment` end to end through every process (reduced batches): the report is produced and its numbers
+come from the runs, e.g. a planner forced to drive straight through the markers must count the collisions."""
+import csv
+import json
+
+import pytest
+
+from common.experiment import run_experiment
+
+pytestmark = pytest.mark.integration
+
+
+def test_forced_straight_planner_collides_and_the_report_counts_it(tmp_path):
+    """A blind perception (no box is ever large enough) and the straight-line planner: the pipeline believes the
+    way is free and drives through the markers; the simulator's ground truth must count it."""
+    blind_straight = {"planning": {"algo": "straight"}, "perception": {"min_box_area_px": 10_000_000}}
+    report = run_experiment("static_objects", runs=2, out=tmp_path, rate=2.0, jobs=2, progress=False,
+                            overrides=blind_straight, scenario_overrides={"duration_max": 30.0})
+    rows = list(csv.DictReader(open(tmp_path / "static_objects" / "runs.csv")))
+    assert len(rows) == 2
+    for r in rows:
+        truth = json.loads((tmp_path / "static_objects" / r["run_dir"] / "truth.json").read_text())
+        assert int(r["collisions"]) == len(truth["collisions"]) > 0
+        assert json.loads(r["hits"]).get("object1", 0) >= 1          # object 1 lies on the straight line
+        assert (tmp_path / "static_objects" / r["run_dir"] / "series.json").exists()
+    text = report.read_text()
+    assert "| Collisions (ours) | 2 |" in text
+    assert "Table 26" in text and "(paper 2)" in text
+    assert (tmp_path / "static_objects" / "fig_rrt.png").stat().st_size > 20_000
+    assert (tmp_path / "static_objects" / "traces_rrt.png").stat().st_size > 10_000
+
+
+def test_no_detections_both_speeds_give_table_15_and_16(tmp_path):
+    report = run_experiment("no_detections", runs=1, out=tmp_path, rate=2.0, jobs=2, progress=False)
+    rows = {r["variant"]: r for r in csv.DictReader(open(tmp_path / "no_detections" / "runs.csv"))}
+    assert set(rows) == {"v025", "v050"}
+    for r in rows.values():
+        assert r["outcome"] == "goal_reached" and int(r["collisions"]) == 0
+        assert 0.0 <= float(r["mse_y"]) < 0.05 and 0.0 < float(r["du_v"]) < 0.2
+        assert float(r["overrun_share"]) < 0.05
+    # the faster run takes less time
+    assert float(rows["v050"]["duration"]) < float(rows["v025"]["duration"])
+    text = report.read_text()
+    assert "Table 15" in text and "Table 16" in text
+    assert (tmp_path / "no_detections" / "fig_v050.png").exists()

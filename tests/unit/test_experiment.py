@@ -1,0 +1,101 @@
+"""Experiment metrics and report (common/experiment_report.py) on synthetic runs with known answers."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from common import experiment_report as er
+
+
+def _truth(x, y, theta, objects=(), persons=(), collisions=(), length=None, seed=1, outcome="goal_reached"):
+    n = len(x)
+    return {"trace": {"t": list(np.arange(n) * 0.05), "x": list(x), "y": list(y), "theta": list(theta)},
+            "objects": [{"x": ox, "y": oy, "radius": 0.12} for ox, oy in objects],
+            "persons": [{"radius": 0.25, "track": {"x": list(px), "y": list(py)}} for px, py in persons],
+            "collisions": list(collisions), "footprint_radius": 0.25, "seed": seed, "outcome": outcome,
+            "duration": n * 0.05, "path_length": length if length is not None else float(np.sum(np.hypot(
+                np.diff(x), np.diff(y))))}
+
+
+def test_planned_vs_estimated_errors_are_in_the_plans_local_frame():
+    """Plan along +y (theta = pi/2) at 0.5 m/s; the robot is 0.1 m behind (along) and 0.05 m to the right."""
+    pts = [[0.0, 0.5 * t, math.pi / 2, 0.5, t] for t in np.linspace(0, 4, 41)]
+    series = {"path": [{"stamp": 10.0, "status": "straight", "points": pts, "obstacles": []}],
+              "x_v": [[10.0 + t, 0.05, 0.5 * t - 0.1, math.pi / 2 + 0.02, 0.5, 0.0] for t in np.linspace(0, 2, 21)]}
+    e = er.planned_vs_estimated(series)
+    assert e["mse_x"] == pytest.approx(0.01, rel=1e-6)           # along-track: 0.1 m behind
+    assert e["mse_y"] == pytest.approx(0.0025, rel=1e-6)         # cross-track: 0.05 m to the right
+    assert e["mse_theta"] == pytest.approx(0.0004, rel=1e-6)
+    assert np.all(e["ey"] < 0)                                    # right of the path = negative local y
+    # samples before the first plan, or with a plan older than the timeout, do not count
+    series["x_v"].append([9.0, 5.0, 5.0, 0.0, 0, 0])
+    series["x_v"].append([20.0, 5.0, 5.0, 0.0, 0, 0])
+    assert er.planned_vs_estimated(series, path_timeout=3.0)["mse_x"] == pytest.approx(0.01, rel=1e-6)
+
+
+def test_control_rates_are_mean_absolute_steps():
+    cmds = [{"stamp": i, "v": v, "w": w, "status": "ok", "predicted": []}
+            for i, (v, w) in enumerate([(0, 0), (0.1, 0.02), (0.2, 0.0), (0.2, 0.0)])]
+    cmds.append({"stamp": 9, "v": 5.0, "w": 5.0, "status": "stop_no_path", "predicted": []})
+    dv, dw = er.control_rates({"control_cmds": cmds})
+    assert dv == pytest.approx(0.2 / 3) and dw == pytest.approx(0.04 / 3)
+
+
+def test_run_metrics_counts_hits_per_body_and_the_side_taken():
+    x = np.linspace(0, 3, 61)
+    below = _truth(x, -0.3 * np.sin(np.pi * x / 3), np.zeros(61), objects=[(1.5, 0.0), (0.5, 0.8)],
+                   collisions=[{"kind": "object", "index": 1, "t": 1.0}, {"kind": "object", "index": 1, "t": 2.0}])
+    r = er.run_metrics(below, {})
+    # the side is taken at the object first in x, (0.5, 0.8): the robot passed below it -> on its right
+    assert r["side"] == "Right"
+    assert json.loads(r["hits"]) == {"object2": 2}
+    clear = json.loads(r["min_clearance"])
+    assert clear["object1"] == pytest.approx(0.3 - 0.12 - 0.25, abs=1e-3)   # truth order, (1.5, 0)
+    above = _truth(x, 1.2 * np.sin(np.pi * x / 3), np.zeros(61), objects=[(1.5, 0.0)])
+    assert er.run_metrics(above, {})["side"] == "Left"
+    # a person: side at the closest approach, with the person where he is at that time
+    px, py = np.full(61, 1.5), np.linspace(1.0, -1.0, 61)
+    r = er.run_metrics(_truth(x, np.zeros(61), np.zeros(61), persons=[(px, py)]), {})
+    assert "person1" in json.loads(r["min_clearance"]) and r["side"] in ("Left", "Right")
+
+
+def _rows(variant, lengths, coll_runs, key="object1"):
+    return [{"variant": variant, "run": i, "seed": i + 1, "outcome": "goal_reached", "goal_reached": True,
+             "duration": 20.0, "path_length": L, "collisions": int(i < coll_runs),
+             "hits": {key: 1} if i < coll_runs else {}, "min_clearance": {}, "side": "Right" if i % 3 else "Left",
+             "mse_x": 0.01, "mse_y": 0.004, "mse_theta": 0.02, "du_v": 0.01, "du_w": 0.02, "n_plans": 5,
+             "n_rrt_plans": 3, "overrun_share": 0.0, "worst_overrun": "", "died": "", "wall_s": 30.0,
+             "run_dir": f"{variant}-{i:02d}"} for i, L in enumerate(lengths)]
+
+
+def test_report_tables_come_from_the_csv(tmp_path):
+    rng = np.random.default_rng(0)
+    obj = _rows("rrt", 3.5 + 0.1 * rng.standard_normal(6), 1)
+    prrt = _rows("prrt", 3.9 + 0.1 * rng.standard_normal(6), 0, "person1")
+    rrt = _rows("rrt", 3.9 + 0.1 * rng.standard_normal(6), 3, "person1")
+    for name, rows in (("static_objects", obj), ("person", prrt + rrt)):
+        d = tmp_path / name
+        d.mkdir()
+        er.write_csv(d / "runs.csv", [{**r, "hits": json.dumps(r["hits"]), "min_clearance": "{}"} for r in rows])
+        (d / "experiment.json").write_text(json.dumps({"rate": 2.0, "jobs": 2, "wall_s": 10}))
+    text = er.build_report(tmp_path)
+    L_obj = np.array([r["path_length"] for r in obj])
+    assert f"| Collisions (ours) | 1 | 0 | 0 |" in text                  # Table 18
+    assert f"{L_obj.min():.2f} m (paper 3.36 m)" in text                 # Table 19
+    assert f"| μ Length [m] | {L_obj.mean():.2f} (paper 3.57)" in text   # Table 26
+    assert "| N Collisions (runs) | 1 (paper 2) | 0 (paper 2) | 3 (paper 4) |" in text
+    from scipy.stats import f_oneway
+    F = f_oneway(L_obj, [r["path_length"] for r in prrt], [r["path_length"] for r in rrt]).statistic
+    assert f"F = {F:.2f}" in text
+    # read back as written
+    back = er.read_csv(tmp_path / "person" / "runs.csv")
+    assert [r["collisions"] for r in back] == [r["collisions"] for r in prrt + rrt]
+
+
+def test_overruns_from_logs(tmp_path):
+    (tmp_path / "planning.log").write_text("x WARNING planning: planning: 2 of 10 ticks overran dt=0.900s (worst)\n"
+                                           "x WARNING planning: planning: 3 of 20 ticks overran dt=0.900s (worst)\n")
+    (tmp_path / "control.log").write_text("nothing\n")
+    share, worst = er.overruns_from_logs(tmp_path)
+    assert share == pytest.approx(3 / 20) and worst == "planning 3/20"
