@@ -14,6 +14,8 @@ that the speed is not bought with a worse solution.  At N = 20 SLSQP takes about
 so only an evenly spaced subset (--baseline-max) is solved there; the CasADi figures of that subset are
 printed too.  Tracking error: the closed loop's distance from the robot to the path it follows (mean and
 max); the SLSQP closed loop is run as well where it is affordable (--baseline-closed-loop).
+Times are wall seconds of each solve (what the control loop sees) and, beside them, the solving thread's
+CPU time: on a shared machine the wall p99 mostly measures preemption by other processes.
 """
 from __future__ import annotations
 

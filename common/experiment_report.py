@@ -37,6 +37,8 @@ PAPER = {
     "t26": {"object": (3.57, 0.15, 2), "prrt": (3.9, 0.23, 2), "rrt": (3.86, 0.18, 4)},
 }
 
+SPEED_VARIANT = {"0.25": "v025", "0.5": "v050"}     # Table 15/16 column -> no_detections variant
+
 CSV_FIELDS = ("variant", "run", "seed", "outcome", "goal_reached", "duration", "path_length", "collisions",
               "hits", "min_clearance", "side", "mse_x", "mse_y", "mse_theta", "du_v", "du_w", "n_plans",
               "n_rrt_plans", "n_person_pobj", "overrun_share", "worst_overrun", "died", "wall_s", "run_dir")
@@ -320,10 +322,10 @@ def build_report(root: Path) -> str:
         for k, unit in (("x", "m²"), ("y", "m²"), ("theta", "rad²")):
             cells = []
             for v in ("0.25", "0.5"):
-                rows = rows_of("no_detections", f"v{v.replace('.', '')}")
+                rows = rows_of("no_detections", SPEED_VARIANT[v])
                 vals = [r[f"mse_{k}"] for r in rows]
                 mean = float(np.nanmean(vals)) if vals else float("nan")
-                cells += [f"{_ms(vals)} [{unit}] (RMSE {_f(math.sqrt(mean) if mean == mean else mean)})",
+                cells += [f"{_ms(vals, 4)} [{unit}] (RMSE {_f(math.sqrt(mean) if mean == mean else mean)})",
                           f"{PAPER['t15'][v][k]}"]
             L.append(f"| {k} | " + " | ".join(cells) + " |")
         L += ["", "**Table 16: rate of control outputs** (mean |Δu| per control step)", "",
@@ -331,7 +333,7 @@ def build_report(root: Path) -> str:
         for k, unit in (("v", "m/s"), ("w", "rad/s")):
             cells = []
             for v in ("0.25", "0.5"):
-                rows = rows_of("no_detections", f"v{v.replace('.', '')}")
+                rows = rows_of("no_detections", SPEED_VARIANT[v])
                 cells += [f"{_ms([r[f'du_{k}'] for r in rows], 4)} {unit}", f"{PAPER['t16'][v][k]}"]
             L.append(f"| {k} | " + " | ".join(cells) + " |")
         L += ["", "Figures: `no_detections/fig_v025.png`, `no_detections/fig_v050.png` (Figures 6-7), "

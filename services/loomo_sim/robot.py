@@ -131,12 +131,13 @@ class SimRobot:
         for o in self.world.objects:
             bx, by = world_to_body(pose, o.x, o.y)
             bodies.append(RenderBody("object", bx, by, o.radius, o.height))
-        for p in self.world.persons:
-            px, py = p.position(self.world.t)
+        for i, p in enumerate(self.world.persons):
+            tp = self.world.person_time(i)
+            px, py = p.position(tp)
             bx, by = world_to_body(pose, px, py)
             stride = 0.45 * p.height
             bodies.append(RenderBody("person", bx, by, p.radius, p.height,
-                                     phase=2.0 * math.pi * p.walked(self.world.t) / stride))
+                                     phase=2.0 * math.pi * p.walked(tp) / stride))
         return bodies
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:

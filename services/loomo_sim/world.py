@@ -213,17 +213,27 @@ class World:
         self.objects = list(scenario.objects)
         self.persons = [PersonTrack(tuple(p.start), tuple(p.goal), p.speed, p.radius, p.height, p.start_time,
                                     p.continue_past_goal) for p in scenario.persons]
+        self._with_robot = [p.start_with_robot for p in scenario.persons]
+        self.motion_t0: float | None = None     # world time of the first non-zero command
         self.collisions = CollisionMonitor(cfg.robot.footprint_radius)
         self.t = 0.0
         self.steps = 0
         self.path_length = 0.0
 
-    def persons_at(self, t: float | None = None) -> list[tuple[float, float]]:
+    def person_time(self, i: int, t: float | None = None) -> float:
+        """Person i's own clock: world time, or time since the robot's first motion (start_with_robot)."""
         t = self.t if t is None else t
-        return [p.position(t) for p in self.persons]
+        if not self._with_robot[i]:
+            return t
+        return 0.0 if self.motion_t0 is None else max(0.0, t - self.motion_t0)
+
+    def persons_at(self, t: float | None = None) -> list[tuple[float, float]]:
+        return [p.position(self.person_time(i, t)) for i, p in enumerate(self.persons)]
 
     def step(self, v_cmd: float, w_cmd: float, dt: float = PHYSICS_DT) -> None:
         x0, y0, _ = self.robot.pose
+        if self.motion_t0 is None and (abs(v_cmd) > 1e-3 or abs(w_cmd) > 1e-3):
+            self.motion_t0 = self.t
         ds, dth = self.robot.step(v_cmd, w_cmd, dt)
         self.odom.step(ds, dth, dt)
         self.steps += 1
@@ -231,7 +241,7 @@ class World:
         x1, y1, _ = self.robot.pose
         self.path_length += math.hypot(x1 - x0, y1 - y0)
         bodies = [("object", i, o.x, o.y, o.radius) for i, o in enumerate(self.objects)]
-        bodies += [("person", i, *p.position(self.t), p.radius) for i, p in enumerate(self.persons)]
+        bodies += [("person", i, *p.position(self.person_time(i)), p.radius) for i, p in enumerate(self.persons)]
         self.collisions.update(self.t, (x1, y1), bodies)
 
     def odom_expected(self) -> tuple[float, float, float]:

@@ -287,7 +287,7 @@ def test_cli_runs_scenario_and_writes_truth(tmp_path):
     base = base if base < 60000 else 40000
     scenario.write_text(
         "name: cli\nduration_max: 2.0\nobjects:\n  - {x: 0.9, y: 0.3}\n"
-        "persons:\n  - {start: [1.0, 0.2], goal: [5.0, 1.0], speed: 0.5}\n")
+        "persons:\n  - {start: [1.0, 0.2], goal: [5.0, 1.0], speed: 0.5, start_with_robot: false}\n")
     cfg = tmp_path / "c.yaml"      # deployment settings come from the runner's config, not the scenario
     cfg.write_text(f"clock: {{rate: 4.0}}\nrobot: {{base_port: {base}}}\n")
     out = tmp_path / "run"
@@ -408,3 +408,16 @@ def test_same_seed_same_noise_different_seed_different():
         return w.odom.pose
     assert odom_after(3) == odom_after(3)
     assert odom_after(3) != odom_after(4)
+
+
+def test_person_starts_walking_with_the_robots_first_motion():
+    sc = Scenario(name="t", persons=[Person(start=(2.0, 0.0), goal=(2.0, 2.0), speed=0.5),
+                                     Person(start=(3.0, 0.0), goal=(3.0, 2.0), speed=0.5, start_with_robot=False)],
+                  noise=Noise.none())
+    w = World(sc, _cfg())
+    for _ in range(200):                       # 2 s standing still: only the second person walks
+        w.step(0.0, 0.0)
+    assert w.persons_at() == [(2.0, 0.0), pytest.approx((3.0, 1.0))]
+    for _ in range(100):                       # 1 s driving: the first has walked 0.5 m
+        w.step(0.2, 0.0)
+    assert w.persons_at()[0] == pytest.approx((2.0, 0.5), abs=1e-6)

@@ -17,14 +17,20 @@ from services.planning import (Obstacle, Planner, PRRTStar, merge_obstacles, obs
                                straight_line_collides)
 from services.planning.prrt_star import _rotate, polyline_times
 
-CFG = load_config()
+def _with_planning(cfg, **planning):
+    data = cfg.model_dump(mode="json")
+    data["planning"].update(planning)
+    return config_from_dict(data)
+
+
+# The defaults, except that the anytime budget is lifted: on a loaded machine 0.5 s of wall time may cut a
+# search short, and these tests check results, not speed (the budget itself: test_time_budget_...).
+CFG = _with_planning(load_config(), time_budget=60.0)
 PC = CFG.planning
 
 
 def cfg_with(**planning):
-    data = CFG.model_dump(mode="json")
-    data["planning"].update(planning)
-    return config_from_dict(data)
+    return _with_planning(CFG, **planning)
 
 
 def hdr(stamp=10.0, frame="world"):
@@ -154,7 +160,7 @@ def random_layout(rng):
 
 
 def test_prrt_paths_never_enter_a_safety_radius_over_random_layouts():
-    cfg = cfg_with(max_iter=300, time_budget=5.0)
+    cfg = cfg_with(max_iter=300)
     pl = Planner(cfg)
     rng = np.random.default_rng(1234)
     found = 0
@@ -526,7 +532,7 @@ def test_prrt_star_is_within_a_few_percent_of_the_optimum_around_one_circle():
     opt = tangent_arc_tangent(3.0, r)                      # 3.168 m for r = 0.5
     lengths = []
     for seed in range(5):
-        cfg = cfg_with(goal=(3.0, 0.0), work_area=(0.0, 3.0, -1.2, 1.2), seed=seed, time_budget=5.0)
+        cfg = cfg_with(goal=(3.0, 0.0), work_area=(0.0, 3.0, -1.2, 1.2), seed=seed)
         pl = Planner(cfg)
         obs = [Obstacle.static(1, 1.5, 0.0, r)]
         out = pl.update((0.0, 0.0, 0.0), obs, 0.0)
