@@ -32,7 +32,8 @@ class DecodeError(ValueError):
 
 class _Model(BaseModel):
     # extra="ignore": forward compatibility (a newer producer may add fields).
-    model_config = ConfigDict(extra="ignore", frozen=True, strict=False, allow_inf_nan=False)
+    # strict: "0.25" is not a float, as in the exported JSON Schema (ints are still accepted for floats).
+    model_config = ConfigDict(extra="ignore", frozen=True, strict=True, allow_inf_nan=False)
 
 
 class Header(_Model):

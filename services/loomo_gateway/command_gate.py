@@ -14,10 +14,13 @@ from common import messages as m
 
 
 class CommandGate:
-    def __init__(self, deadline: float, log: logging.Logger | None = None):
+    def __init__(self, deadline: float, log: logging.Logger | None = None,
+                 v_limit: float = math.inf, w_limit: float = math.inf):
         if deadline <= 0:
             raise ValueError("command deadline must be > 0")
         self.deadline = deadline
+        # A command beyond what the robot can physically do is a controller fault, not something to clip.
+        self.v_limit, self.w_limit = v_limit, w_limit
         self.log = log or logging.getLogger("loomo_gateway")
         self._v = self._w = 0.0
         self._received: float | None = None
@@ -27,7 +30,8 @@ class CommandGate:
 
     def accept(self, msg: m.ControlCmds, received: float) -> bool:
         """Take a control_cmds message received at pipeline time `received`; False if it was refused."""
-        if not msg.header.valid or not (math.isfinite(msg.v) and math.isfinite(msg.w)):
+        if (not msg.header.valid or not (math.isfinite(msg.v) and math.isfinite(msg.w))
+                or abs(msg.v) > self.v_limit or abs(msg.w) > self.w_limit):
             self.rejected += 1
             if self.rejected <= 5 or self.rejected % 100 == 0:
                 self.log.warning("control_cmds #%d refused (valid=%s, v=%r, w=%r): not sent to the robot",

@@ -45,7 +45,9 @@ class LoomoGateway:
         self.log = log or logging.getLogger("loomo_gateway")
         self.ds = cfg.robot.image_downscale
         self.width, self.height = lp.image_size(self.ds)
-        self.gate = CommandGate(cfg.gateway.command_deadline, self.log)
+        # physical limits: v_max, and w_max of a differential drive whose wheels both reach v_max
+        self.gate = CommandGate(cfg.gateway.command_deadline, self.log, v_limit=cfg.robot.v_max_physical,
+                                w_limit=2.0 * cfg.robot.v_max_physical / cfg.robot.wheelbase)
         self._pub_camera = bus.publisher("camera")
         self._pub_x_imu = bus.publisher("x_imu")
         self._pub_p_obj = bus.publisher("p_obj")
@@ -107,7 +109,13 @@ class LoomoGateway:
     def tick(self) -> tuple[float, float]:
         """Send the newest fresh command (or (0, 0)); called every gateway.command_period."""
         v, w = self.gate.command(self.clock.now())
-        if self.clients[lp.PORT_CMD].send(lp.encode_cmd(v, w)):
+        try:
+            frame = lp.encode_cmd(v, w)
+        except lp.ProtocolError as e:          # defence in depth: the gate already refuses such commands
+            self.log.error("command (%r, %r) not encodable (%s): sending (0, 0)", v, w, e)
+            v, w = 0.0, 0.0
+            frame = lp.encode_cmd(v, w)
+        if self.clients[lp.PORT_CMD].send(frame):
             self.counts["cmds_sent"] += 1
         return v, w
 

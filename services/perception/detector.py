@@ -88,8 +88,8 @@ class MarkerDetector:
         b, g, r = cv2.split(img)
         v = hsv[:, :, 2]                                           # = max channel
         chroma = cv2.subtract(v, cv2.min(cv2.min(b, g), r))
-        dark = cv2.bitwise_and(cv2.compare(v, DARK_V_MAX, cv2.CMP_LE),
-                               cv2.compare(chroma, DARK_CHROMA_MAX, cv2.CMP_LE))   # 0 / 255
+        # numpy, not cv2.compare: OpenCV treats a 1x1 Mat as a scalar there and raises
+        dark = ((v <= DARK_V_MAX) & (chroma <= DARK_CHROMA_MAX)).astype(np.uint8) * 255   # 0 / 255
 
         closed = cv2.morphologyEx(yellow, cv2.MORPH_CLOSE, _close_kernel(img.shape[0]))
         body = cv2.bitwise_or(yellow, cv2.bitwise_and(closed, dark))   # yellow plus the goggles it encloses

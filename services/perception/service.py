@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import time
 
+import cv2
+
 from common.clock import Rate
 from common.messages import BBox
 from common.service import ServiceContext, service_main
@@ -43,7 +45,7 @@ def run(ctx: ServiceContext) -> None:
             t0 = time.perf_counter()
             detections = detector.update(image)
             busy += time.perf_counter() - t0
-        except ValueError as e:
+        except (ValueError, cv2.error) as e:     # one bad frame is logged and skipped, never fatal
             ctx.log.error("perception: cannot process camera frame seq %d: %s", msg.header.seq, e)
             continue
         n_frames += 1

@@ -92,17 +92,15 @@ def perceive(msg):
     return image, DETECTOR.update(image)
 
 
-@pytest.mark.xfail(strict=True, reason="a valid 1x1 frame makes MarkerDetector.update raise cv2.error "
-                   "(cv2.compare of a 1x1 Mat with a scalar), which perception's loop does not catch")
 def test_camera_perception_one_pixel():
     msg = m.Camera(header=header(frame="camera"), width=1, height=1, data=bytes(3))
     assert perceive(msg)[1] == []
 
 
-# 1x1 frames: see the xfail above (the strategy starts at 2x2 until that is fixed); frames up to the
+# frames from 1x1 up to the
 # largest the protocol sends (640x480), fewer examples: the detector is the slow part
 @settings(SETTINGS, max_examples=30)
-@given(msg=camera_messages(now=NOW, min_side=2))
+@given(msg=camera_messages(now=NOW, min_side=1))
 def test_camera_perception(msg):
     image = decode_image(msg.width, msg.height, msg.encoding, msg.data)
     assert image.shape == (msg.height, msg.width, 3)
@@ -287,19 +285,18 @@ def test_control_cmds_gateway(msg):
     v, w = gw.tick()
     (frame,) = frames[lp.PORT_CMD]
     assert lp.decode_cmd(frame) == pytest.approx((v, w), rel=1e-6, abs=1e-6)
-    if msg.header.valid:
+    within_limits = abs(msg.v) <= gw.gate.v_limit and abs(msg.w) <= gw.gate.w_limit
+    if msg.header.valid and within_limits:
         assert (v, w) == (msg.v, msg.w)
-    else:
+    else:                          # invalid, or beyond what the robot can physically do: stop
         assert (v, w) == (0.0, 0.0)
 
 
 F32_MAX = float(np.finfo(np.float32).max)
 
 
-@pytest.mark.xfail(strict=True, raises=lp.ProtocolError,
-                   reason="a valid control_cmds with |v| or |w| beyond float32 (> 3.4e38) makes the gateway's "
-                   "command tick raise ProtocolError out of its loop: the gateway service exits")
-def test_control_cmds_gateway_beyond_float32():
+def test_control_cmds_gateway_beyond_physical_limits():
+    """Beyond what the robot can do (and beyond float32): refused, the robot is told to stop."""
     gw, frames = make_gateway()
     gw.on_control_cmds(m.ControlCmds(header=header(Clock().now()), v=0.0, w=1e39))
     gw.tick()
@@ -309,7 +306,7 @@ def test_control_cmds_gateway_beyond_float32():
 @WIDE
 @given(msg=messages("control_cmds", wide=True).filter(lambda c: abs(c.v) <= F32_MAX and abs(c.w) <= F32_MAX))
 def test_control_cmds_gateway_wide(msg):
-    """Any valid control_cmds within float32 (beyond it: the xfail above): the gateway's command tick does not
+    """Any valid control_cmds within float32 (beyond the robot's limits it is refused): the gateway's tick does not
     raise, and what reaches the robot is a finite float32 pair."""
     gw, frames = make_gateway()
     gw.on_control_cmds(msg)

@@ -129,9 +129,6 @@ def test_schema_and_model_reject_the_same_mutations(name):
     assert n >= 8
 
 
-@pytest.mark.xfail(strict=True, reason="messages._Model is strict=False: the decoder coerces a numeric string "
-                   "('0.25') into a float field, which the exported schema (type number) rejects; "
-                   "strict=True in common/messages.py would make model and schema agree")
 def test_numeric_strings_rejected_like_the_schema():
     d = sample("control_cmds").model_dump()
     d["v"] = "0.25"
