@@ -31,6 +31,10 @@ class PoseHistory:
                 # Time went backwards (a restarted clock or publisher): the old entries are useless.
                 self._t.clear()
                 self._p.clear()
+            elif self._t and stamp == self._t[-1]:
+                # Same stamp again: the newer pose wins (interpolation needs strictly increasing times).
+                self._t.pop()
+                self._p.pop()
             self._t.append(float(stamp))
             self._p.append((float(pose[0]), float(pose[1]), float(pose[2])))
             while self._t and self._t[0] < stamp - self.horizon:

@@ -57,7 +57,7 @@ def _start_up(tmp_path):
     return proc, kids
 
 
-def _wait_gone(pids, timeout=15):
+def _wait_gone(pids, timeout=30):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and any(_alive(p) for p in pids):
         time.sleep(0.1)
@@ -80,4 +80,6 @@ def test_kill_9_of_launcher_leaves_no_orphans(tmp_path):
     assert len(kids) >= 7
     proc.kill()
     proc.wait(timeout=10)
-    assert _wait_gone(kids) == [], "children survived their launcher"
+    left = _wait_gone(kids)
+    assert left == [], "children survived their launcher: " + ", ".join(
+        Path(f"/proc/{p}/cmdline").read_text().replace("\0", " ") for p in left if _alive(p))

@@ -313,3 +313,11 @@ def test_service_without_mapping_publishes_no_map(zenoh_pair):
     finally:
         ctx.stop.set()
         th.join(timeout=3)
+
+
+def test_pose_history_same_stamp_newest_wins():
+    from services.estimation import PoseHistory
+    h = PoseHistory()
+    h.add(10.0, (0.0, 0.0, 0.0))
+    h.add(10.0, (0.0, 0.0, 1.0))
+    assert h.at(10.0) == pytest.approx((0.0, 0.0, 1.0))
