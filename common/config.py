@@ -85,6 +85,9 @@ class MappingConfig(_Section):
     motion_max: float = Field(0.5, gt=0)                           # motion_max (association radius)
     forget_after: float = Field(30.0, gt=0)                        # drop an object unseen this long [s]
     alpha: float = Field(0.5, gt=0, le=1)                          # position update weight: max(alpha, 1/n_obs)
+    min_obs: int = Field(3, ge=1)                                  # detections that confirm a new object (1: no check)
+    confirm_window: float = Field(1.5, gt=0)                       # ... needed within this long after its first [s]
+    forget_after_person: float = Field(3.0, gt=0)                  # drop a "person" unseen this long, in view or not [s]
 
 
 class EkfConfig(_Section):
@@ -142,6 +145,7 @@ class PlanningConfig(_Section):
     time_budget: float = Field(0.5, gt=0)                          # anytime limit per plan [s]
     seed: int = 0
     search_margin: float = Field(0.03, ge=0)                       # tree searched with radius + this (resampling rounds corners)
+    fallback_radius_scale: float = Field(0.8, gt=0, le=1)          # no path with the safety radii -> retry once with radii × this (1 = off)
     smooth_rms: tuple[float, ...] = (0.05, 0.03, 0.015)            # step 8 spline: RMS deviations tried, smoothest first [m]
     improvement: float = Field(0.10, ge=0, lt=1)                   # keep the previous plan unless the new one is this much faster
     max_offset: float = Field(0.35, gt=0)                          # robot further than this from the old plan -> not kept

@@ -57,6 +57,9 @@ estimation:
     motion_max: 0.5
     forget_after: 30.0
     alpha: 0.5
+    min_obs: 3
+    confirm_window: 1.5
+    forget_after_person: 3.0
 prediction:
   active: false
   dt: 0.2
@@ -92,6 +95,7 @@ planning:
   time_budget: 0.5
   seed: 0
   search_margin: 0.03
+  fallback_radius_scale: 0.8
   smooth_rms:
   - 0.05
   - 0.03

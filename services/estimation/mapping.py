@@ -14,7 +14,14 @@ For each p_obj message (every slot is read, unlike the original's 4 of 5, bug §
    position and the predictor reading the map would see him static.  With α = 0.5 the depth noise
    variance falls to α/(2−α) = 1/3 of one detection's, and a walker seen every Δt lags by
    v·Δt·(1−α)/α (5 cm at the paper's 0.25 m/s and 5 Hz), a constant lag that leaves his velocity unbiased.
-   Unmatched detections become new objects with ids 1, 2, 3, ... (never reused).
+   Unmatched detections become new *tentative* entries.
+3b. Confirmation: one detection is no evidence (the depth image has spurious returns, and a phantom near
+   the goal blocks the planner for good).  A tentative entry is confirmed once it has been detected
+   min_obs times within confirm_window seconds of its first detection, and dropped if it is not confirmed
+   by then.  Only confirmed objects are published (`objects`); tentative ones still take part in the
+   association, so their later detections count.  A confirmed object gets the next id 1, 2, 3, ... at its
+   confirmation (tentative entries take none, so the ids consumers see have no gaps; never reused).
+   min_obs = 1 confirms every detection at once (the prediction's short-memory tracker uses that).
 4. Forgetting: an object is dropped when it has not been seen for forget_after seconds *while it should
    have been visible*: only updates in which the object lay inside the camera's view (range <= range_max
    and |bearing| <= fov_half_angle from the robot's heading) add to its unseen time, and every match
@@ -24,6 +31,9 @@ For each p_obj message (every slot is read, unlike the original's 4 of 5, bug §
    down) there is no evidence either way.
    fov_half_angle None: plain time-based forgetting, stamp − last_seen > forget_after (the
    prediction's short-memory tracker uses that).
+   Persons (label "person") move: not seeing one where he was says nothing about where he is, so the
+   view rule does not apply; a person is dropped after forget_after_person seconds without a match, in
+   view or not (the same gap-capped unseen time; fov_half_angle None: stamp − last_seen).
    Forgetting is applied before the association, for the time up to this update.
 """
 from __future__ import annotations
@@ -45,7 +55,8 @@ MAX_UPDATE_GAP = 1.0   # [s] longest gap between two p_obj that still counts as 
 
 @dataclass
 class _Entry:
-    id: int
+    key: int                   # internal, for tentative and confirmed entries alike
+    id: int | None             # published id, given at confirmation
     x: float
     y: float
     label: str
@@ -68,12 +79,20 @@ class SimpleMapping:
     name = "simple"
 
     def __init__(self, range_max: float = 10.0, motion_max: float = 0.5, forget_after: float = 30.0,
-                 alpha: float = 0.5, fov_half_angle: float | None = LOOMO_FOV_HALF):
+                 alpha: float = 0.5, fov_half_angle: float | None = LOOMO_FOV_HALF, min_obs: int = 1,
+                 confirm_window: float = 1.5, forget_after_person: float | None = None):
+        # min_obs 1 and forget_after_person None (= forget_after) switch the two checks off: the prediction's
+        # tracker builds this class directly; the estimation service takes every value from MappingConfig.
         if not 0 < alpha <= 1:
             raise ValueError("alpha must be in (0, 1]")
+        if min_obs < 1 or confirm_window <= 0:
+            raise ValueError("min_obs must be >= 1 and confirm_window > 0")
         self.range_max, self.motion_max, self.forget_after = range_max, motion_max, forget_after
         self.alpha, self.fov_half_angle = alpha, fov_half_angle
-        self._objects: dict[int, _Entry] = {}
+        self.min_obs, self.confirm_window = int(min_obs), float(confirm_window)
+        self.forget_after_person = forget_after if forget_after_person is None else forget_after_person
+        self._objects: dict[int, _Entry] = {}      # key -> entry, tentative ones included
+        self._next_key = 1
         self._next_id = 1
         self._last_stamp: float | None = None
 
@@ -81,14 +100,24 @@ class SimpleMapping:
     def from_config(cls, mapping_cfg, robot_cfg=None) -> "SimpleMapping":
         fov = robot_cfg.camera_fov_half if robot_cfg is not None else LOOMO_FOV_HALF
         return cls(mapping_cfg.range_max, mapping_cfg.motion_max, mapping_cfg.forget_after,
-                   alpha=mapping_cfg.alpha, fov_half_angle=fov)
+                   alpha=mapping_cfg.alpha, fov_half_angle=fov, min_obs=mapping_cfg.min_obs,
+                   confirm_window=mapping_cfg.confirm_window,
+                   forget_after_person=mapping_cfg.forget_after_person)
 
     @property
     def objects(self) -> list[MappedObject]:
-        return [e.message() for e in sorted(self._objects.values(), key=lambda e: e.id)]
+        """The confirmed objects (what map_obj publishes), ids ascending."""
+        return [e.message() for e in sorted((e for e in self._objects.values() if e.id is not None),
+                                            key=lambda e: e.id)]
 
     def __len__(self) -> int:
+        """Entries held, tentative ones included (`objects` has the confirmed ones)."""
         return len(self._objects)
+
+    def _confirm(self, e: _Entry) -> None:
+        if e.id is None and e.n_obs >= self.min_obs:
+            e.id = self._next_id
+            self._next_id += 1
 
     def _in_view(self, pose, e: _Entry) -> bool:
         if self.fov_half_angle is None:
@@ -115,14 +144,19 @@ class SimpleMapping:
         # 4 (done first, so an object that expired by now is not revived by this detection): forget
         # objects that should have been seen in the time since the previous update but were not.
         for e in list(self._objects.values()):
+            person = e.label == "person"
+            limit = self.forget_after_person if person else self.forget_after
             if self.fov_half_angle is None:
-                expired = stamp - e.last_seen > self.forget_after
+                expired = stamp - e.last_seen > limit
             else:
-                if self._in_view(pose, e):
+                if person or self._in_view(pose, e):
                     e.unseen += dt
-                expired = e.unseen > self.forget_after
+                expired = e.unseen > limit
+            # 3b: a tentative entry not confirmed within confirm_window of its first detection.
+            if e.id is None and stamp - e.first_seen > self.confirm_window:
+                expired = True
             if expired:
-                del self._objects[e.id]
+                del self._objects[e.key]
 
         # 3: one-to-one association within motion_max.
         entries = list(self._objects.values())
@@ -143,11 +177,14 @@ class SimpleMapping:
                 e.last_seen = max(e.last_seen, stamp)
                 e.unseen = 0.0
                 matched_dets.add(r)
+                self._confirm(e)
 
         for r, (wx, wy, lab) in enumerate(dets):
             if r not in matched_dets:
-                self._objects[self._next_id] = _Entry(self._next_id, wx, wy, lab, stamp, stamp, 1)
-                self._next_id += 1
+                e = _Entry(self._next_key, None, wx, wy, lab, stamp, stamp, 1)
+                self._objects[e.key] = e
+                self._next_key += 1
+                self._confirm(e)
         return self.objects
 
 

@@ -7,6 +7,7 @@ p_obj + x_v history -> map_obj (every estimation.mapping.dt).
   estimation.state_timeout goes out with header.valid False (and a warning): consumers must stop.
 * Mapping: p_obj messages are queued; each is placed on the map with the robot pose interpolated at its
   stamp, once the pose history covers that stamp (or POSE_WAIT after it, holding the newest pose).
+  map_obj carries the confirmed objects only (estimation.mapping.min_obs detections within confirm_window).
   With mapping off this part is not started at all.
 """
 from __future__ import annotations
@@ -48,8 +49,9 @@ def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
     pub = ctx.bus.publisher("map_obj")
     rate = Rate(mcfg.dt, ctx.clock, "mapping", ctx.log)
     warn = _Throttle(ctx.clock)
-    ctx.log.info("mapping: algo %s, range_max %.1f m, motion_max %.2f m, forget_after %.0f s",
-                 mcfg.algo, mcfg.range_max, mcfg.motion_max, mcfg.forget_after)
+    ctx.log.info("mapping: algo %s, range_max %.1f m, motion_max %.2f m, forget_after %.0f s (persons %.1f s), "
+                 "confirmed after %d detections within %.1f s", mcfg.algo, mcfg.range_max, mcfg.motion_max,
+                 mcfg.forget_after, mcfg.forget_after_person, mcfg.min_obs, mcfg.confirm_window)
     while rate.sleep(ctx.stop):
         now = ctx.clock.now()
         while queue:

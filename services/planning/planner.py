@@ -7,12 +7,20 @@
 3. else PRRT* (+ smoothing) -> resampled controller path, re-checked point by point -> "rrt";
    hysteresis: the previous plan's remaining part is kept while it is still collision-free and the new
    plan is not at least `improvement` (10 %) faster, so the robot does not switch sides every cycle;
-4. no new path: keep the previous one while it is still free ("hold"), else "no_path" (empty; control stops).
-A path that enters a safety circle is never returned.
+4. no new path: keep the previous one while it is still free ("hold");
+5. still nothing: steps 2-4 once more in the same cycle with the safety radii scaled by
+   planning.fallback_radius_scale and no search margin (a narrow corridor, e.g. between markers whose
+   estimates are a little off, must not stop the robot for good: with no_path control stops, the camera
+   sees the same scene and nothing changes); such a plan is published as usual with a warning;
+6. else "no_path" (empty; control stops).
+If the goal lies inside a safety circle, the plan ends at the nearest free point of the goal region
+(planning.goal_tolerance, inside the work area); none -> that attempt fails ("goal blocked" logged).
+A path that enters a safety circle (of the radii of the attempt that made it) is never returned.
 """
 from __future__ import annotations
 
 import logging
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -78,10 +86,13 @@ class Planner:
         self._prev: np.ndarray | None = None       # last published path, t relative to _prev_stamp
         self._prev_stamp = 0.0
         self._arrived = False
+        self._arrived_at: tuple[float, float] | None = None    # the (possibly moved) goal reached
+        self._blocked_logged = -math.inf           # pipeline time of the last "goal blocked" log line
         self.last_prrt = None                      # the last PRRTResult (tree, raw and smoothed path)
+        self.used_fallback = False                 # the last plan was made with the reduced radii
 
     def reset(self) -> None:
-        self._prev, self._arrived = None, False
+        self._prev, self._arrived, self._arrived_at = None, False, None
 
     # ------------------------------------------------------------------------------------------------------
     def resample(self, poly, heading: float) -> np.ndarray:
@@ -121,33 +132,65 @@ class Planner:
             self._prev = None
         return PlanOutput(status, pts, goal, now, obstacles, iters, time.perf_counter() - t0, smoothed)
 
-    def update(self, x_v, obstacles: list[Obstacle], now: float) -> PlanOutput:
-        t0 = time.perf_counter()
-        goal = (float(self.pcfg.goal[0]), float(self.pcfg.goal[1]))
-        pose = _pose_of(x_v)
-        if not all(math.isfinite(v) for v in pose):
-            log.error("planning: non-finite robot state %s, no plan", pose)
-            return self._commit("no_state", np.zeros((0, 5)), goal, now, obstacles, 0, t0)
-        pos = np.array(pose[:2])
-        d_goal = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
-        tol = self.pcfg.arrive_tolerance
-        if d_goal <= tol or (self._arrived and d_goal <= 2 * tol):
-            self._arrived = True
-            pts = np.array([[goal[0], goal[1], pose[2], 0.0, 0.0]])
-            return self._commit("goal_reached", pts, goal, now, obstacles, 0, t0)
-        self._arrived = False
-        obs = ObstacleSet(obstacles, escape_from=pos)                     # the final, exact check
-        obs_search = ObstacleSet(obstacles, escape_from=pos, inflate=self.search_margin)
+    # sample rings of the goal region for free_goal (with the projections out of each circle)
+    _RINGS, _ANGLES = 8, 72
+    _GOAL_EPS = 1e-3          # a moved goal lies this far outside the circle, not on it [m]
 
+    def free_goal(self, goal, obs: ObstacleSet) -> tuple[float, float] | None:
+        """The goal if it is outside every static safety circle of `obs`, else the nearest free point of the
+        goal region (radius goal_tolerance, inside the work area), else None (goal blocked).  Moving
+        obstacles (a person walking past) do not move the goal: the timed checks wait for them to pass,
+        and a moved goal would soon be latched as reached short of the real one."""
+        gx, gy = goal
+        sz, sr = obs.static_z, obs.static_r
+
+        def clearance(x, y):
+            z = np.asarray(x, dtype=float) + 1j * np.asarray(y, dtype=float)
+            return np.min(np.abs(z[:, None] - sz[None, :]) - sr[None, :], axis=1)
+
+        if len(sz) == 0 or clearance([gx], [gy])[0] > 0.0:
+            return goal
+        tol = self.pcfg.goal_tolerance
+        cand = []
+        # nearest point outside each circle alone: straight out from its centre (exact for one circle)
+        for oz, r in zip(sz, sr):
+            d = abs(complex(gx, gy) - oz)
+            if 1e-9 < d < r:
+                s = (r - d + self._GOAL_EPS) / d
+                cand.append((gx + s * (gx - oz.real), gy + s * (gy - oz.imag)))
+        # several circles: the nearest free point of a polar grid (spacing ≤ tol/8 radially)
+        rr = tol * np.arange(1, self._RINGS + 1) / self._RINGS
+        aa = np.linspace(0.0, 2 * math.pi, self._ANGLES, endpoint=False)
+        R, A = np.meshgrid(rr, aa)
+        cx = np.concatenate([np.array([c[0] for c in cand]), (gx + R * np.cos(A)).ravel()])
+        cy = np.concatenate([np.array([c[1] for c in cand]), (gy + R * np.sin(A)).ravel()])
+        x0, x1, y0, y1 = self.pcfg.work_area
+        d = np.hypot(cx - gx, cy - gy)
+        ok = ((d <= tol + 1e-12) & (cx >= x0) & (cx <= x1) & (cy >= y0) & (cy <= y1)
+              & (clearance(cx, cy) > 0.0))
+        if not np.any(ok):
+            return None
+        j = int(np.flatnonzero(ok)[np.argmin(d[ok])])
+        return float(cx[j]), float(cy[j])
+
+    def _attempt(self, pose, goal, obs: ObstacleSet, obs_search: ObstacleSet, now: float, budget: float):
+        """Steps 2-4 with one set of radii: (status, points, iterations, smoothed) or (None, ..., iterations)."""
+        pos = np.array(pose[:2])
         # paper steps 1-2: the shortest path, if it is free
         if not straight_line_collides(pos, goal, obs_search, self.pcfg.speed):
             pts = self.resample(np.array([pos, goal]), pose[2])
             if not self.points_collide(pts, obs):
-                return self._commit("straight", pts, goal, now, obstacles, 0, t0)
+                return "straight", pts, 0, False
 
         new_pts, iters, smoothed = None, 0, False
         if self.pcfg.algo == "prrt_star":
-            res = self.prrt.plan(pos, pose[2], goal, obs_search)
+            cfg0 = self.prrt.cfg
+            if budget < cfg0.time_budget:
+                self.prrt.cfg = cfg0.model_copy(update={"time_budget": budget})
+            try:
+                res = self.prrt.plan(pos, pose[2], goal, obs_search)
+            finally:
+                self.prrt.cfg = cfg0
             self.last_prrt = res
             iters = res.iterations
             if res.found:
@@ -162,8 +205,67 @@ class Planner:
         prev = self._remaining_previous(pose, now, obs)
         if new_pts is not None:
             if prev is not None and new_pts[-1, T] > (1.0 - self.improvement) * prev[-1, T]:
-                return self._commit("rrt", prev, goal, now, obstacles, iters, t0)
-            return self._commit("rrt", new_pts, goal, now, obstacles, iters, t0, smoothed)
+                return "rrt", prev, iters, False
+            return "rrt", new_pts, iters, smoothed
         if prev is not None:
-            return self._commit("hold", prev, goal, now, obstacles, iters, t0)
-        return self._commit("no_path", np.zeros((0, 5)), goal, now, obstacles, iters, t0)
+            return "hold", prev, iters, False
+        return None, None, iters, False
+
+    def update(self, x_v, obstacles: list[Obstacle], now: float) -> PlanOutput:
+        t0 = time.perf_counter()
+        self.used_fallback = False
+        goal = (float(self.pcfg.goal[0]), float(self.pcfg.goal[1]))
+        pose = _pose_of(x_v)
+        if not all(math.isfinite(v) for v in pose):
+            log.error("planning: non-finite robot state %s, no plan", pose)
+            return self._commit("no_state", np.zeros((0, 5)), goal, now, obstacles, 0, t0)
+        pos = np.array(pose[:2])
+        tol = self.pcfg.arrive_tolerance
+
+        def arrived(target) -> PlanOutput:
+            self._arrived, self._arrived_at = True, target
+            pts = np.array([[target[0], target[1], pose[2], 0.0, 0.0]])
+            return self._commit("goal_reached", pts, goal, now, obstacles, 0, t0)
+
+        d_goal = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
+        at = self._arrived_at if self._arrived_at is not None else goal
+        if d_goal <= tol or (self._arrived and math.hypot(at[0] - pose[0], at[1] - pose[1]) <= 2 * tol):
+            return arrived(at if self._arrived else goal)
+        self._arrived, self._arrived_at = False, None
+
+        scale = self.pcfg.fallback_radius_scale
+        attempts = [(obstacles, self.search_margin, False)]
+        if scale < 1.0:
+            attempts.append(([dataclasses.replace(ob, radius=ob.radius * scale) for ob in obstacles], 0.0, True))
+        iters_all, blocked = 0, False
+        budget = self.pcfg.time_budget
+        for obs_list, margin, fallback in attempts:
+            obs = ObstacleSet(obs_list, escape_from=pos)                          # the final, exact check
+            obs_search = ObstacleSet(obs_list, escape_from=pos, inflate=margin)
+            target = self.free_goal(goal, obs_search)
+            blocked = target is None
+            if blocked:
+                continue
+            if target != goal and math.hypot(target[0] - pose[0], target[1] - pose[1]) <= tol:
+                return arrived(target)
+            if fallback:
+                # the cycle's search time: what the first attempt left, but at least half the budget
+                # (both together stay below 1.5 × time_budget, inside Δt_path with the defaults)
+                budget = max(0.5 * self.pcfg.time_budget, self.pcfg.time_budget - (time.perf_counter() - t0))
+            status, pts, iters, smoothed = self._attempt(pose, target, obs, obs_search, now, budget)
+            iters_all += iters
+            if status is None:
+                continue
+            if fallback:
+                self.used_fallback = True
+                log.warning("planning: no path with the safety radii; %s plan with reduced clearance "
+                            "(radii × %.2f, no search margin)", status, scale)
+            if target != goal:
+                log.debug("planning: goal (%.2f, %.2f) inside a safety circle; planning to (%.2f, %.2f)",
+                         goal[0], goal[1], target[0], target[1])
+            return self._commit(status, pts, goal, now, obs_list, iters_all, t0, smoothed)
+        if blocked and now - self._blocked_logged >= 1.0:
+            self._blocked_logged = now
+            log.warning("planning: goal (%.2f, %.2f) blocked: no free point within %.2f m of it, even with the "
+                        "safety radii × %.2f", goal[0], goal[1], self.pcfg.goal_tolerance, scale)
+        return self._commit("no_path", np.zeros((0, 5)), goal, now, obstacles, iters_all, t0)

@@ -164,7 +164,8 @@ def test_p_obj_consumers(msgs, pose):
             assert finite(ob.x, ob.y) and ob.id >= 1
     near = [o for msg in msgs for o in msg.objects
             if 0 < math.hypot(o.x, o.y) <= CFG.estimation.mapping.range_max]
-    assert (len(mapping) > 0) == bool(near)     # a detection in range is on the map (nothing else is)
+    if not near:                                # nothing out of range gets in (an in-range detection may still
+        assert len(mapping) == 0                # be tentative, or dropped unconfirmed: mapping.min_obs)
 
 
 # ---- 4. x_imu -> estimation -----------------------------------------------------------------------------------

@@ -39,7 +39,8 @@ def test_changed_planner_constant_fails_with_a_readable_diff(tmp_path):
     res = replay_service(STATIC, "planning", sets=["planning.psi_max=0.6"], work_dir=tmp_path)
     assert not res.ok and res.differences > 0
     text = res.report()
-    assert "path: recorded 23, replayed 23" in text
+    import re
+    assert re.search(r"path: recorded (\d+), replayed \1\b", text)
     assert "points[" in text and "recorded" in text and "replayed" in text and "Δ" in text
     assert text.rstrip().endswith("difference(s)")
 

@@ -114,6 +114,7 @@ def test_registries():
     assert MAPPING_ALGOS["simple"] is SimpleMapping
     mp = make_mapping(cfg.estimation.mapping)
     assert (mp.range_max, mp.motion_max, mp.forget_after) == (10.0, 0.5, 30.0)
+    assert (mp.min_obs, mp.confirm_window, mp.forget_after_person) == (3, 1.5, 3.0)
 
 
 # ---- Simple Mapping ----------------------------------------------------------------------------------------
@@ -208,6 +209,81 @@ def test_a_gap_in_p_obj_does_not_forget():
     assert len(mp) == 1
 
 
+# ---- confirmation and person forgetting (the configured mapping) --------------------------------------------
+def configured_mapping():
+    return make_mapping(PillarsConfig().estimation.mapping)     # min_obs 3, confirm_window 1.5 s, persons 3 s
+
+
+def test_a_single_spurious_detection_never_reaches_the_map():
+    mp = configured_mapping()
+    # One depth phantom at (3.47, 1.18) among a real object seen every 0.2 s.
+    assert mp.update([det(2.0, 0.0), det(3.47, 1.18)], (0, 0, 0), 0.0) == []
+    published = []
+    for k in range(1, 20):                                # 3.8 s: well past confirm_window
+        published.append(mp.update([det(2.0, 0.0)], (0, 0, 0), 0.2 * k))
+    assert all(all(abs(o.x - 3.47) > 0.5 for o in objs) for objs in published)
+    assert [(o.id, round(o.x, 6)) for o in published[-1]] == [(1, 2.0)]
+    assert len(mp) == 1                                   # the phantom was dropped, not kept tentative
+
+
+def test_three_consistent_detections_are_confirmed_and_keep_their_id():
+    mp = configured_mapping()
+    assert mp.update([det(3.0, 1.0)], (0, 0, 0), 0.0) == []
+    assert mp.update([det(3.02, 1.0)], (0, 0, 0), 0.5) == []
+    objs = mp.update([det(2.98, 1.0)], (0, 0, 0), 1.0)
+    assert [(o.id, o.n_obs, o.first_seen) for o in objs] == [(1, 3, 0.0)]
+    assert (objs[0].x, objs[0].y) == pytest.approx((2.995, 1.0), abs=1e-9)   # mean of 2, then α = 0.5
+    for k in range(3, 10):
+        objs = mp.update([det(3.0, 1.0)], (0, 0, 0), 0.5 * k)
+        assert [o.id for o in objs] == [1]
+    # A second object confirmed later gets id 2; a tentative one that failed took no id.
+    mp.update([det(5.0, -1.0)], (0, 0, 0), 5.0)           # never seen again: dropped
+    for k in range(3):
+        objs = mp.update([det(3.0, 1.0), det(4.0, 0.0)], (0, 0, 0), 7.0 + 0.2 * k)
+    assert [(o.id, round(o.x, 3)) for o in objs] == [(1, 3.0), (2, 4.0)]
+
+
+def test_detections_spread_over_more_than_confirm_window_are_not_confirmed():
+    mp = configured_mapping()
+    for t in (0.0, 0.8, 1.6, 2.4):                        # every 0.8 s: never 3 within 1.5 s of the first
+        objs = mp.update([det(3.0, 1.0)], (0, 0, 0), t)
+        assert objs == []
+
+
+def test_a_person_is_forgotten_in_view_or_not_a_static_object_out_of_view_stays():
+    mp = configured_mapping()
+    # A person ahead, a static object ahead; both confirmed.
+    for k in range(3):
+        objs = mp.update([det(2.0, 0.0, "person"), det(3.0, 1.5)], (0, 0, 0), 0.2 * k)
+    assert sorted(o.label for o in objs) == ["object", "person"]
+    # The robot turns round (both now behind it) and nothing is seen for 3.2 s.
+    turned = (0.0, 0.0, math.pi)
+    for k in range(3, 16):                                # up to t = 3.0 s (2.6 s unseen): person still kept
+        objs = mp.update([], turned, 0.2 * k)
+    assert sorted(o.label for o in objs) == ["object", "person"]
+    for k in range(16, 19):                               # up to t = 3.6 s: 3.2 s > forget_after_person unseen
+        objs = mp.update([], turned, 0.2 * k)
+    assert [(o.id, o.label) for o in objs] == [(2, "object")]
+    # The static object out of view stays for much longer than forget_after_person.
+    for k in range(18, 200):                              # up to t = 39.8 s, beyond forget_after too
+        objs = mp.update([], turned, 0.2 * k)
+    assert [o.label for o in objs] == ["object"]
+
+
+def test_a_person_in_view_but_not_detected_is_forgotten_after_forget_after_person():
+    mp = configured_mapping()
+    for k in range(3):
+        mp.update([det(2.0, 0.0, "person")], (0, 0, 0), 0.2 * k)
+    objs = mp.update([det(2.0, 0.0, "person")], (0, 0, 0), 1.0)
+    assert [o.id for o in objs] == [1]
+    for k in range(1, 30):                                # p_obj every 0.1 s without him, up to t = 3.9 s
+        objs = mp.update([], (0, 0, 0), 1.0 + 0.1 * k)
+    assert [o.id for o in objs] == [1]                    # 2.9 s unseen
+    for k in range(30, 32):
+        objs = mp.update([], (0, 0, 0), 1.0 + 0.1 * k)
+    assert objs == []                                     # 3.1 s unseen
+
+
 def test_pose_history_interpolates_and_refuses_far_times():
     h = PoseHistory(tolerance=0.25)
     h.add(10.0, (0.0, 0.0, 3.0))
@@ -278,8 +354,16 @@ def test_service_publishes_x_v_and_map(zenoh_pair):
         s = x_v[-1]
         assert (s.x, s.y, s.theta, s.v) == pytest.approx((1.0, 0.0, math.pi / 2, 0.2), abs=1e-9)
         assert s.header.valid and s.header.frame == "world"
-        # An object 2 m ahead of the robot lies at world (1, 2).
+        # An object 2 m ahead of the robot lies at world (1, 2); it is published once min_obs (3)
+        # detections confirm it, not after the first.
         pub_pobj.publish(objects=[m.ObjectPosition(x=2.0, y=0.0), m.ObjectPosition(x=0.0, y=0.0)])
+        n_maps = len(maps)
+        assert wait_for(lambda: len(maps) > n_maps + 4)   # the first p_obj has been placed by now
+        assert not any(mm.objects for mm in maps)
+        for _ in range(2):
+            time.sleep(0.05)
+            pub_imu.publish(x=p[0], y=p[1], theta=p[2], v=0.0, w=0.0)      # a pose for the new p_obj
+            pub_pobj.publish(objects=[m.ObjectPosition(x=2.0, y=0.0), m.ObjectPosition(x=0.0, y=0.0)])
         assert wait_for(lambda: any(mm.objects for mm in maps))
         obj = next(mm for mm in maps if mm.objects).objects
         assert len(obj) == 1 and (obj[0].x, obj[0].y) == pytest.approx((1.0, 2.0), abs=1e-6)

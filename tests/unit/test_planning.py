@@ -170,17 +170,23 @@ def test_prrt_paths_never_enter_a_safety_radius_over_random_layouts():
         heading = rng.uniform(-0.5, 0.5)
         pl.reset()
         out = pl.update((0.0, 0.0, heading), obs, now=0.0)
+        # a plan is checked against the radii it was made with: the safety radii, or (fallback, when there
+        # is no path with them) the radii × fallback_radius_scale; the published obstacles say which
+        checked = out.obstacles
+        scale = PC.fallback_radius_scale if pl.used_fallback else 1.0
+        assert [ob.radius for ob in checked] == pytest.approx([ob.radius * scale for ob in obs])
         if out.status in ("straight", "rrt"):
             found += 1
-            assert min_clearance(out.points[:, :2], out.points[:, 4], obs) >= 0.0, trial
-            assert np.hypot(*(out.points[-1, :2] - PC.goal)) < 1e-9 and out.points[-1, 3] == 0.0
+            assert min_clearance(out.points[:, :2], out.points[:, 4], checked) >= 0.0, trial
+            # a walking person may end its prediction on the goal: the plan then ends in the goal region
+            assert np.hypot(*(out.points[-1, :2] - PC.goal)) <= PC.goal_tolerance and out.points[-1, 3] == 0.0
         else:
             assert out.status == "no_path" and len(out.points) == 0
         res = pl.last_prrt
         if out.status == "rrt" and res is not None and res.found:
-            assert min_clearance(res.path, polyline_times(res.path, PC.speed), obs) >= 0.0, trial
+            assert min_clearance(res.path, polyline_times(res.path, PC.speed), checked) >= 0.0, trial
             if res.smoothed is not None:
-                assert min_clearance(res.smoothed, polyline_times(res.smoothed, PC.speed), obs) >= 0.0, trial
+                assert min_clearance(res.smoothed, polyline_times(res.smoothed, PC.speed), checked) >= 0.0, trial
     assert found >= 0.6 * n_layouts        # most layouts are passable (some are blocked for real)
 
 
