@@ -7,9 +7,7 @@ gateway send (0, 0) and exit 0.
 """
 import math
 import os
-import random
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -25,34 +23,11 @@ from common.clock import Clock
 from common.config import config_from_dict
 from common.scenario import RobotStart, Scenario, StaticObject
 from services.loomo_sim import camera as cam_mod
+from common.launcher import free_port, free_port_block
 from services.loomo_sim.robot import SimRobot
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def free_base_port() -> int:
-    for _ in range(50):
-        base = random.randint(20000, 50000)
-        socks = []
-        try:
-            for i in range(6):
-                s = socket.socket()
-                socks.append(s)
-                s.bind(("127.0.0.1", base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no six consecutive free ports")
 
 
 def wait_for(cond, timeout, step=0.02):
@@ -85,7 +60,7 @@ def yellow_box(img):
 
 
 def test_gateway_against_simulated_loomo(tmp_path):
-    zport, base = free_port(), free_base_port()
+    zport, base = free_port(), free_port_block(6)
     endpoint = f"tcp/127.0.0.1:{zport}"
     overrides = {"transport": {"connect": endpoint}, "robot": {"base_port": base, "image_downscale": 4},
                  "gateway": {"reconnect_min": 0.1, "reconnect_max": 0.4, "command_deadline": 0.6,

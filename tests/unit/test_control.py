@@ -303,29 +303,14 @@ def test_planner_and_controller_reach_the_goal_around_the_static_objects():
 
 
 def test_control_service_stops_without_path_and_drives_with_one():
-    import argparse
-    import logging
-    import socket
-    import threading
     import time
-    from common.bus import Bus, open_client, open_router
-    from common.clock import Clock
-    from common.service import ServiceContext
     from services.control import service
+    from tests.harness import in_process_service
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
-    router = open_router(ep)
-    clock, stop = Clock(), threading.Event()
-    bus = Bus(open_client(ep), CFG.namespace, "control", clock)
-    ctx = ServiceContext("control", CFG, bus, clock, stop, logging.getLogger("control"), argparse.Namespace())
-    th = threading.Thread(target=service.run, args=(ctx,), daemon=True)
-    test = Bus(open_client(ep), CFG.namespace, "test", clock)
     cmds = []
-    try:
+    with in_process_service("control", service.run, CFG) as (test, start):
         test.subscribe("control_cmds", cmds.append)
-        th.start()
+        start()
         xv, pp = test.publisher("x_v"), test.publisher("path")
         t_end = time.time() + 0.8
         while time.time() < t_end:                            # x_v but no path
@@ -338,12 +323,6 @@ def test_control_service_stops_without_path_and_drives_with_one():
             xv.publish(x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0)
             pp.publish(status="straight", goal_x=P[-1, 0], goal_y=0.0, points=pts)
             time.sleep(0.05)
-    finally:
-        stop.set()
-        th.join(5.0)
-        test.close()
-        bus.close()
-        router.close()
     statuses = [c.status for c in cmds]
     assert statuses[0] == "stop_no_path" and cmds[0].v == 0.0
     ok = [c for c in cmds if c.status == "ok"]

@@ -343,30 +343,15 @@ def test_robot_inside_a_safety_radius_may_only_move_away():
 
 
 def test_planning_service_publishes_paths_over_zenoh():
-    import argparse
-    import logging
-    import socket
-    import threading
     import time
-    from common.bus import Bus, open_client, open_router
-    from common.clock import Clock
-    from common.service import ServiceContext
     from services.planning import service
+    from tests.harness import in_process_service
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
-    router = open_router(ep)
-    clock, stop = Clock(), threading.Event()
     cfg = cfg_with(dt=0.3)
-    bus = Bus(open_client(ep), cfg.namespace, "planning", clock)
-    ctx = ServiceContext("planning", cfg, bus, clock, stop, logging.getLogger("planning"), argparse.Namespace())
-    th = threading.Thread(target=service.run, args=(ctx,), daemon=True)
-    test = Bus(open_client(ep), cfg.namespace, "test", clock)
     paths = []
-    try:
+    with in_process_service("planning", service.run, cfg) as (test, start):
         test.subscribe("path", paths.append)
-        th.start()
+        start()
         time.sleep(0.8)                                        # no x_v yet -> no_state
         xv, mo = test.publisher("x_v"), test.publisher("map_obj")
         t_end = time.time() + 2.0
@@ -374,12 +359,6 @@ def test_planning_service_publishes_paths_over_zenoh():
             xv.publish(x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0)
             mo.publish(objects=[m.MappedObject(id=4, x=1.5, y=0.5, first_seen=0, last_seen=1, n_obs=2)])
             time.sleep(0.05)
-    finally:
-        stop.set()
-        th.join(5.0)
-        test.close()
-        bus.close()
-        router.close()
     statuses = [p.status for p in paths]
     assert "no_state" in statuses
     planned = [p for p in paths if p.status == "rrt"]
