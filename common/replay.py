@@ -66,12 +66,14 @@ def _pos_matches(point: dict, x_v: dict) -> bool:
     return _close(point["x"], x_v["x"]) and _close(point["y"], x_v["y"])
 
 
-# output name -> [(input name, rule(output, input) -> True/False, or None when it does not apply)]
+NONE_YET = "none_yet"          # a rule's verdict: the output used no input of that key yet
+# output name -> [(input name, rule(output, input) -> True/False, NONE_YET, or None when it does not apply)]
 REFERENCES = {
     "x_v": [("x_imu", lambda o, i: i["header"]["stamp"] == o["header"]["stamp"])],
     "bboxes": [("camera", lambda o, i: i["header"]["stamp"] == o["image_stamp"])],
     "control_cmds": [
-        ("path", lambda o, i: None if o.get("path_seq", -1) < 0 else i["header"]["seq"] == o["path_seq"]),
+        # path_seq -1: the tick came before any path arrived
+        ("path", lambda o, i: NONE_YET if o.get("path_seq", -1) < 0 else i["header"]["seq"] == o["path_seq"]),
         ("x_v", lambda o, i: _pos_matches(o["predicted"][0], i) if o.get("predicted") else None),
     ],
     "path": [("x_v", lambda o, i: _pos_matches(o["points"][0], i)
@@ -173,6 +175,13 @@ def _pin(tick: Tick, inputs: list[Recorded], rule, name: str) -> None:
     for k in window:
         verdict = rule(o, inputs[k].msg)
         if verdict is None:
+            return
+        if verdict == NONE_YET:
+            # the tick ran before the first input of that key: keep it there if it raced just past it
+            first = inputs[0].log_time
+            if first <= tick.order <= first + PIN_MAX_SHIFT:
+                tick.order = first - PIN_EPS
+                tick.pinned.append(name)
             return
         applies = True
         if not verdict:
