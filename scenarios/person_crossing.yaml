@@ -5,6 +5,8 @@ goal: [3.0, 1.0]
 persons:
   - {start: [2.0, -1.0], goal: [1.4, 2.0], speed: 0.25, continue_past_goal: true}
 config:
-  perception: {algo: hog, dt: 0.25}
+  # HOG loses a person nearer than ~1.7 m in a 320x240 frame: padding the image finds near persons (2x CPU),
+  # and predictions outlive the short detection gaps (stale_after 3 s, as mapping's forget_after_person).
+  perception: {algo: hog, dt: 0.25, hog_pad_frac: 0.3}
   estimation: {mapping: {active: true}}
-  prediction: {active: true}
+  prediction: {active: true, stale_after: 3.0}
