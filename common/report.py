@@ -11,7 +11,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
 
-def plot_run(png: Path, scn, cfg, truth: dict, messages: dict) -> Path:
+def plot_run(png: Path, scn, cfg, truth: dict, messages: dict, duration: float | None = None) -> Path:
+    """duration: the driving time to print (from the first motion command); default the simulator's time."""
     fig, ax = plt.subplots(figsize=(9, 6.5), dpi=110)
     x0, x1, y0, y1 = cfg.planning.work_area
     ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="0.5", label="work area"))
@@ -59,7 +60,8 @@ def plot_run(png: Path, scn, cfg, truth: dict, messages: dict) -> Path:
     ax.set_ylabel("y [m]")
     outcome = truth.get("outcome", "?")
     ax.set_title(f"{scn.name}: {outcome}, {len(truth.get('collisions', []))} collisions, "
-                 f"path {truth.get('path_length', 0):.2f} m, {truth.get('duration', 0):.1f} s")
+                 f"path {truth.get('path_length', 0):.2f} m, "
+                 f"{truth.get('duration', 0) if duration is None else duration:.1f} s")
     ax.legend(loc="upper left", fontsize=7, framealpha=0.8)
     ax.grid(alpha=0.3)
     fig.tight_layout()

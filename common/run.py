@@ -212,7 +212,7 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
         duration=duration, run_dir=out_dir, died=died, killed=killed, truth=truth, messages=snapshot,
         cpu={k: c / max(w, 1e-9) for k, (c, w) in cpu.items()})
     if plot and truth:
-        result.png = plot_run(out_dir / "run.png", scn, cfg, truth, snapshot)
+        result.png = plot_run(out_dir / "run.png", scn, cfg, truth, snapshot, duration=result.duration)
     (out_dir / "summary.json").write_text(json.dumps({
         "scenario": result.scenario, "outcome": result.outcome, "goal_reached": result.goal_reached,
         "collisions": result.collisions, "path_length": result.path_length, "duration": result.duration,
