@@ -75,6 +75,7 @@ class PerceptionConfig(_Section):
     hog_pad_frac: float = Field(0.0, ge=0, le=1)                   # top/bottom padding (near persons' windows; costly)
     hog_nms_iou: float = Field(0.3, gt=0, le=1)                    # non-maximum suppression overlap
     hog_body_frac: tuple[float, float] = (0.5, 0.8)                # body share of the HOG window (w, h)
+    hog_merge_gap: float = Field(0.25, ge=0)                       # windows of one person: column gap / width
 
 
 class MappingConfig(_Section):

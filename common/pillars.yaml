@@ -34,6 +34,7 @@ perception:
   hog_body_frac:
   - 0.5
   - 0.8
+  hog_merge_gap: 0.25
 estimation:
   dt: 0.05
   algo: default
