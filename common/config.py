@@ -75,13 +75,13 @@ class PerceptionConfig(_Section):
     hog_pad_frac: float = Field(0.0, ge=0, le=1)                   # top/bottom padding (near persons' windows; costly)
     hog_nms_iou: float = Field(0.3, gt=0, le=1)                    # non-maximum suppression overlap
     hog_body_frac: tuple[float, float] = (0.5, 0.8)                # body share of the HOG window (w, h)
-    hog_merge_gap: float = Field(0.25, ge=0)                       # windows of one person: column gap / width
+    hog_min_above_horizon: float = Field(0.2, ge=0)                # window's reach above / below the horizon
 
 
 class MappingConfig(_Section):
     active: bool = True                                            # map_active
     dt: float = Field(0.05, gt=0)                                  # Δt_eM
-    algo: Literal["simple"] = "simple"                             # Algo_Map
+    algo: Literal["simple", "tracking"] = "tracking"               # Algo_Map (simple: the paper's; tracking: + person filter)
     range_max: float = Field(10.0, gt=0)                           # Range_max
     motion_max: float = Field(0.5, gt=0)                           # motion_max (association radius)
     forget_after: float = Field(30.0, gt=0)                        # drop an object unseen this long [s]
@@ -89,6 +89,11 @@ class MappingConfig(_Section):
     min_obs: int = Field(3, ge=1)                                  # detections that confirm a new object (1: no check)
     confirm_window: float = Field(1.5, gt=0)                       # ... needed within this long after its first [s]
     forget_after_person: float = Field(3.0, gt=0)                  # drop a "person" unseen this long, in view or not [s]
+    # algo tracking: a constant-velocity Kalman filter per person (services/estimation/mapping.py)
+    person_meas_std: float = Field(0.1, gt=0)                      # detected position std per axis [m]
+    person_accel_std: float = Field(0.3, gt=0)                     # white-acceleration std of a walker [m/s²]
+    person_speed0_std: float = Field(0.7, gt=0)                    # velocity std of a new track [m/s]
+    person_speed_max: float = Field(2.0, gt=0)                     # caps the association gate's growth [m/s]
 
 
 class EkfConfig(_Section):

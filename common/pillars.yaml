@@ -34,7 +34,7 @@ perception:
   hog_body_frac:
   - 0.5
   - 0.8
-  hog_merge_gap: 0.25
+  hog_min_above_horizon: 0.2
 estimation:
   dt: 0.05
   algo: default
@@ -53,7 +53,7 @@ estimation:
   mapping:
     active: true
     dt: 0.05
-    algo: simple
+    algo: tracking
     range_max: 10.0
     motion_max: 0.5
     forget_after: 30.0
@@ -61,6 +61,10 @@ estimation:
     min_obs: 3
     confirm_window: 1.5
     forget_after_person: 3.0
+    person_meas_std: 0.1
+    person_accel_std: 0.3
+    person_speed0_std: 0.7
+    person_speed_max: 2.0
 prediction:
   active: false
   dt: 0.2

@@ -158,22 +158,22 @@ class SimpleMapping:
             if expired:
                 del self._objects[e.key]
 
-        # 3: one-to-one association within motion_max.
+        # 3: one-to-one association within each entry's gate (motion_max here).
         entries = list(self._objects.values())
         matched_dets = set()
         if dets and entries:
-            D = np.array([[math.hypot(dx - e.x, dy - e.y) if lab == e.label else np.inf
-                           for e in entries] for dx, dy, lab in dets])
+            expected = [self._expected(e, stamp) for e in entries]
+            D = np.array([[math.hypot(dx - ex, dy - ey) if lab == e.label else np.inf
+                           for e, (ex, ey, _) in zip(entries, expected)] for dx, dy, lab in dets])
+            gate = np.array([g for _, _, g in expected])[None, :]
             big = 1e6  # gated pairs get a cost no real assignment can prefer
-            rows, cols = linear_sum_assignment(np.where(D <= self.motion_max, D, big))
+            rows, cols = linear_sum_assignment(np.where(D <= gate, D, big))
             for r, c in zip(rows, cols):
-                if D[r, c] > self.motion_max:
+                if D[r, c] > gate[0, c]:
                     continue
                 e = entries[c]
                 e.n_obs += 1
-                a = max(self.alpha, 1.0 / e.n_obs)
-                e.x += a * (dets[r][0] - e.x)
-                e.y += a * (dets[r][1] - e.y)
+                self._absorb(e, dets[r][0], dets[r][1], stamp)
                 e.last_seen = max(e.last_seen, stamp)
                 e.unseen = 0.0
                 matched_dets.add(r)
@@ -181,16 +181,139 @@ class SimpleMapping:
 
         for r, (wx, wy, lab) in enumerate(dets):
             if r not in matched_dets:
-                e = _Entry(self._next_key, None, wx, wy, lab, stamp, stamp, 1)
+                e = self._new_entry(wx, wy, lab, stamp)
                 self._objects[e.key] = e
                 self._next_key += 1
                 self._confirm(e)
         return self.objects
 
+    # -- the parts a tracking map replaces ----------------------------------------------------------------
+    def _expected(self, e: _Entry, stamp: float) -> tuple[float, float, float]:
+        """Where a detection of `e` is expected at `stamp`, and the association radius: (x, y, gate)."""
+        return e.x, e.y, self.motion_max
+
+    def _absorb(self, e: _Entry, wx: float, wy: float, stamp: float) -> None:
+        """Fold one associated detection (world frame) into the entry (n_obs already counts it)."""
+        a = max(self.alpha, 1.0 / e.n_obs)
+        e.x += a * (wx - e.x)
+        e.y += a * (wy - e.y)
+
+    def _new_entry(self, wx: float, wy: float, label: str, stamp: float) -> _Entry:
+        return _Entry(self._next_key, None, wx, wy, label, stamp, stamp, 1)
+
+
+class PersonTrack:
+    """Constant-velocity Kalman filter of one person on the floor: state (x, y, vx, vy) in the world frame.
+    Process noise: white acceleration of std accel_std (the discrete Wiener model, per axis
+    Q = σa² [[Δt⁴/4, Δt³/2], [Δt³/2, Δt²]]); measurement: the detected position with std meas_std per axis.
+    Written here (40 lines) rather than taken from filterpy: that package is not among the project's
+    dependencies, and the filter is the textbook one."""
+
+    def __init__(self, x: float, y: float, t: float, meas_std: float, accel_std: float, speed0_std: float):
+        self.s = np.array([x, y, 0.0, 0.0])
+        self.P = np.diag([meas_std ** 2, meas_std ** 2, speed0_std ** 2, speed0_std ** 2])
+        self.t = float(t)
+        self.r2, self.q2 = meas_std ** 2, accel_std ** 2
+
+    def predicted(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(state, covariance) at time t (no change for t <= the filter's time: stamps may come out of order)."""
+        dt = max(0.0, float(t) - self.t)
+        if dt == 0.0:
+            return self.s.copy(), self.P.copy()
+        F = np.eye(4)
+        F[0, 2] = F[1, 3] = dt
+        q = self.q2 * np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
+        Q = np.zeros((4, 4))
+        Q[np.ix_([0, 2], [0, 2])] = q
+        Q[np.ix_([1, 3], [1, 3])] = q
+        return F @ self.s, F @ self.P @ F.T + Q
+
+    def update(self, x: float, y: float, t: float) -> None:
+        s, P = self.predicted(t)
+        S = P[:2, :2] + self.r2 * np.eye(2)
+        K = P[:, :2] @ np.linalg.inv(S)
+        s = s + K @ (np.array([x, y]) - s[:2])
+        P = P - K @ P[:2, :]                           # (I - K H) P with H = [I 0]
+        self.s, self.P, self.t = s, 0.5 * (P + P.T), max(self.t, float(t))
+
+    @property
+    def velocity(self) -> tuple[float, float]:
+        return float(self.s[2]), float(self.s[3])
+
+
+class TrackingMapping(SimpleMapping):
+    """"tracking": Simple Mapping for static objects, and a constant-velocity Kalman filter per person.
+
+    Why: a walking person is out of the camera's view for seconds at a time (the robot turns; he walks past
+    the image edge; HOG misses him), and the simple map holds him where he was last seen, so his next
+    detection, 0.5-0.8 m further on, starts a new entry: Prediction loses the track and its velocity.  Here a
+    person entry is a PersonTrack: a detection is expected at the track's position predicted to the detection
+    time, within motion_max plus 3 σ of that prediction (capped at person_speed_max × the time since he was
+    seen), and it updates the filter instead of the moving average.  The published position is the filtered
+    one at last_seen, so map_obj keeps its meaning (where the object was at last_seen) and Prediction's
+    velocity fit over map_obj positions sees the filtered track.  Static objects are exactly as in "simple"."""
+
+    name = "tracking"
+
+    def __init__(self, *args, person_meas_std: float = 0.1, person_accel_std: float = 0.3,
+                 person_speed0_std: float = 0.7, person_speed_max: float = 2.0, **kw):
+        super().__init__(*args, **kw)
+        if min(person_meas_std, person_accel_std, person_speed0_std, person_speed_max) <= 0:
+            raise ValueError("person_meas_std, person_accel_std, person_speed0_std and person_speed_max must be > 0")
+        self.person_meas_std, self.person_accel_std = float(person_meas_std), float(person_accel_std)
+        self.person_speed0_std, self.person_speed_max = float(person_speed0_std), float(person_speed_max)
+        self._tracks: dict[int, PersonTrack] = {}       # entry key -> filter (persons only)
+
+    @classmethod
+    def from_config(cls, mapping_cfg, robot_cfg=None) -> "TrackingMapping":
+        fov = robot_cfg.camera_fov_half if robot_cfg is not None else LOOMO_FOV_HALF
+        c = mapping_cfg
+        return cls(c.range_max, c.motion_max, c.forget_after, alpha=c.alpha, fov_half_angle=fov, min_obs=c.min_obs,
+                   confirm_window=c.confirm_window, forget_after_person=c.forget_after_person,
+                   person_meas_std=c.person_meas_std, person_accel_std=c.person_accel_std,
+                   person_speed0_std=c.person_speed0_std, person_speed_max=c.person_speed_max)
+
+    def velocity(self, id_: int) -> tuple[float, float] | None:
+        """The tracked velocity (world frame, m/s) of the published person `id_`; None for other ids."""
+        for key, e in self._objects.items():
+            if e.id == id_ and key in self._tracks:
+                return self._tracks[key].velocity
+        return None
+
+    def update(self, detections, pose, stamp: float) -> list[MappedObject]:
+        out = super().update(detections, pose, stamp)
+        for key in [k for k in self._tracks if k not in self._objects]:
+            del self._tracks[key]                        # forgotten entries
+        return out
+
+    def _expected(self, e: _Entry, stamp: float) -> tuple[float, float, float]:
+        tr = self._tracks.get(e.key)
+        if tr is None:
+            return super()._expected(e, stamp)
+        s, P = tr.predicted(stamp)
+        sigma = math.sqrt(max(P[0, 0], P[1, 1]))
+        reach = self.person_speed_max * max(0.0, stamp - e.last_seen)
+        return float(s[0]), float(s[1]), self.motion_max + min(3.0 * sigma, reach)
+
+    def _absorb(self, e: _Entry, wx: float, wy: float, stamp: float) -> None:
+        tr = self._tracks.get(e.key)
+        if tr is None:
+            return super()._absorb(e, wx, wy, stamp)
+        tr.update(wx, wy, stamp)
+        e.x, e.y = float(tr.s[0]), float(tr.s[1])
+
+    def _new_entry(self, wx: float, wy: float, label: str, stamp: float) -> _Entry:
+        e = super()._new_entry(wx, wy, label, stamp)
+        if label == "person":
+            self._tracks[e.key] = PersonTrack(wx, wy, stamp, self.person_meas_std, self.person_accel_std,
+                                              self.person_speed0_std)
+        return e
+
 
 # Algo_Map registry: config estimation.mapping.algo -> mapping class.
 MAPPING_ALGOS: dict[str, type] = {
     SimpleMapping.name: SimpleMapping,
+    TrackingMapping.name: TrackingMapping,
 }
 
 

@@ -13,13 +13,11 @@ Steps per frame:
 4. ground-plane check: the camera is level, so a person standing on the floor always crosses the horizon row
    (`horizon_row` x image height; the Loomo's cy / 480): windows that do not are dropped (false positives in
    the floor texture or the background);
-4b. one box per person: HOG also scores parts of a near person (each leg of a mid-stride walker, 1.3-2 m away,
-   as a small "person" of its own, beside the whole-body window).  Windows whose column ranges overlap or
-   nearly touch (gap < `hog_merge_gap` x the narrower width) and whose rows overlap are merged into their
-   union (score: the best one's).  A standing person fills one column range, so these are one person; two real
-   persons shoulder to shoulder become one box centred between them, which the planner's person radius
-   still covers.  Without it a walker gives two positions 0.2-0.4 m apart and the map makes a phantom second
-   person of them;
+4b. whole persons only: a window must reach above the horizon by at least `hog_min_above_horizon` of
+   how far it reaches below (a whole person 1.5-2 m tall reaches about as far above the camera's 0.8 m as below
+   it).  What fails is a leg scored alone, at a person cut by the image side or mid-stride, and its centre is
+   a half stride off the person's (0.15-0.2 m, measured on the rendered walker); such biased positions would
+   pull the map's person track sideways, so fewer, unbiased detections are better;
 5. the window is shrunk to the body (`hog_body_frac` of its width and height: the INRIA window has margins
    around the person), so the robot's depth lookup sees the person's pixels, not the floor beside them.
 Score = logistic of the SVM margin.  Label "person".
@@ -55,37 +53,6 @@ def nms(rects: np.ndarray, scores: np.ndarray, iou_max: float) -> list[int]:
     return keep
 
 
-def merge_columns(rects: np.ndarray, scores: np.ndarray, gap_frac: float) -> tuple[np.ndarray, np.ndarray]:
-    """Union of (x, y, w, h) windows that overlap in rows and overlap or nearly touch in columns (gap smaller
-    than gap_frac x the narrower width), transitively; (rects, scores) of the merged windows."""
-    n = len(rects)
-    parent = list(range(n))
-
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    x0, y0 = rects[:, 0], rects[:, 1]
-    x1, y1 = x0 + rects[:, 2], y0 + rects[:, 3]
-    for i in range(n):
-        for j in range(i + 1, n):
-            gap = max(x0[i], x0[j]) - min(x1[i], x1[j])          # < 0: the columns overlap
-            rows = min(y1[i], y1[j]) - max(y0[i], y0[j])
-            if rows > 0 and gap < gap_frac * min(rects[i, 2], rects[j, 2]):
-                parent[root(i)] = root(j)
-    groups: dict[int, list[int]] = {}
-    for i in range(n):
-        groups.setdefault(root(i), []).append(i)
-    out_r, out_s = [], []
-    for g in groups.values():
-        gx0, gy0, gx1, gy1 = x0[g].min(), y0[g].min(), x1[g].max(), y1[g].max()
-        out_r.append((gx0, gy0, gx1 - gx0, gy1 - gy0))
-        out_s.append(scores[g].max())
-    return np.asarray(out_r, dtype=float).reshape(-1, 4), np.asarray(out_s, dtype=float)
-
-
 class HogPersonDetector:
     """`update(image_bgr) -> list[Detection]` (label "person"), highest score first."""
 
@@ -94,7 +61,7 @@ class HogPersonDetector:
     def __init__(self, max_boxes: int = 5, upscale: float = 1.5, scale: float = 1.05, hit_threshold: float = 0.0,
                  win_stride: int = 8, pad_frac: float = 0.15, nms_iou: float = 0.3, horizon_row: float = 0.525,
                  body_frac: tuple[float, float] = (0.5, 0.8), min_box_area_px: int = 12,
-                 merge_gap: float = 0.25):
+                 min_above_horizon: float = 0.2):
         if not hasattr(cv2, "HOGDescriptor"):
             raise RuntimeError("this OpenCV has no HOGDescriptor (OpenCV 5 removed it): install "
                                "opencv-python-headless<5")
@@ -106,14 +73,15 @@ class HogPersonDetector:
         self.horizon_row = float(horizon_row)
         self.body_frac = (float(body_frac[0]), float(body_frac[1]))
         self.min_box_area_px = int(min_box_area_px)
-        self.merge_gap = float(merge_gap)
+        self.min_above_horizon = float(min_above_horizon)
         self._hog = cv2.HOGDescriptor()
         self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
 
     @classmethod
     def from_config(cls, c) -> "HogPersonDetector":
         return cls(c.max_boxes, c.hog_upscale, c.hog_scale, c.hog_hit_threshold, c.hog_win_stride, c.hog_pad_frac,
-                   c.hog_nms_iou, c.horizon_row, tuple(c.hog_body_frac), c.min_box_area_px, c.hog_merge_gap)
+                   c.hog_nms_iou, c.horizon_row, tuple(c.hog_body_frac), c.min_box_area_px,
+                   c.hog_min_above_horizon)
 
     def update(self, image_bgr: np.ndarray) -> list[Detection]:
         img = np.asarray(image_bgr)
@@ -138,10 +106,9 @@ class HogPersonDetector:
         # back to the original image's pixels (x, y, w, h), then the ground-plane check
         rects = np.column_stack([rects[:, 0], rects[:, 1] - pad, rects[:, 2], rects[:, 3]]) / k
         horizon = self.horizon_row * H
-        standing = (rects[:, 1] <= horizon) & (horizon <= rects[:, 1] + rects[:, 3])
-        if not np.any(standing):
-            return []
-        rects, weights = merge_columns(rects[standing], weights[standing], self.merge_gap)
+        above, below = horizon - rects[:, 1], rects[:, 1] + rects[:, 3] - horizon
+        whole = (above >= 0) & (below >= 0) & (above >= self.min_above_horizon * below)      # steps 4 and 4b
+        rects, weights = rects[whole], weights[whole]
         out = []
         for (x, y, w, h), weight in zip(rects, weights):
             cx, cy = x + 0.5 * w, y + 0.5 * h

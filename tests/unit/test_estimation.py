@@ -14,7 +14,7 @@ from common.clock import Clock
 from common.config import PillarsConfig, config_from_dict
 from common.geometry import compose
 from common.service import ServiceContext
-from services.estimation.mapping import MAPPING_ALGOS, SimpleMapping, make_mapping
+from services.estimation.mapping import MAPPING_ALGOS, PersonTrack, SimpleMapping, TrackingMapping, make_mapping
 from services.estimation.pose_history import PoseHistory
 from services.estimation.robot_state import ROBOT_STATE_ALGOS, RobotStateEstimator, make_robot_state_estimator
 
@@ -111,8 +111,9 @@ def test_registries():
     cfg = PillarsConfig()
     assert ROBOT_STATE_ALGOS["default"] is RobotStateEstimator
     assert isinstance(make_robot_state_estimator(cfg.estimation, cfg.robot), RobotStateEstimator)
-    assert MAPPING_ALGOS["simple"] is SimpleMapping
+    assert MAPPING_ALGOS["simple"] is SimpleMapping and MAPPING_ALGOS["tracking"] is TrackingMapping
     mp = make_mapping(cfg.estimation.mapping)
+    assert isinstance(mp, TrackingMapping)
     assert (mp.range_max, mp.motion_max, mp.forget_after) == (10.0, 0.5, 30.0)
     assert (mp.min_obs, mp.confirm_window, mp.forget_after_person) == (3, 1.5, 3.0)
 
@@ -282,6 +283,65 @@ def test_a_person_in_view_but_not_detected_is_forgotten_after_forget_after_perso
     for k in range(30, 32):
         objs = mp.update([], (0, 0, 0), 1.0 + 0.1 * k)
     assert objs == []                                     # 3.1 s unseen
+
+
+# ---- Tracking Mapping: a Kalman filter per person -----------------------------------------------------------
+def _walker(t, v=(0.0, 0.25), p0=(2.0, -1.0)):
+    return p0[0] + v[0] * t, p0[1] + v[1] * t
+
+
+def _walk_through_gap(mp, rng, v=(-0.06, 0.25), gap=(1.2, 3.7), noise=0.04):
+    """Detections of a walker every 0.2 s (robot at the origin, heading 0), none during `gap`: ids seen."""
+    ids = []
+    for k in range(31):
+        t = 0.2 * k
+        if gap[0] < t < gap[1]:
+            objs = mp.update([], (0.0, 0.0, 0.0), t)
+        else:
+            x, y = _walker(t, v)
+            objs = mp.update([det(x + noise * rng.standard_normal(), y + noise * rng.standard_normal(), "person")],
+                             (0.0, 0.0, 0.0), t)
+        ids += [o.id for o in objs]
+    return sorted(set(ids)), objs
+
+
+def test_tracking_keeps_a_walker_through_a_detection_gap_where_simple_mapping_loses_him():
+    """2.5 s unseen (out of view while the robot turns): the walker is 0.6 m further on.  The simple map
+    starts a second person there (Prediction loses the track); the tracker keeps id 1 and his velocity."""
+    import numpy as np
+    v = (-0.06, 0.25)
+    ids, objs = _walk_through_gap(mapping(min_obs=3, forget_after_person=3.0), np.random.default_rng(1), v)
+    assert ids == [1, 2]
+    mp = TrackingMapping(10.0, 0.5, 30.0, min_obs=3, forget_after_person=3.0)
+    ids, objs = _walk_through_gap(mp, np.random.default_rng(1), v)
+    assert ids == [1]
+    x, y = _walker(6.0, v)
+    assert math.hypot(objs[0].x - x, objs[0].y - y) < 0.06
+    vx, vy = mp.velocity(1)
+    assert math.hypot(vx - v[0], vy - v[1]) < 0.06
+    assert mp.velocity(99) is None
+
+
+def test_person_track_is_exact_on_noise_free_constant_velocity():
+    tr = PersonTrack(1.0, 2.0, 0.0, meas_std=0.05, accel_std=0.5, speed0_std=1.0)
+    for k in range(1, 30):
+        tr.update(1.0 + 0.3 * 0.2 * k, 2.0 - 0.1 * 0.2 * k, 0.2 * k)
+    assert tr.velocity == pytest.approx((0.3, -0.1), abs=2e-3)
+    s, P = tr.predicted(tr.t + 2.0)
+    assert s[:2] == pytest.approx((1.0 + 0.3 * 7.8, 2.0 - 0.1 * 7.8), abs=5e-3)
+    assert P[0, 0] > tr.P[0, 0]                      # prediction grows the uncertainty
+    s_old, _ = tr.predicted(tr.t - 1.0)              # an older stamp: no change (out-of-order p_obj)
+    assert s_old == pytest.approx(tr.s)
+
+
+def test_tracking_treats_static_objects_as_simple_mapping_does():
+    import numpy as np
+    rng = np.random.default_rng(3)
+    a, b = mapping(min_obs=3), TrackingMapping(10.0, 0.5, 30.0, min_obs=3)
+    for k in range(20):
+        dets = [det(1.5 + 0.03 * rng.standard_normal(), 0.3, "object"), det(2.3, -0.3 + 0.03 * rng.standard_normal())]
+        pose = (0.05 * k, 0.0, 0.01 * k)
+        assert a.update(dets, pose, 0.2 * k) == b.update(dets, pose, 0.2 * k)
 
 
 def test_pose_history_interpolates_and_refuses_far_times():
