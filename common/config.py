@@ -128,6 +128,8 @@ class PredictionConfig(_Section):
     n_pred: int = Field(2, ge=1, le=100)                           # N_pred (points after the current one)
     n_past: int = Field(2, ge=2, le=50)                            # N_past_pred
     stale_after: float = Field(1.0, gt=0)                          # an id unseen this long is not predicted [s]
+    sigma_p: float = Field(0.05, ge=0)                             # position std of an observation [m]
+    sigma_v_min: float = Field(0.1, ge=0)                          # floor of the velocity std [m/s]
     track_memory: float = Field(1.0, gt=0)                         # id memory when Mapping is off [s]
 
 
@@ -148,6 +150,8 @@ class PlanningConfig(_Section):
     arrive_tolerance: float = Field(0.15, gt=0)                    # robot this close to the goal -> goal_reached
     safety_radius_object: float = Field(0.50, gt=0)                # object + robot footprint + margin [m]
     safety_radius_person: float = Field(0.60, gt=0)
+    sigma_scale: float = Field(1.0, ge=0)                          # a predicted person's circle grows by this × its σ (t_obj)
+    person_radius_max: float = Field(1.2, gt=0)                    # ... up to this radius [m]
     time_budget: float = Field(0.5, gt=0)                          # anytime limit per plan [s]
     seed: int = 0
     search_margin: float = Field(0.03, ge=0)                       # tree searched with radius + this (resampling rounds corners)

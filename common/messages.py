@@ -128,6 +128,7 @@ class TrajPoint(_Model):
     x: Finite                     # world frame [m]
     y: Finite
     t: NonNeg                     # seconds after header.stamp (0 = the current observation)
+    sigma: NonNeg = 0.0           # 1-σ position uncertainty of this point [m] (0: not estimated)
 
 
 class Trajectory(_Model):

@@ -73,6 +73,8 @@ prediction:
   n_pred: 2
   n_past: 2
   stale_after: 1.0
+  sigma_p: 0.05
+  sigma_v_min: 0.1
   track_memory: 1.0
 planning:
   dt: 0.9
@@ -97,6 +99,8 @@ planning:
   arrive_tolerance: 0.15
   safety_radius_object: 0.5
   safety_radius_person: 0.6
+  sigma_scale: 1.0
+  person_radius_max: 1.2
   time_budget: 0.5
   seed: 0
   search_margin: 0.03

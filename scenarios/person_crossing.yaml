@@ -7,8 +7,10 @@ persons:
 config:
   # HOG loses a person nearer than ~1.7 m in a 320x240 frame: padding the image finds near persons (2x CPU),
   # and predictions outlive the short detection gaps (stale_after 3 s, as mapping's forget_after_person).
-  # The velocity is fitted over the last 5 map positions (the tracker's filtered ones) and predicted 4 s ahead:
-  # the robot meets the crossing person about 3 s after it first sees him.
+  # The velocity is fitted over the last 5 map positions (the tracker's filtered ones) and predicted 4 s ahead,
+  # and the planner reads 4 s of it: the robot meets the crossing person 3-6 s after it last sees him (he
+  # walks out of the camera's view as the robot turns to its goal), so the prediction's growing σ matters.
   perception: {algo: hog, dt: 0.25, hog_pad_frac: 0.3}
   estimation: {mapping: {active: true, algo: tracking}}
   prediction: {active: true, stale_after: 3.0, n_past: 5, horizon: 4.0, n_pred: 4}
+  planning: {horizon: 4.0}

@@ -3,7 +3,8 @@
 Every obstacle lives in the "world" frame (the X_V start frame) with times in seconds *from now* (the moment
 the plan is made).  A static object is one point, valid at all times.  A predicted one is a polyline in time:
 its position at time t is the linear interpolation of its points, held constant before the first and after
-the last point.  Each obstacle is interpolated at the robot's own time on each path segment (original bug §f.3
+the last point.  A predicted one may also grow: `spread` adds to its radius point by point (the prediction's
+uncertainty, which grows with the time ahead), linearly in between.  Each obstacle is interpolated at the robot's own time on each path segment (original bug §f.3
 picked one global "nearest time" for all objects), and an id is never used as a time (original bug §f.5).
 """
 from __future__ import annotations
@@ -27,15 +28,20 @@ class Obstacle:
     x: np.ndarray                       # world frame [m]
     y: np.ndarray
     label: str = "object"
+    spread: np.ndarray | None = None    # added to the radius at each point [m] (None: 0)
 
     def __post_init__(self):
         self.t = np.atleast_1d(np.asarray(self.t, dtype=float))
         self.x = np.atleast_1d(np.asarray(self.x, dtype=float))
         self.y = np.atleast_1d(np.asarray(self.y, dtype=float))
-        if not (len(self.t) == len(self.x) == len(self.y) >= 1):
-            raise ValueError(f"obstacle {self.id}: t, x, y must have the same length >= 1")
+        self.spread = (np.zeros_like(self.t) if self.spread is None
+                       else np.atleast_1d(np.asarray(self.spread, dtype=float)))
+        if not (len(self.t) == len(self.x) == len(self.y) == len(self.spread) >= 1):
+            raise ValueError(f"obstacle {self.id}: t, x, y (and spread) must have the same length >= 1")
         if not (np.all(np.isfinite(self.t)) and np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.y))):
             raise ValueError(f"obstacle {self.id}: non-finite trajectory")
+        if not (np.all(np.isfinite(self.spread)) and np.all(self.spread >= 0)):
+            raise ValueError(f"obstacle {self.id}: spread must be finite and >= 0")
         if len(self.t) > 1 and np.any(np.diff(self.t) <= 0):
             raise ValueError(f"obstacle {self.id}: trajectory times must increase strictly")
         if not (self.radius >= 0 and math.isfinite(self.radius)):
@@ -55,6 +61,10 @@ class Obstacle:
         if self.is_static:
             return np.broadcast_to(self.x[0], t.shape).copy(), np.broadcast_to(self.y[0], t.shape).copy()
         return np.interp(t, self.t, self.x), np.interp(t, self.t, self.y)
+
+    def radius_at(self, t):
+        """Safety radius at time(s) t (radius + spread, interpolated; held outside the time span)."""
+        return self.radius + np.interp(np.asarray(t, dtype=float), self.t, self.spread)
 
 
 def safety_radius(planning_cfg, label: str) -> float:
@@ -95,7 +105,10 @@ class ObstacleSet:
     distance, so a plan may move away from it (or keep its distance) but never get closer.
 
     `inflate`: extra radius [m], used while searching so that the later resampling (which rounds the
-    corners) has room; the final check of a path uses inflate = 0."""
+    corners) has room; the final check of a path uses inflate = 0.
+
+    A growing obstacle (`spread`): between two of its time stamps the check uses the larger of the two radii,
+    which keeps the closed form and errs on the safe side."""
 
     def __init__(self, obstacles: list[Obstacle], escape_from=None, inflate: float = 0.0):
         self.obstacles = list(obstacles)
@@ -104,11 +117,14 @@ class ObstacleSet:
         if escape_from is not None and self.obstacles:
             p0 = positions_at(self.obstacles, 0.0)
             d0 = np.hypot(p0[:, 0] - escape_from[0], p0[:, 1] - escape_from[1])
-            inside = d0 < radii + ESCAPE_EPS
+            r0 = radii + np.array([ob.spread[0] for ob in self.obstacles])
+            inside = d0 < r0 + ESCAPE_EPS
             if np.any(inside):
                 self.escaping = [self.obstacles[i].id for i in np.flatnonzero(inside)]
                 log.debug("robot inside the safety radius of obstacle(s) %s: escape mode", self.escaping)
             radii = np.where(inside, np.maximum(0.0, d0 - ESCAPE_EPS), radii)
+        else:
+            inside = np.zeros(len(self.obstacles), dtype=bool)
         self.radii = radii
         static = [i for i, ob in enumerate(self.obstacles) if ob.is_static]
         dynamic = [i for i, ob in enumerate(self.obstacles) if not ob.is_static]
@@ -118,10 +134,14 @@ class ObstacleSet:
         self.static_r = radii[static] if static else np.zeros(0)
         # moving obstacles: trajectory (t, x + iy), radius, and a bounding circle of the whole trajectory
         # (every position it can take lies in it) so that far-away ones are skipped without interpolation
-        self.dynamic = [(self.obstacles[i].t, self.obstacles[i].x + 1j * self.obstacles[i].y, float(radii[i]))
+        # radii per trajectory point (spread added; an escaped obstacle keeps the shrunk radius throughout)
+        self.dynamic = [(self.obstacles[i].t, self.obstacles[i].x + 1j * self.obstacles[i].y,
+                         np.full(len(self.obstacles[i].t), radii[i]) if inside[i]
+                         else radii[i] + self.obstacles[i].spread)
                         for i in dynamic]
         self.dynamic_z = np.array([z.mean() for _, z, _ in self.dynamic], dtype=complex)
-        self.dynamic_reach = np.array([r + float(np.max(np.abs(z - z.mean()))) for _, z, r in self.dynamic])
+        self.dynamic_reach = np.array([float(np.max(r)) + float(np.max(np.abs(z - z.mean())))
+                                       for _, z, r in self.dynamic])
 
     def __len__(self):
         return len(self.obstacles)
@@ -135,7 +155,7 @@ class ObstacleSet:
             out = np.minimum(out, np.min(np.abs(z[..., None] - self.static_z) - self.static_r, axis=-1))
         for tt, oz, r in self.dynamic:
             o = np.interp(t, tt, oz.real) + 1j * np.interp(t, tt, oz.imag)
-            out = np.minimum(out, np.abs(z - o) - r)
+            out = np.minimum(out, np.abs(z - o) - np.interp(t, tt, r))
         return out
 
     def collides(self, x, y, t) -> np.ndarray:
@@ -169,7 +189,9 @@ class ObstacleSet:
             frac = np.where(moving[:, None], frac, 0.0)
             frac[~moving, -1] = 1.0
             rel = a[:, None] + frac * d[:, None] - (np.interp(g, tt, oz.real) + 1j * np.interp(g, tt, oz.imag))
-            out = np.minimum(out, np.min(seg_origin_dist(rel[:, :-1], np.diff(rel, axis=1)), axis=1) - r)
+            rg = np.interp(g, tt, r)
+            r_piece = np.maximum(rg[:, :-1], rg[:, 1:])
+            out = np.minimum(out, np.min(seg_origin_dist(rel[:, :-1], np.diff(rel, axis=1)) - r_piece, axis=1))
         return out
 
 
@@ -199,7 +221,8 @@ def obstacles_from_map_obj(msg, planning_cfg) -> list[Obstacle]:
 def obstacles_from_t_obj(msg, planning_cfg, now: float) -> list[Obstacle]:
     """T_obj (world frame): point times are relative to the message stamp; shift them to "seconds from now",
     replace the part already in the past by the interpolated position at t = 0, and drop points beyond the
-    planning horizon (predictions that far ahead are not trusted, Table 9 T_h_path)."""
+    planning horizon (predictions that far ahead are not trusted, Table 9 T_h_path).  A person's safety
+    radius grows by planning.sigma_scale × each point's σ, capped at planning.person_radius_max."""
     age = max(0.0, now - msg.header.stamp)
     horizon = planning_cfg.horizon
     out = []
@@ -208,17 +231,23 @@ def obstacles_from_t_obj(msg, planning_cfg, now: float) -> list[Obstacle]:
         t = np.array([p.t for p in pts]) - age
         x = np.array([p.x for p in pts])
         y = np.array([p.y for p in pts])
+        radius = safety_radius(planning_cfg, tr.label)
+        # a person's circle grows with the prediction's uncertainty, up to person_radius_max
+        k = planning_cfg.sigma_scale if tr.label == "person" else 0.0
+        sig = np.array([p.sigma for p in pts])
+        spread = np.clip(k * sig, 0.0, max(0.0, planning_cfg.person_radius_max - radius))
         keep = np.concatenate([[True], np.diff(t) > 1e-9])     # duplicate times: keep the first
-        t, x, y = t[keep], x[keep], y[keep]
+        t, x, y, spread = t[keep], x[keep], y[keep], spread[keep]
         if len(t) > 1:
-            x0, y0 = np.interp(0.0, t, x), np.interp(0.0, t, y)
+            x0, y0, s0 = np.interp(0.0, t, x), np.interp(0.0, t, y), np.interp(0.0, t, spread)
             future = (t > 1e-9) & (t <= horizon)
             t = np.concatenate([[0.0], t[future]])
             x = np.concatenate([[x0], x[future]])
             y = np.concatenate([[y0], y[future]])
+            spread = np.concatenate([[s0], spread[future]])
         else:
             t = np.zeros(1)
-        out.append(Obstacle(id=tr.id, radius=safety_radius(planning_cfg, tr.label), t=t, x=x, y=y, label=tr.label))
+        out.append(Obstacle(id=tr.id, radius=radius, t=t, x=x, y=y, label=tr.label, spread=spread))
     return out
 
 

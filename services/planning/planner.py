@@ -60,7 +60,7 @@ class PlanOutput:
             for k in range(len(ob.t)):
                 if len(obs) >= max_obstacle_points:
                     break
-                obs.append(m.Obstacle(x=float(ob.x[k]), y=float(ob.y[k]), radius=float(ob.radius),
+                obs.append(m.Obstacle(x=float(ob.x[k]), y=float(ob.y[k]), radius=float(ob.radius + ob.spread[k]),
                                       t=max(0.0, float(ob.t[k])), id=max(0, int(ob.id))))
         return dict(status=self.status, goal_x=float(self.goal[0]), goal_y=float(self.goal[1]), points=pts,
                     obstacles=obs, plan_time=float(self.plan_time), iterations=int(self.iterations))
@@ -236,7 +236,8 @@ class Planner:
         scale = self.pcfg.fallback_radius_scale
         attempts = [(obstacles, self.search_margin, False)]
         if scale < 1.0:
-            attempts.append(([dataclasses.replace(ob, radius=ob.radius * scale) for ob in obstacles], 0.0, True))
+            attempts.append(([dataclasses.replace(ob, radius=ob.radius * scale, spread=ob.spread * scale)
+                             for ob in obstacles], 0.0, True))
         iters_all, blocked = 0, False
         budget = self.pcfg.time_budget
         for obs_list, margin, fallback in attempts:

@@ -84,23 +84,25 @@ def _position(ts: list, zs: list, t: float) -> complex:
 
 
 def _moving_free(a: complex, b: complex, t_a: float, t_b: float, moving) -> bool:
-    """Segment a→b driven from t_a to t_b stays outside every moving obstacle [(times, positions, radius)]:
+    """Segment a→b driven from t_a to t_b stays outside every moving obstacle [(times, positions, radii)]:
     each obstacle is interpolated at the robot's own time; between its time stamps the relative motion is
-    linear, so each piece is an exact segment–origin distance."""
+    linear, so each piece is an exact segment–origin distance, against the larger radius of its two ends."""
     d = b - a
     dur = t_b - t_a
-    for ts, zs, r in moving:
+    for ts, zs, rs in moving:
         p0 = a - _position(ts, zs, t_a)
+        r0 = _position(ts, rs, t_a)
         if dur <= 0.0:
-            if _origin_dist(p0, d) <= r:
+            if _origin_dist(p0, d) <= r0:
                 return False
             continue
         lo, hi = bisect.bisect_right(ts, t_a), bisect.bisect_left(ts, t_b)
         for s in ts[lo:hi] + [t_b]:                       # the obstacle's time stamps inside (t_a, t_b), then t_b
             p1 = a + d * ((s - t_a) / dur) - _position(ts, zs, s)
-            if _origin_dist(p0, p1 - p0) <= r:
+            r1 = _position(ts, rs, s)
+            if _origin_dist(p0, p1 - p0) <= (r0 if r0 > r1 else r1):
                 return False
-            p0 = p1
+            p0, r0 = p1, r1
     return True
 
 
@@ -199,7 +201,7 @@ class PRRTStar:
         samples = samples.tolist()
         static_list = list(zip(obs.static_z.tolist(), obs.static_r.tolist()))
         # moving obstacles: (bounding-circle centre, its radius + safety radius, (times, positions, radius))
-        dynamic_list = [(complex(bz), float(br), (tt.tolist(), oz.tolist(), float(r)))
+        dynamic_list = [(complex(bz), float(br), (tt.tolist(), oz.tolist(), r.tolist()))
                         for bz, br, (tt, oz, r) in zip(obs.dynamic_z, obs.dynamic_reach, obs.dynamic)]
         it = 0
         for it in range(1, max_iter + 1):

@@ -9,6 +9,12 @@
 * trajectory: points at τ = linspace(0, horizon, n_pred + 1) after `now` (the current point plus n_pred
   predictions), x(τ) = x_k + v·(now − t_k + τ) with (t_k, x_k) the newest observation: Eq. 9, carried
   from the observation's time to the publishing time so the point times are real;
+* uncertainty: each point carries σ(τ) = sqrt(σ_p² + (σ_v·(now − t_k + τ))²), the position error of a
+  constant-velocity extrapolation whose velocity is off by σ_v, grown from the observation's time.
+  σ_v = max(sigma_v_min, the standard error of the fitted slope); sigma_v_min is the floor for what the fit
+  cannot see: a walker changes speed and direction, and the map's positions are filtered, so their
+  residuals understate the velocity error.  The planner widens a person's safety circle by this (planning
+  .sigma_scale), so a track the camera lost for seconds is kept clear of by more than one just seen;
 * staleness: an id whose newest observation is older than stale_after seconds is not predicted any more
   and its history is dropped (a later observation starts afresh with zero velocity).  The default, 1 s,
   is five perception periods: a missed detection or two keeps the track, a lost object stops being
@@ -16,6 +22,7 @@
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -35,13 +42,26 @@ class Observation:
 
 def ls_velocity(t: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Least-squares slope of p (N x 2) against t (N): (vx, vy); zero if the times do not spread."""
+    return ls_velocity_with_error(t, p)[0]
+
+
+def ls_velocity_with_error(t: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, float]:
+    """(slope (vx, vy), its standard error per axis [m/s], the larger of x and y): the slope's error is
+    s / sqrt(Σ(t − t̄)²) with s² the residual variance (N − 2 degrees of freedom); 0 with N <= 2 (an exact
+    fit), inf when the times do not spread."""
     if len(t) < 2:
-        return np.zeros(2)
+        return np.zeros(2), math.inf
     tc = t - t.mean()
     s = float(tc @ tc)
     if s < 1e-12:
-        return np.zeros(2)
-    return tc @ (p - p.mean(axis=0)) / s
+        return np.zeros(2), math.inf
+    pc = p - p.mean(axis=0)
+    v = tc @ pc / s
+    if len(t) <= 2:
+        return v, 0.0
+    res = pc - np.outer(tc, v)
+    var = np.sum(res ** 2, axis=0) / (len(t) - 2)
+    return v, float(math.sqrt(float(np.max(var)) / s))
 
 
 class ConstantVelocityPredictor:
@@ -49,17 +69,21 @@ class ConstantVelocityPredictor:
 
     name = "linear"
 
-    def __init__(self, horizon: float = 2.0, n_pred: int = 2, n_past: int = 2, stale_after: float = 1.0):
-        if horizon <= 0 or n_pred < 1 or n_past < 2 or stale_after <= 0:
-            raise ValueError("need horizon > 0, n_pred >= 1, n_past >= 2, stale_after > 0")
+    def __init__(self, horizon: float = 2.0, n_pred: int = 2, n_past: int = 2, stale_after: float = 1.0,
+                 sigma_p: float = 0.05, sigma_v_min: float = 0.1):
+        if horizon <= 0 or n_pred < 1 or n_past < 2 or stale_after <= 0 or sigma_p < 0 or sigma_v_min < 0:
+            raise ValueError("need horizon > 0, n_pred >= 1, n_past >= 2, stale_after > 0, sigma_p and "
+                             "sigma_v_min >= 0")
         self.horizon, self.n_pred, self.n_past, self.stale_after = horizon, n_pred, n_past, stale_after
+        self.sigma_p, self.sigma_v_min = float(sigma_p), float(sigma_v_min)
         self._hist: dict[int, deque] = {}
         self._label: dict[int, str] = {}
 
     @classmethod
     def from_config(cls, prediction_cfg) -> "ConstantVelocityPredictor":
-        return cls(prediction_cfg.horizon, prediction_cfg.n_pred, prediction_cfg.n_past,
-                   stale_after=prediction_cfg.stale_after)
+        c = prediction_cfg
+        return cls(c.horizon, c.n_pred, c.n_past, stale_after=c.stale_after, sigma_p=c.sigma_p,
+                   sigma_v_min=c.sigma_v_min)
 
     @property
     def tracked_ids(self) -> list[int]:
@@ -89,9 +113,13 @@ class ConstantVelocityPredictor:
                 self._label.pop(id_, None)
                 continue
             arr = np.asarray(h)
-            v = ls_velocity(arr[:, 0], arr[:, 1:3])
+            v, v_err = ls_velocity_with_error(arr[:, 0], arr[:, 1:3])
+            if len(arr) < 2 or not math.isfinite(v_err):
+                v_err = 0.0                        # one observation: v = 0 is a guess, its error sigma_v_min
+            sigma_v = max(self.sigma_v_min, v_err)
             ahead = (now - t_k) + taus
-            pts = [TrajPoint(x=float(x_k + v[0] * a), y=float(y_k + v[1] * a), t=float(tau))
+            pts = [TrajPoint(x=float(x_k + v[0] * a), y=float(y_k + v[1] * a), t=float(tau),
+                             sigma=float(math.hypot(self.sigma_p, sigma_v * a)))
                    for a, tau in zip(ahead, taus)]
             out.append(Trajectory(id=id_, label=self._label.get(id_, "object"), vx=float(v[0]), vy=float(v[1]),
                                   points=pts))

@@ -637,3 +637,33 @@ def test_planner_switches_to_a_new_plan_that_is_clearly_faster():
     assert out.status == "rrt"
     assert out.duration < (1.0 - PC.improvement) * (detour.duration - 0.9)
     assert min_clearance(out.points[:, :2], out.points[:, 4], obs) >= 0.0
+
+
+def test_a_predicted_persons_circle_grows_with_its_uncertainty():
+    """sigma in t_obj widens a person's safety circle point by point (capped), not an object's; the exact
+    check uses the larger radius of each piece, and PRRT*'s per-edge check agrees with ObstacleSet."""
+    from services.planning.obstacles import ObstacleSet
+    from services.planning.prrt_star import _moving_free
+    cfg = cfg_with(sigma_scale=2.0, person_radius_max=1.0).planning
+    pts = [m.TrajPoint(x=1.0 + 0.1 * k, y=0.0, t=float(k), sigma=0.1 * k) for k in range(5)]
+    msg = m.TObj(header=hdr(10.0), trajectories=[m.Trajectory(id=1, label="person", points=pts),
+                                                 m.Trajectory(id=2, label="object", points=pts)])
+    person, obj = obstacles_from_t_obj(msg, cfg, 10.0)
+    assert person.radius_at([0.0, 1.0, 2.0, 4.0]) == pytest.approx([0.6, 0.8, 1.0, 1.0])   # capped at 1.0
+    assert obj.radius_at([0.0, 2.0]) == pytest.approx([0.5, 0.5])
+    # a robot standing 0.9 m from the person's path: clear of the base radius, not of the grown one
+    obs = ObstacleSet([person])
+    a = complex(1.2, 0.9)
+    assert obs.segment_clearance(np.array([a]), np.array([a]), 0.0, 0.0)[0] > 0.0       # at t = 0 (r 0.6)
+    assert obs.segment_clearance(np.array([a]), np.array([a]), 3.0, 3.0)[0] < 0.0       # at t = 3 (r 1.0)
+    rng = np.random.default_rng(5)
+    traj = [(tt.tolist(), oz.tolist(), r.tolist()) for tt, oz, r in obs.dynamic]
+    for _ in range(300):
+        p, q = complex(*rng.uniform(0, 2.5, 2)), complex(*rng.uniform(-1, 1, 2))
+        ta = rng.uniform(0, 4)
+        tb = ta + rng.uniform(0, 2)
+        exact = obs.segment_clearance(np.array([p]), np.array([q]), ta, tb)[0]
+        assert _moving_free(p, q, ta, tb, traj) == (exact > 0.0)
+        u = np.linspace(0.0, 1.0, 4001)
+        sampled = obs.clearance(p.real + u * (q - p).real, p.imag + u * (q - p).imag, ta + u * (tb - ta)).min()
+        assert exact <= sampled + 1e-9                       # never optimistic

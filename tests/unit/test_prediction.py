@@ -207,3 +207,22 @@ def test_service(mapping_active):
         test_session.close()
         router.close()
     assert not th.is_alive()
+
+
+def test_points_carry_the_extrapolation_uncertainty_growing_with_time_and_age():
+    """σ(τ) = sqrt(σ_p² + (σ_v·(age + τ))²): exact observations give σ_v = the floor sigma_v_min; noisy ones
+    a larger slope error; a track not seen for a while starts wider."""
+    pr = predictor(n_past=5, horizon=4.0, n_pred=4, sigma_p=0.05, sigma_v_min=0.1)
+    for k in range(5):
+        pr.observe([Observation(1, 0.2 * k, 0.3 * 0.2 * k, 0.0, "person")])
+    (traj,) = pr.predict(0.8)
+    sig = [p.sigma for p in traj.points]
+    assert sig == pytest.approx([math.hypot(0.05, 0.1 * tau) for tau in (0, 1, 2, 3, 4)], abs=1e-9)
+    (later,) = pr.predict(1.8)                                   # one second without an observation
+    assert later.points[0].sigma == pytest.approx(math.hypot(0.05, 0.1), abs=1e-9)
+    noisy = predictor(n_past=5, sigma_v_min=0.0)
+    rng = np.random.default_rng(2)
+    for k in range(5):
+        noisy.observe([Observation(1, 0.2 * k, 0.06 * k + rng.normal(0, 0.05), rng.normal(0, 0.05))])
+    (tr,) = noisy.predict(0.8)
+    assert 0.02 < tr.points[-1].sigma / 2.0 < 0.5                # the slope's standard error, from the residuals
