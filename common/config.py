@@ -75,7 +75,8 @@ class PerceptionConfig(_Section):
     hog_pad_frac: float = Field(0.0, ge=0, le=1)                   # top/bottom padding (near persons' windows; costly)
     hog_nms_iou: float = Field(0.3, gt=0, le=1)                    # non-maximum suppression overlap
     hog_body_frac: tuple[float, float] = (0.5, 0.8)                # body share of the HOG window (w, h)
-    hog_min_above_horizon: float = Field(0.2, ge=0)                # window's reach above / below the horizon
+    hog_min_above_horizon: float = Field(0.4, ge=0)                # window's reach above / below the horizon
+    hog_near_scale: float = Field(0.6, gt=0)                       # image scale of the padded near-person pass
 
 
 class MappingConfig(_Section):

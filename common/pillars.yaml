@@ -34,7 +34,8 @@ perception:
   hog_body_frac:
   - 0.5
   - 0.8
-  hog_min_above_horizon: 0.2
+  hog_min_above_horizon: 0.4
+  hog_near_scale: 0.6
 estimation:
   dt: 0.05
   algo: default

@@ -5,6 +5,9 @@ goal: [3.0, 1.0]
 persons:
   - {start: [1.0, 0.2], goal: [5.0, 1.0], speed: 0.25, continue_past_goal: true}
 config:
-  perception: {algo: hog, dt: 0.25}
+  # The robot follows this walker about 1 m behind him, where he is never whole in the image (head and feet
+  # out of view): accept HOG's part-person windows (a leg; its centre is up to half a stride, 0.15-0.2 m, off)
+  # rather than not seeing him at all.
+  perception: {algo: hog, dt: 0.25, hog_min_above_horizon: 0.0}
   estimation: {mapping: {active: true}}
   prediction: {active: true}

@@ -5,8 +5,8 @@ goal: [3.0, 1.0]
 persons:
   - {start: [2.8, -0.2], goal: [0.2, 1.3], speed: 0.25, continue_past_goal: true}
 config:
-  # HOG loses a person nearer than ~1.7 m in a 320x240 frame: padding the image finds near persons (2x CPU),
-  # and predictions outlive the short detection gaps (stale_after 3 s, as mapping's forget_after_person).
+  # HOG loses a person nearer than ~1.7 m in a 320x240 frame: the padded near pass finds him down to 1.3 m
+  # (1.3x CPU), and predictions outlive the short detection gaps (stale_after 3 s, as forget_after_person).
   # The velocity is fitted over the last 5 map positions (the tracker's filtered ones) and predicted 4 s ahead,
   # and the planner reads 4 s of it: the robot would meet the person a few seconds after it last sees him (he
   # walks out of the camera's view beside the robot), so the prediction's growing σ matters.

@@ -5,6 +5,6 @@ goal: [3.0, 1.0]
 persons:
   - {start: [3.0, 1.0], goal: [0.0, 0.0], speed: 0.25, continue_past_goal: true}
 config:
-  perception: {algo: hog, dt: 0.25}
+  perception: {algo: hog, dt: 0.25, hog_pad_frac: 0.3}      # padded near pass: persons down to 1.3 m
   estimation: {mapping: {active: true}}
   prediction: {active: true}
