@@ -12,7 +12,8 @@
     except x_v, whose stamp is that of the x_imu it comes from: then the recorder's arrival time;
   - outputs that name the input they were computed from pin the tick between that input and the next one
     on the same key: x_v <- x_imu (stamp), bboxes <- camera (image_stamp), control_cmds <- path (path_seq)
-    and x_v (predicted[0] is the state the MPC started from), path <- x_v (points[0] is the robot position).
+    and x_v (predicted[0] is the state the MPC started from), path <- x_v (points[0] is the robot position)
+    and map_obj (its obstacles are the map's objects), map_obj <- p_obj (the newest last_seen).
     So races between an input's arrival and a tick in the original run are replayed as they happened.
   Inputs are those recorded from when the service started (first tick minus one period) on.  The outputs
   of each tick are compared with the recorded ones: counts first, then every field with absolute and
@@ -66,6 +67,25 @@ def _pos_matches(point: dict, x_v: dict) -> bool:
     return _close(point["x"], x_v["x"]) and _close(point["y"], x_v["y"])
 
 
+def _map_used(path: dict, map_obj: dict) -> bool | None:
+    """Did the plan use this map?  Every mapped object is among the plan's obstacles (by id), and the ones
+    that are single static points there (not replaced by a prediction of the same id) sit where the map has
+    them.  None when the plan carries no obstacles to tell by."""
+    obstacles = path.get("obstacles") or []
+    if not obstacles and not map_obj.get("objects"):
+        return None
+    points: dict[int, list[dict]] = {}
+    for ob in obstacles:
+        points.setdefault(ob["id"], []).append(ob)
+    for mo in map_obj.get("objects", []):
+        pts = points.get(mo["id"])
+        if pts is None:
+            return False
+        if len(pts) == 1 and not (_close(pts[0]["x"], mo["x"]) and _close(pts[0]["y"], mo["y"])):
+            return False
+    return True
+
+
 NONE_YET = "none_yet"          # a rule's verdict: the output used no input of that key yet
 # output name -> [(input name, rule(output, input) -> True/False, NONE_YET, or None when it does not apply)]
 REFERENCES = {
@@ -77,7 +97,8 @@ REFERENCES = {
         ("x_v", lambda o, i: _pos_matches(o["predicted"][0], i) if o.get("predicted") else None),
     ],
     "path": [("x_v", lambda o, i: _pos_matches(o["points"][0], i)
-              if o.get("status") in ("straight", "rrt", "hold") and o.get("points") else None)],
+              if o.get("status") in ("straight", "rrt", "hold") and o.get("points") else None),
+             ("map_obj", _map_used)],
     # the newest detection on the map is the newest p_obj the mapping had taken in
     "map_obj": [("p_obj", lambda o, i: i["header"]["stamp"] == max(ob["last_seen"] for ob in o["objects"])
                  if o.get("objects") else None)],

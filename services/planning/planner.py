@@ -83,7 +83,9 @@ class Planner:
         self.improvement = cfg.planning.improvement
         self.max_offset = cfg.planning.max_offset        # robot further than this from the old plan -> it is not kept
         self.search_margin = cfg.planning.search_margin  # searched with radii + this; resampling rounds corners
-        self._prev: np.ndarray | None = None       # last published path, t relative to _prev_stamp
+        # the last plan *made* (straight or PRRT*), t relative to _prev_stamp; a kept or held plan is cut from
+        # it, so the robot's offset is always measured against a real plan, never against its own last pose
+        self._prev: np.ndarray | None = None
         self._prev_stamp = 0.0
         self._arrived = False
         self._arrived_at: tuple[float, float] | None = None    # the (possibly moved) goal reached
@@ -104,30 +106,45 @@ class Planner:
         return path_collides(pts[:, :2], pts[:, T], obs)
 
     def _remaining_previous(self, pose, now: float, obs: ObstacleSet) -> np.ndarray | None:
-        """The part of the last path from the robot's closest point on, re-timed from now, if still free.
-        The closest point is searched only up to where the robot could be by now (its time stamp plus the
-        time to cover max_offset), so a path that comes back near itself cannot make the plan skip ahead."""
+        """The part of the last path still ahead of the robot, re-timed from now, if still free.
+
+        The robot is projected onto the segments of the last plan made (not onto its points, and not onto a
+        kept copy): the remaining path is the robot's position followed by the plan's points after its
+        projection.  Before, the closest point of the last *published* path was moved to the robot, and the next
+        cycle measured the robot against that moved point, i.e. against its own last position: a robot that had
+        drifted 7 cm off its plan's third point kept a path back to that point for good (its head followed the
+        robot, its tail stayed, hysteresis never replaced it as its point count looked short), and the MPC,
+        asked to go backwards, parked the robot (about 1 static_objects run in 20).
+        The segment is searched only up to where the robot could be by now (its time stamp plus the time to
+        cover max_offset), so a path that comes back near itself cannot make the plan skip ahead; the heading
+        orders coincident (turn-in-place) points."""
         if self._prev is None or len(self._prev) < 2:
             return None
         P = self._prev
         t_reach = (now - self._prev_stamp) + self.max_offset / self.pcfg.speed
-        hi = max(1, int(np.searchsorted(P[:, T], t_reach, side="right")))
-        d2 = (P[:hi, X] - pose[0]) ** 2 + (P[:hi, Y] - pose[1]) ** 2
-        # heading as a tie-break between coincident (turn-in-place) points
-        d2 = d2 + 0.01 * wrap(P[:hi, THETA] - pose[2]) ** 2
-        i = int(np.argmin(d2))
-        if math.hypot(P[i, X] - pose[0], P[i, Y] - pose[1]) > self.max_offset:
+        hi = min(len(P) - 1, max(1, int(np.searchsorted(P[:, T], t_reach, side="right"))))
+        a, b = P[:hi, :2], P[1:hi + 1, :2]
+        d = b - a
+        dd = np.einsum("ij,ij->i", d, d)
+        u = np.clip(np.einsum("ij,ij->i", np.asarray(pose[:2]) - a, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+        proj = a + u[:, None] * d
+        dist = np.hypot(proj[:, 0] - pose[0], proj[:, 1] - pose[1])
+        k = int(np.argmin(dist ** 2 + 0.01 * wrap(P[1:hi + 1, THETA] - pose[2]) ** 2))
+        if dist[k] > self.max_offset:
             return None
-        rest = P[i:].copy()
-        rest[0, X], rest[0, Y] = pose[0], pose[1]        # it starts where the robot is
+        j = k + 1 if (u[k] < 1.0 - 1e-9 or k + 2 >= len(P)) else k + 2     # the first point ahead of the robot
+        start = P[j - 1].copy()
+        start[X], start[Y] = pose[0], pose[1]                # it starts where the robot is
+        rest = np.vstack([start, P[j:]])
         rest[:, T] = np.arange(len(rest)) * self.dt_c
         if len(rest) < 2 or self.points_collide(rest, obs):
             return None
         return rest
 
-    def _commit(self, status, pts, goal, now, obstacles, iters, t0, smoothed=False) -> PlanOutput:
+    def _commit(self, status, pts, goal, now, obstacles, iters, t0, smoothed=False, fresh=True) -> PlanOutput:
         if status in ("straight", "rrt", "hold"):
-            self._prev, self._prev_stamp = pts, now
+            if fresh:                                  # a kept or held plan leaves the plan it was cut from
+                self._prev, self._prev_stamp = pts, now
         else:
             self._prev = None
         return PlanOutput(status, pts, goal, now, obstacles, iters, time.perf_counter() - t0, smoothed)
@@ -174,13 +191,14 @@ class Planner:
         return float(cx[j]), float(cy[j])
 
     def _attempt(self, pose, goal, obs: ObstacleSet, obs_search: ObstacleSet, now: float, budget: float):
-        """Steps 2-4 with one set of radii: (status, points, iterations, smoothed) or (None, ..., iterations)."""
+        """Steps 2-4 with one set of radii: (status, points, iterations, smoothed, fresh) or (None, ..., iterations);
+        fresh: the points are a new plan, not the remaining part of the last one."""
         pos = np.array(pose[:2])
         # paper steps 1-2: the shortest path, if it is free
         if not straight_line_collides(pos, goal, obs_search, self.pcfg.speed):
             pts = self.resample(np.array([pos, goal]), pose[2])
             if not self.points_collide(pts, obs):
-                return "straight", pts, 0, False
+                return "straight", pts, 0, False, True
 
         new_pts, iters, smoothed = None, 0, False
         if self.pcfg.algo == "prrt_star":
@@ -205,11 +223,11 @@ class Planner:
         prev = self._remaining_previous(pose, now, obs)
         if new_pts is not None:
             if prev is not None and new_pts[-1, T] > (1.0 - self.improvement) * prev[-1, T]:
-                return "rrt", prev, iters, False
-            return "rrt", new_pts, iters, smoothed
+                return "rrt", prev, iters, False, False
+            return "rrt", new_pts, iters, smoothed, True
         if prev is not None:
-            return "hold", prev, iters, False
-        return None, None, iters, False
+            return "hold", prev, iters, False, False
+        return None, None, iters, False, False
 
     def update(self, x_v, obstacles: list[Obstacle], now: float) -> PlanOutput:
         t0 = time.perf_counter()
@@ -253,7 +271,7 @@ class Planner:
                 # the cycle's search time: what the first attempt left, but at least half the budget
                 # (both together stay below 1.5 × time_budget, inside Δt_path with the defaults)
                 budget = max(0.5 * self.pcfg.time_budget, self.pcfg.time_budget - (time.perf_counter() - t0))
-            status, pts, iters, smoothed = self._attempt(pose, target, obs, obs_search, now, budget)
+            status, pts, iters, smoothed, fresh = self._attempt(pose, target, obs, obs_search, now, budget)
             iters_all += iters
             if status is None:
                 continue
@@ -264,7 +282,7 @@ class Planner:
             if target != goal:
                 log.debug("planning: goal (%.2f, %.2f) inside a safety circle; planning to (%.2f, %.2f)",
                          goal[0], goal[1], target[0], target[1])
-            return self._commit(status, pts, goal, now, obs_list, iters_all, t0, smoothed)
+            return self._commit(status, pts, goal, now, obs_list, iters_all, t0, smoothed, fresh)
         if blocked and now - self._blocked_logged >= 1.0:
             self._blocked_logged = now
             log.warning("planning: goal (%.2f, %.2f) blocked: no free point within %.2f m of it, even with the "

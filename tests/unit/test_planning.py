@@ -667,3 +667,35 @@ def test_a_predicted_persons_circle_grows_with_its_uncertainty():
         u = np.linspace(0.0, 1.0, 4001)
         sampled = obs.clearance(p.real + u * (q - p).real, p.imag + u * (q - p).imag, ta + u * (tb - ta)).min()
         assert exact <= sampled + 1e-9                       # never optimistic
+
+
+def test_a_kept_plan_never_sends_the_robot_back_to_a_point_it_has_passed():
+    """Seen in about 1 static_objects run in 20: the robot, still finishing its previous (straight) plan, drifted
+    7 cm past the new plan's third point.  Taking the closest point and moving it to the robot left the next
+    point behind it; the plan's head then followed the robot while its tail stayed, and the MPC parked the
+    robot.  The kept plan must always go on from the robot's projection onto the path."""
+    pl = Planner(CFG)
+    # the plan of that run (8.09 s): from (0.03, 0.0) down to the right, below object 1
+    xs = np.array([0.033, 0.095, 0.152, 0.200, 0.238, 0.287, 0.344, 0.403, 0.462, 0.522, 0.581])
+    ys = np.array([0.001, -0.010, -0.035, -0.074, -0.124, -0.163, -0.189, -0.208, -0.229, -0.250, -0.270])
+    th = np.arctan2(np.gradient(ys), np.gradient(xs))
+    P = np.column_stack([xs, ys, th, np.full(len(xs), 0.25), np.arange(len(xs)) * CFG.control.dt])
+    pl._prev, pl._prev_stamp = P, 8.09
+    step = PC.speed * CFG.control.dt
+    from services.planning.obstacles import ObstacleSet
+    free = ObstacleSet([])
+    # the robot's poses at the next planning cycles of that run (it kept heading right, off the plan)
+    n_left = len(P)
+    for now, pose in [(8.99, (0.166, 0.030, 0.269)), (9.89, (0.281, 0.052, 0.04)), (10.79, (0.378, 0.033, -0.479)),
+                      (11.69, (0.428, -0.003, -0.722))]:
+        rest = pl._remaining_previous(pose, now, free)
+        if rest is None:
+            break                                  # off the plan: a new one is made, also fine
+        # the first leg is at most a step plus the allowed offset, and the plan is used up as the robot goes
+        # (the bug kept all of it: the head moved with the robot, the tail stayed)
+        assert float(np.hypot(*(rest[1, :2] - np.asarray(pose[:2])))) <= step + PC.max_offset
+        assert len(rest) < n_left
+        n_left = len(rest)
+        # what the planner keeps to cut the next cycle's remaining path from is the plan made, not this copy
+        pl._commit("hold", rest, (3.0, 1.0), now, [], 0, 0.0, fresh=False)
+        assert pl._prev is P
