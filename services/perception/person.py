@@ -152,22 +152,5 @@ class MarkerAndPersonDetector:
         from .detector import MarkerDetector
         return cls(MarkerDetector.from_config(c), HogPersonDetector.from_config(c), c.max_boxes)
 
-    def _detect(self, img: np.ndarray, k: float, pad_frac: float) -> tuple[np.ndarray, np.ndarray]:
-        """detectMultiScale on the image scaled by k and padded by pad_frac of its height at the top and the
-        bottom: windows (x, y, w, h) in the original image's pixels, and their SVM margins."""
-        H, W = img.shape[:2]
-        big = img if k == 1.0 else cv2.resize(img, (int(round(W * k)), int(round(H * k))),
-                                              interpolation=cv2.INTER_AREA if k < 1 else cv2.INTER_LINEAR)
-        pad = int(round(pad_frac * big.shape[0]))
-        if pad:
-            big = cv2.copyMakeBorder(big, pad, pad, 0, 0, cv2.BORDER_REPLICATE)
-        s = self.win_stride
-        rects, weights = self._hog.detectMultiScale(big, hitThreshold=self.hit_threshold, winStride=(s, s),
-                                                    padding=(8, 8), scale=self.scale)
-        rects = np.asarray(rects, dtype=float).reshape(-1, 4)
-        weights = np.asarray(weights, dtype=float).reshape(-1)
-        rects[:, 1] -= pad
-        return rects / k, weights
-
     def update(self, image_bgr: np.ndarray) -> list[Detection]:
         return (self.person.update(image_bgr) + self.marker.update(image_bgr))[:self.max_boxes]
