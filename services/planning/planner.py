@@ -12,6 +12,10 @@
    planning.fallback_radius_scale and no search margin (a narrow corridor, e.g. between markers whose
    estimates are a little off, must not stop the robot for good: with no_path control stops, the camera
    sees the same scene and nothing changes); such a plan is published as usual with a warning;
+5b. still nothing: PRRT* once more with the full radii and the root's edges free in every direction, the
+   robot turning in place first (a dead end: the robot went round a marker on the side where the corridor
+   to the next one turns out closed, and every direction within ψ_max of its heading is blocked; seen in
+   1 static_objects run in 20, parked for good before this); not with persons about, who move on;
 6. else "no_path" (empty; control stops).
 If the goal lies inside a safety circle, the plan ends at the nearest free point of the goal region
 (planning.goal_tolerance, inside the work area); none -> that attempt fails ("goal blocked" logged).
@@ -97,8 +101,9 @@ class Planner:
         self._prev, self._arrived, self._arrived_at = None, False, None
 
     # ------------------------------------------------------------------------------------------------------
-    def resample(self, poly, heading: float) -> np.ndarray:
-        return resample_path(poly, heading, self.pcfg.speed, self.dt_c, self.w_max)
+    def resample(self, poly, heading: float, turn_in_place_beyond: float = math.pi / 2) -> np.ndarray:
+        return resample_path(poly, heading, self.pcfg.speed, self.dt_c, self.w_max,
+                             align_threshold=turn_in_place_beyond)
 
     def points_collide(self, pts: np.ndarray, obs: ObstacleSet) -> bool:
         if len(pts) == 0:
@@ -190,7 +195,8 @@ class Planner:
         j = int(np.flatnonzero(ok)[np.argmin(d[ok])])
         return float(cx[j]), float(cy[j])
 
-    def _attempt(self, pose, goal, obs: ObstacleSet, obs_search: ObstacleSet, now: float, budget: float):
+    def _attempt(self, pose, goal, obs: ObstacleSet, obs_search: ObstacleSet, now: float, budget: float,
+                 free_root: bool = False):
         """Steps 2-4 with one set of radii: (status, points, iterations, smoothed, fresh) or (None, ..., iterations);
         fresh: the points are a new plan, not the remaining part of the last one."""
         pos = np.array(pose[:2])
@@ -206,7 +212,7 @@ class Planner:
             if budget < cfg0.time_budget:
                 self.prrt.cfg = cfg0.model_copy(update={"time_budget": budget})
             try:
-                res = self.prrt.plan(pos, pose[2], goal, obs_search)
+                res = self.prrt.plan(pos, pose[2], goal, obs_search, free_root=free_root)
             finally:
                 self.prrt.cfg = cfg0
             self.last_prrt = res
@@ -214,7 +220,8 @@ class Planner:
             if res.found:
                 tries = ([(res.smoothed, True)] if res.smoothed is not None else []) + [(res.path, False)]
                 for poly, sm in tries:
-                    pts = self.resample(poly, pose[2])
+                    # a free root may leave at any angle: beyond ψ_max the robot turns in place first
+                    pts = self.resample(poly, pose[2], self.pcfg.psi_max if free_root else math.pi / 2)
                     if not self.points_collide(pts, obs):
                         new_pts, smoothed = pts, sm
                         break
@@ -252,13 +259,16 @@ class Planner:
         self._arrived, self._arrived_at = False, None
 
         scale = self.pcfg.fallback_radius_scale
-        attempts = [(obstacles, self.search_margin, False)]
+        attempts = [(obstacles, self.search_margin, False, False)]
         if scale < 1.0:
             attempts.append(([dataclasses.replace(ob, radius=ob.radius * scale, spread=ob.spread * scale)
-                             for ob in obstacles], 0.0, True))
+                             for ob in obstacles], 0.0, True, False))
+        if self.pcfg.algo == "prrt_star" and not any(ob.label == "person" for ob in obstacles):
+            # only among static objects: a person blocking the way moves on, so waiting is better there
+            attempts.append((obstacles, self.search_margin, False, True))
         iters_all, blocked = 0, False
         budget = self.pcfg.time_budget
-        for obs_list, margin, fallback in attempts:
+        for obs_list, margin, fallback, free_root in attempts:
             obs = ObstacleSet(obs_list, escape_from=pos)                          # the final, exact check
             obs_search = ObstacleSet(obs_list, escape_from=pos, inflate=margin)
             target = self.free_goal(goal, obs_search)
@@ -267,11 +277,11 @@ class Planner:
                 continue
             if target != goal and math.hypot(target[0] - pose[0], target[1] - pose[1]) <= tol:
                 return arrived(target)
-            if fallback:
+            if fallback or free_root:
                 # the cycle's search time: what the first attempt left, but at least half the budget
-                # (both together stay below 1.5 × time_budget, inside Δt_path with the defaults)
                 budget = max(0.5 * self.pcfg.time_budget, self.pcfg.time_budget - (time.perf_counter() - t0))
-            status, pts, iters, smoothed, fresh = self._attempt(pose, target, obs, obs_search, now, budget)
+            status, pts, iters, smoothed, fresh = self._attempt(pose, target, obs, obs_search, now, budget,
+                                                                free_root)
             iters_all += iters
             if status is None:
                 continue
@@ -279,6 +289,8 @@ class Planner:
                 self.used_fallback = True
                 log.warning("planning: no path with the safety radii; %s plan with reduced clearance "
                             "(radii × %.2f, no search margin)", status, scale)
+            if free_root:
+                log.warning("planning: no path ahead of the robot; %s plan that turns it round first", status)
             if target != goal:
                 log.debug("planning: goal (%.2f, %.2f) inside a safety circle; planning to (%.2f, %.2f)",
                          goal[0], goal[1], target[0], target[1])

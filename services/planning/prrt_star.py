@@ -156,7 +156,8 @@ class PRRTStar:
 
     # -- the algorithm ----------------------------------------------------------------------------------------
     def plan(self, start_xy, start_heading: float, goal_xy, obstacles, t0: float = 0.0,
-             escape_from="start") -> PRRTResult:
+             escape_from="start", free_root: bool = False) -> PRRTResult:
+        """free_root: the root's edges may leave in any direction (the robot turns in place first)."""
         cfg = self.cfg
         t_start = time.perf_counter()
         rng = self._rng()
@@ -193,7 +194,7 @@ class PRRTStar:
         # A differential-drive robot facing away from the goal turns in place first (see resample_path),
         # so its current heading only limits the root's edges when the goal lies in front of it.
         to_goal = math.atan2(goal[1] - start[1], goal[0] - start[0])
-        root_free = abs(float(wrap(to_goal - start_heading))) > self.align_threshold
+        root_free = free_root or abs(float(wrap(to_goal - start_heading))) > self.align_threshold
         # all random numbers drawn up front (same stream every run with the same seed)
         use_goal = rng.random(max_iter) < cfg.goal_sample_rate
         samples = rng.uniform(x0, x1, max_iter) + 1j * rng.uniform(y0, y1, max_iter)

@@ -699,3 +699,20 @@ def test_a_kept_plan_never_sends_the_robot_back_to_a_point_it_has_passed():
         # what the planner keeps to cut the next cycle's remaining path from is the plan made, not this copy
         pl._commit("hold", rest, (3.0, 1.0), now, [], 0, 0.0, fresh=False)
         assert pl._prev is P
+
+
+def test_a_dead_end_among_markers_is_left_by_turning_round():
+    """Seen in 1 static_objects run in 20: the robot went round marker 1 on the left, where the corridor to
+    marker 2 turned out closed (marker 2 and the work area's edge); every direction within ψ_max of its
+    heading was blocked, and the planner answered no_path for good.  It must plan a way back instead."""
+    objs = [Obstacle.static(1, 0.86, 0.28, 0.5), Obstacle.static(2, 1.58, 0.53, 0.5),
+            Obstacle.static(3, 2.27, 0.78, 0.5)]
+    pose = (0.725, 0.87, -0.253)
+    out = Planner(CFG).update(pose, objs, 0.0)
+    assert out.status == "rrt" and len(out.points) > 2
+    assert min_clearance(out.points[:, :2], out.points[:, 4], objs) > 0.0
+    # it turns in place first (the first points share the robot's position)
+    assert np.hypot(out.points[1, 0] - pose[0], out.points[1, 1] - pose[1]) < 1e-9
+    # not with a person about: he moves on, so the robot waits rather than turning round
+    with_person = objs + [Obstacle.static(4, 1.9, -0.9, 0.6, label="person")]
+    assert Planner(CFG).update(pose, with_person, 0.0).status == "no_path"
