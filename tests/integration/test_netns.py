@@ -111,9 +111,11 @@ def wait_line(child, text, timeout):
 
 
 def test_stack_across_network_namespaces_reaches_goal(namespaces, tmp_path):
-    # One retry, on a timeout only: a rare planner stall (the robot parked on a held plan right at a safety
-    # circle, seen in about 1 of 5 runs; recorded as an open problem of the planning pillar) is not what this
-    # test is about. A second timeout, a collision or any other outcome fails.
+    # One retry, on a timeout only: what this test is about is the split across hosts, not the drive.  The two
+    # planner stalls that made this test time out (a kept plan whose head followed the robot; a dead end among
+    # markers) are fixed and have their own tests in tests/unit/test_planning.py, and 20 static_objects runs
+    # now all reach the goal; the retry stays so that a slow CI machine's rare timeout does not block a landing.
+    # A second timeout, a collision or any other outcome fails.
     for attempt in range(2):
         run_dir = tmp_path / f"attempt{attempt}"
         run_dir.mkdir()
