@@ -61,7 +61,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
                description="Paper §4.2.3, Tables 20-25: one person from (1.0, 0.2) towards (5.0, 1.0) at 0.25 m/s."),
     Experiment("person_crossing", "person_crossing", PERSON_VARIANTS, rate=1.0,
                description="Crossing person (2.8, -0.2) -> (0.2, 1.3) at 0.25 m/s, diagonally across the path from the front right."),
-    Experiment("person_head_on", "person_head_on", PERSON_VARIANTS, rate=1.5,
+    Experiment("person_head_on", "person_head_on", PERSON_VARIANTS, rate=1.0,
                description="Head-on person (3, 1) -> (0, 0) at 0.25 m/s (the original code's notes), setting off 4 s in."),
 )}
 
