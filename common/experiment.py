@@ -62,7 +62,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     Experiment("person_crossing", "person_crossing", PERSON_VARIANTS, rate=1.0,
                description="Crossing person (2.8, -0.2) -> (0.2, 1.3) at 0.25 m/s, diagonally across the path from the front right."),
     Experiment("person_head_on", "person_head_on", PERSON_VARIANTS, rate=1.0,
-               description="Head-on person (3, 1) -> (0, 0) at 0.25 m/s (the original code's notes), setting off 4 s in."),
+               description="Head-on person (3.63, 1.21) -> (0, 0) through the goal at 0.25 m/s (the original code's notes)."),
 )}
 
 
