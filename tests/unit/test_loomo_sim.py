@@ -280,11 +280,8 @@ def test_depth_lookup_slots_noise_and_misses():
 # ---- the command-line run -----------------------------------------------------------------------------------
 def test_cli_runs_scenario_and_writes_truth(tmp_path):
     scenario = tmp_path / "s.yaml"
-    import socket
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        base = s.getsockname()[1]
-    base = base if base < 60000 else 40000
+    from common.launcher import free_port_block
+    base = free_port_block(6)          # the robot's six ports in a row (one free port was not enough: flaky)
     scenario.write_text(
         "name: cli\nduration_max: 2.0\nobjects:\n  - {x: 0.9, y: 0.3}\n"
         "persons:\n  - {start: [1.0, 0.2], goal: [5.0, 1.0], speed: 0.5, start_with_robot: false}\n")
