@@ -97,12 +97,13 @@ class SimpleMapping:
         self._last_stamp: float | None = None
 
     @classmethod
-    def from_config(cls, mapping_cfg, robot_cfg=None) -> "SimpleMapping":
+    def from_config(cls, mapping_cfg, robot_cfg=None, **extra) -> "SimpleMapping":
+        """`extra`: the keyword arguments a subclass adds (from the same MappingConfig)."""
         fov = robot_cfg.camera_fov_half if robot_cfg is not None else LOOMO_FOV_HALF
         return cls(mapping_cfg.range_max, mapping_cfg.motion_max, mapping_cfg.forget_after,
                    alpha=mapping_cfg.alpha, fov_half_angle=fov, min_obs=mapping_cfg.min_obs,
                    confirm_window=mapping_cfg.confirm_window,
-                   forget_after_person=mapping_cfg.forget_after_person)
+                   forget_after_person=mapping_cfg.forget_after_person, **extra)
 
     @property
     def objects(self) -> list[MappedObject]:
@@ -266,12 +267,10 @@ class TrackingMapping(SimpleMapping):
 
     @classmethod
     def from_config(cls, mapping_cfg, robot_cfg=None) -> "TrackingMapping":
-        fov = robot_cfg.camera_fov_half if robot_cfg is not None else LOOMO_FOV_HALF
         c = mapping_cfg
-        return cls(c.range_max, c.motion_max, c.forget_after, alpha=c.alpha, fov_half_angle=fov, min_obs=c.min_obs,
-                   confirm_window=c.confirm_window, forget_after_person=c.forget_after_person,
-                   person_meas_std=c.person_meas_std, person_accel_std=c.person_accel_std,
-                   person_speed0_std=c.person_speed0_std, person_speed_max=c.person_speed_max)
+        return super().from_config(c, robot_cfg, person_meas_std=c.person_meas_std,
+                                   person_accel_std=c.person_accel_std, person_speed0_std=c.person_speed0_std,
+                                   person_speed_max=c.person_speed_max)
 
     def velocity(self, id_: int) -> tuple[float, float] | None:
         """The tracked velocity (world frame, m/s) of the published person `id_`; None for other ids."""

@@ -4,8 +4,9 @@ Every obstacle lives in the "world" frame (the X_V start frame) with times in se
 the plan is made).  A static object is one point, valid at all times.  A predicted one is a polyline in time:
 its position at time t is the linear interpolation of its points, held constant before the first and after
 the last point.  A predicted one may also grow: `spread` adds to its radius point by point (the prediction's
-uncertainty, which grows with the time ahead), linearly in between.  Each obstacle is interpolated at the robot's own time on each path segment (original bug §f.3
-picked one global "nearest time" for all objects), and an id is never used as a time (original bug §f.5).
+uncertainty, which grows with the time ahead), linearly in between.  Each obstacle is interpolated at the
+robot's own time on each path segment (original bug §f.3 picked one global "nearest time" for all objects),
+and an id is never used as a time (original bug §f.5).
 """
 from __future__ import annotations
 

@@ -101,9 +101,8 @@ class Planner:
         self._prev, self._arrived, self._arrived_at = None, False, None
 
     # ------------------------------------------------------------------------------------------------------
-    def resample(self, poly, heading: float, turn_in_place_beyond: float = math.pi / 2) -> np.ndarray:
-        return resample_path(poly, heading, self.pcfg.speed, self.dt_c, self.w_max,
-                             align_threshold=turn_in_place_beyond)
+    def resample(self, poly, heading: float, **kw) -> np.ndarray:
+        return resample_path(poly, heading, self.pcfg.speed, self.dt_c, self.w_max, **kw)
 
     def points_collide(self, pts: np.ndarray, obs: ObstacleSet) -> bool:
         if len(pts) == 0:
@@ -221,7 +220,8 @@ class Planner:
                 tries = ([(res.smoothed, True)] if res.smoothed is not None else []) + [(res.path, False)]
                 for poly, sm in tries:
                     # a free root may leave at any angle: beyond ψ_max the robot turns in place first
-                    pts = self.resample(poly, pose[2], self.pcfg.psi_max if free_root else math.pi / 2)
+                    pts = (self.resample(poly, pose[2], align_threshold=self.pcfg.psi_max) if free_root
+                           else self.resample(poly, pose[2]))
                     if not self.points_collide(pts, obs):
                         new_pts, smoothed = pts, sm
                         break
