@@ -134,7 +134,7 @@ class Bus:
         handler = on_sample
         if self.clock.mode == "lockstep":
             # replayed one tick at a time: callbacks on Zenoh's receiving thread keep inputs and clock
-            # ticks in the order they were sent (common.clock, common.replay)
+            # ticks in the order they were sent (common.clock, pillars.tools.replay)
             handler = zenoh.handlers.Callback(on_sample, indirect=False)
         self._subs.append(self.session.declare_subscriber(t.key(self.namespace), handler))
 

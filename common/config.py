@@ -3,7 +3,7 @@
 Every parameter of the paper's Tables 3, 5, 7, 9, 11 and 13 lives here, with the defaults of the original
 code (original-system.md §b) where the paper is silent.  Units are SI (m, s, rad) throughout.
 `load_config(path)` raises `ConfigError` naming the offending field; services turn that into a one-line
-message and a non-zero exit.  Environment variables are read in one place only: `common.deploy`.
+message and a non-zero exit.  Environment variables are read in one place only: `common.env`.
 """
 from __future__ import annotations
 

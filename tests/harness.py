@@ -8,8 +8,8 @@ import threading
 
 from common.bus import Bus, open_client, open_router
 from common.clock import Clock
-from common.launcher import free_port
-from common.service import ServiceContext
+from pillars.system.launcher import free_port
+from common.runtime import ServiceContext
 
 
 @contextlib.contextmanager

@@ -8,7 +8,7 @@ from __future__ import annotations
 import time
 
 from common.clock import Rate
-from common.service import ServiceContext, base_parser, service_main
+from common.runtime import ServiceContext, base_parser, service_main
 from services.control.controller import ControlOutput, Controller
 
 NAME = "control"

@@ -2,8 +2,7 @@
 p_obj -> map_obj."""
 from .mapping import LOOMO_FOV_HALF, MAPPING_ALGOS, SimpleMapping, make_mapping
 from .ekf import EKFRobotStateEstimator, UnicycleEKF
-from .pose_history import PoseHistory
 from .robot_state import ROBOT_STATE_ALGOS, RobotState, RobotStateEstimator, make_robot_state_estimator
 
-__all__ = ["LOOMO_FOV_HALF", "MAPPING_ALGOS", "SimpleMapping", "make_mapping", "PoseHistory",
+__all__ = ["LOOMO_FOV_HALF", "MAPPING_ALGOS", "SimpleMapping", "make_mapping",
            "EKFRobotStateEstimator", "UnicycleEKF", "ROBOT_STATE_ALGOS", "RobotState", "RobotStateEstimator", "make_robot_state_estimator"]

@@ -18,10 +18,10 @@ from collections import deque
 import numpy as np
 
 from common.clock import Rate
-from common.service import ServiceContext, service_main
+from common.runtime import ServiceContext, service_main
 
 from .mapping import make_mapping
-from .pose_history import PoseHistory
+from common.pose_history import PoseHistory
 from .robot_state import make_robot_state_estimator
 
 WARN_EVERY = 5.0          # pipeline seconds between repeated warnings

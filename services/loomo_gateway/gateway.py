@@ -17,7 +17,7 @@ import logging
 import threading
 from collections import deque
 
-from common import loomo_protocol as lp
+from common import loomo as lp
 from common import messages as m
 from common.clock import Clock
 

@@ -7,8 +7,8 @@ protocol clients' and Zenoh's threads.  On SIGTERM/SIGINT it sends (0, 0) to the
 from __future__ import annotations
 
 from common.clock import Rate
-from common.deploy import env
-from common.service import ServiceContext, base_parser, service_main
+from common.env import env
+from common.runtime import ServiceContext, base_parser, service_main
 
 from .gateway import LoomoGateway
 

@@ -23,7 +23,7 @@ import threading
 
 import numpy as np
 
-from common.loomo_protocol import Box
+from common.loomo import Box
 
 from .camera import DEPTH_MAX_MM, PinholeCamera
 

@@ -15,7 +15,7 @@ import threading
 
 import numpy as np
 
-from common import loomo_protocol as lp
+from common import loomo as lp
 from common.clock import Clock
 from common.geometry import world_to_body
 

@@ -14,9 +14,9 @@ import threading
 
 from common.clock import Clock
 from common.config import ConfigError
-from common.deploy import env
-from common.lifecycle import install_stop_handlers, setup_logging
-from common.scenario import load_scenario
+from common.env import env
+from common.runtime import install_stop_handlers, setup_logging
+from services.loomo_sim.scenario import load_scenario
 
 from .robot import SimRobot
 from .truth import write_truth

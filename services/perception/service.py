@@ -8,7 +8,7 @@ import cv2
 
 from common.clock import Rate
 from common.messages import BBox
-from common.service import ServiceContext, service_main
+from common.runtime import ServiceContext, service_main
 
 from .detector import decode_image, make_detector
 

@@ -11,7 +11,7 @@ Differences from the original code, on purpose (original-system.md §c.4, §f):
   still collision-free;
 * collision checks are exact (closed-form distance between the robot's segment and each obstacle's
   piecewise-linear motion, services/planning/obstacles.py), where the original tested sample points only.
-Speed (benchmarks/bench_planning.py): whole-tree distance passes are vectorised numpy over a preallocated
+Speed (pillars/study/bench/planning.py): whole-tree distance passes are vectorised numpy over a preallocated
 array; the handful of neighbours per iteration are handled as Python scalars; samples that steer into a
 static circle are rejected first; an edge is checked only against the obstacles it can reach.
 """

@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 
 from common.clock import Rate
-from common.service import ServiceContext, base_parser, service_main
+from common.runtime import ServiceContext, base_parser, service_main
 from services.planning.obstacles import (merge_obstacles, obstacles_from_map_obj, obstacles_from_p_obj,
                                          obstacles_from_t_obj)
 from services.planning.planner import Planner

@@ -12,9 +12,9 @@ from __future__ import annotations
 from collections import deque
 
 from common.clock import Rate
-from common.service import ServiceContext, service_main
+from common.runtime import ServiceContext, service_main
 from services.estimation.mapping import SimpleMapping
-from services.estimation.pose_history import PoseHistory
+from common.pose_history import PoseHistory
 
 from .linear import Observation, make_predictor
 

@@ -15,13 +15,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from common import loomo_protocol as lp
+from common import loomo as lp
 from common import messages as m
 from common.clock import Clock
 from common.config import config_from_dict
 from services.control.controller import Controller
 from services.estimation.mapping import make_mapping
-from services.estimation.pose_history import PoseHistory
+from common.pose_history import PoseHistory
 from services.estimation.robot_state import make_robot_state_estimator
 from services.loomo_gateway.gateway import LoomoGateway
 from services.perception.detector import decode_image, make_detector

@@ -35,9 +35,9 @@ from common import messages as m
 from common.bus import Bus, open_client, open_router
 from common.clock import Clock
 from common.config import config_from_dict
-from common.launcher import free_port, free_port_block
+from pillars.system.launcher import free_port, free_port_block
 from common.schema import SCHEMA_DIR
-from common.scenario import Scenario, StaticObject
+from services.loomo_sim.scenario import Scenario, StaticObject
 from common.topics import TOPICS
 from tests.samples import sample
 

@@ -5,8 +5,8 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from common.record import trim
-from common.run import run_scenario
+from pillars.system.record import trim
+from pillars.system.run import run_scenario
 from common.topics import TOPICS
 
 HERE = Path(__file__).resolve().parent

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from common.experiment import run_experiment
+from pillars.study.experiment import run_experiment
 
 pytestmark = pytest.mark.integration
 

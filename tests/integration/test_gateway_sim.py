@@ -21,9 +21,9 @@ import pytest
 from common.bus import Bus, open_client, open_router
 from common.clock import Clock
 from common.config import config_from_dict
-from common.scenario import RobotStart, Scenario, StaticObject
+from services.loomo_sim.scenario import RobotStart, Scenario, StaticObject
 from services.loomo_sim import camera as cam_mod
-from common.launcher import free_port, free_port_block
+from pillars.system.launcher import free_port, free_port_block
 from services.loomo_sim.robot import SimRobot
 
 pytestmark = pytest.mark.integration

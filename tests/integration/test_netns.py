@@ -1,7 +1,7 @@
 """Several hosts: router, robot side and PC side in separate network namespaces, joined by veth pairs on a bridge
 (as a deployment over Wi-Fi would be), drive scenarios/static_objects.yaml to the goal.
 
-    ns "router": common.router                   10.200.1.1   listens on tcp/10.200.1.1:7447
+    ns "router": pillars.system.router                   10.200.1.1   listens on tcp/10.200.1.1:7447
     ns "robot" : loomo_sim + loomo_gateway       10.200.1.2   the robot's six ports; gateway -> router
     ns "pc"    : perception, estimation, (prediction), planning, control   10.200.1.3   -> router
     ns "net"   : the bridge br0 joining the three veth pairs (the "Wi-Fi")
@@ -23,9 +23,9 @@ import pytest
 
 from common.clock import Clock
 from common.config import dump_config
-from common.launcher import Launcher
-from common.processes import enabled_processes, process
-from common.scenario import load_scenario
+from pillars.system.launcher import Launcher
+from pillars.system.processes import enabled_processes, process
+from services.loomo_sim.scenario import load_scenario
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
@@ -153,14 +153,14 @@ def _split_run(namespaces, tmp_path) -> dict:
             started[spec.name] = launchers[role].start(spec, args)
 
         # the stack is really split: the router listens in its namespace only, and is reached across the bridge
-        assert namespaces.run("router", sys.executable, "-m", "common.health", "--listening",
+        assert namespaces.run("router", sys.executable, "-m", "pillars.system.health", "--listening",
                               str(ROUTER_PORT)).returncode == 0
-        assert namespaces.run("pc", sys.executable, "-m", "common.health", "--listening",
+        assert namespaces.run("pc", sys.executable, "-m", "pillars.system.health", "--listening",
                               str(ROUTER_PORT)).returncode == 1
         deadline = time.monotonic() + 30
         for name in started:
             while time.monotonic() < deadline and namespaces.run(
-                    "robot" if name == "loomo_gateway" else "pc", sys.executable, "-m", "common.health", name,
+                    "robot" if name == "loomo_gateway" else "pc", sys.executable, "-m", "pillars.system.health", name,
                     "--config", str(cfg_file), "--quiet").returncode != 0:
                 time.sleep(0.3)
         alive = {n: c.alive() for n, c in started.items()}

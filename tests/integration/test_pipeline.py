@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from common.run import run_scenario
+from pillars.system.run import run_scenario
 
 pytestmark = pytest.mark.integration
 

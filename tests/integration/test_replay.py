@@ -6,9 +6,9 @@ import pytest
 
 from common.bus import Bus, open_client, open_router
 from common.clock import Clock
-from common.launcher import free_port
-from common.record import read_recording
-from common.replay import replay_service, republish
+from pillars.system.launcher import free_port
+from pillars.system.record import read_recording
+from pillars.tools.replay import replay_service, republish
 
 pytestmark = pytest.mark.integration
 
@@ -46,7 +46,7 @@ def test_changed_planner_constant_fails_with_a_readable_diff(tmp_path):
 
 
 def test_cli_exit_status(tmp_path):
-    from common.cli import main
+    from pillars.cli import main
     assert main(["replay", str(CAMERA), "--service", "perception", "--diff", str(tmp_path / "d.txt")]) == 0
     assert "RESULT: identical" in (tmp_path / "d.txt").read_text()
 
@@ -69,7 +69,7 @@ def test_republish_on_the_bus():
 
 
 def test_recorded_run_replays_planning_and_control(tmp_path):
-    from common.run import run_scenario
+    from pillars.system.run import run_scenario
     rec = tmp_path / "run.mcap"
     res = run_scenario("scenarios/static_objects.yaml", tmp_path / "run", rate=2.0, plot=False, record=rec,
                        record_keys=["p_obj", "x_imu", "x_v", "map_obj", "path", "control_cmds"])
@@ -79,7 +79,7 @@ def test_recorded_run_replays_planning_and_control(tmp_path):
     for service in ("planning", "control"):
         out = replay_service(rec, service, work_dir=tmp_path / service)
         # A fresh recording can hold an input that raced its tick by a few ms (seen: a map_obj arriving just
-        # before a planning tick, 1 path of 21; lockstep pins only the races listed in common/replay.py).
+        # before a planning tick, 1 path of 21; lockstep pins only the races listed in pillars/tools/replay.py).
         # The exact zero-difference replays are the reference recordings above; here at most one message.
         different = sum(t.different for t in out.topics.values())
         assert out.error == "" and different <= 1, out.report()

@@ -10,8 +10,8 @@ import pytest
 
 from common.bus import Bus, open_client, open_router
 from common.clock import Clock
-from common.launcher import free_port
-from common.topictools import alive, hz_lines, topics_table
+from pillars.system.launcher import free_port
+from pillars.tools.topics import alive, hz_lines, topics_table
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
@@ -54,7 +54,7 @@ def test_topics_lists_rate_and_publisher(live_bus):
 
 
 def test_echo_prints_decoded_json_lines(live_bus):
-    out = subprocess.run([sys.executable, "-m", "common.cli", "echo", "x_v", "--connect", live_bus, "-n", "3",
+    out = subprocess.run([sys.executable, "-m", "pillars.cli", "echo", "x_v", "--connect", live_bus, "-n", "3",
                           "--duration", "10"], cwd=ROOT, capture_output=True, text=True, timeout=30)
     lines = [json.loads(x) for x in out.stdout.splitlines()]
     assert len(lines) == 3, out.stdout + out.stderr
@@ -63,7 +63,7 @@ def test_echo_prints_decoded_json_lines(live_bus):
 
 
 def test_hz_reports_the_rate(live_bus):
-    out = subprocess.run([sys.executable, "-m", "common.cli", "hz", "loomo/x_v", "--connect", live_bus,
+    out = subprocess.run([sys.executable, "-m", "pillars.cli", "hz", "loomo/x_v", "--connect", live_bus,
                           "--duration", "2.2"], cwd=ROOT, capture_output=True, text=True, timeout=30)
     last = out.stdout.strip().splitlines()[-1]
     hz = float(last.split("rate ", 1)[1].split(" Hz")[0])

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from common.config import PillarsConfig
-from common.launcher import free_port, free_port_block
+from pillars.system.launcher import free_port, free_port_block
 
 pytestmark = pytest.mark.integration
 
@@ -43,7 +43,7 @@ def _start_up(tmp_path):
     cfg["robot"]["base_port"] = free_port_block(6)
     cfg_path = tmp_path / "c.yaml"
     cfg_path.write_text(yaml.safe_dump(cfg))
-    proc = subprocess.Popen([sys.executable, "-m", "common.cli", "up", "--config", str(cfg_path)],
+    proc = subprocess.Popen([sys.executable, "-m", "pillars.cli", "up", "--config", str(cfg_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
                             start_new_session=True)
     deadline = time.monotonic() + 40

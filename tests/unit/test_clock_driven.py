@@ -7,8 +7,8 @@ import pytest
 from common.bus import Bus, open_client, open_router
 from common.clock import Clock, DrivenClock, Rate
 from common.config import ClockConfig
-from common.launcher import free_port
-from common.replay import ClockDriver
+from pillars.system.launcher import free_port
+from pillars.tools.replay import ClockDriver
 
 
 @pytest.fixture()

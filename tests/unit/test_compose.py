@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from common import compose
+from pillars.system import compose
 from common.config import load_config
-from common.processes import PROCESSES, enabled_processes
+from pillars.system.processes import PROCESSES, enabled_processes
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -58,7 +58,7 @@ def test_committed_compose_files_up_to_date():
 
 
 def test_pillars_compose_check_command():
-    r = subprocess.run([sys.executable, "-m", "common.cli", "compose", "--check"], capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "pillars.cli", "compose", "--check"], capture_output=True, text=True,
                        cwd=ROOT, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "up to date" in r.stdout
@@ -71,7 +71,7 @@ def test_every_process_is_a_service_running_its_module():
         svc = doc["services"][p.name]
         assert svc["command"][:3] == ["python", "-m", p.module]
         assert svc["restart"] == "unless-stopped"
-        assert svc["healthcheck"]["test"][:4] == ["CMD", "python", "-m", "common.health"]
+        assert svc["healthcheck"]["test"][:4] == ["CMD", "python", "-m", "pillars.system.health"]
         if p.role in ("pillar", "gateway"):
             assert svc["environment"]["PILLARS_ROUTER"] == compose.ROUTER
             assert svc["depends_on"]["router"] == {"condition": "service_healthy"}
@@ -173,7 +173,7 @@ def test_every_command_is_provided_by_the_package():
 
 def test_command_checker_rejects_what_does_not_exist():
     cmds = [["python", "-m", "services.no_such_pillar"], ["python", "-m", "json.tool"],
-            ["python", "-m", "common.router", "--no-such-option"], ["python", "-m", "common.health"]]
+            ["python", "-m", "pillars.system.router", "--no-such-option"], ["python", "-m", "pillars.system.health"]]
     r = subprocess.run([sys.executable, "-m", "tests.compose_commands"], input=json.dumps(cmds),
                        capture_output=True, text=True, cwd=ROOT, timeout=60)
     verdicts = json.loads(r.stdout)

@@ -1,4 +1,4 @@
-"""common.health, the containers' liveness checks: each says healthy when it is and unhealthy when it is not."""
+"""pillars.system.health, the containers' liveness checks: each says healthy when it is and unhealthy when it is not."""
 import os
 import socket
 import subprocess
@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from common import health
+from pillars.system import health
 from common.bus import Bus, open_client, open_router
 from common.clock import Clock
-from common.launcher import free_port
+from pillars.system.launcher import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -25,7 +25,7 @@ def router():
 
 def run_health(*args):
     env = {k: v for k, v in os.environ.items() if not k.startswith("PILLARS_")}
-    return subprocess.run([sys.executable, "-m", "common.health", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "pillars.system.health", *args], capture_output=True, text=True,
                           cwd=ROOT, env=env, timeout=30)
 
 

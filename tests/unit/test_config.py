@@ -69,7 +69,7 @@ def test_unreadable_and_malformed_files(tmp_path):
 def test_service_exits_with_message_on_bad_config(tmp_path):
     p = tmp_path / "c.yaml"
     p.write_text("control:\n  dt: 0\n")
-    r = subprocess.run([sys.executable, "-m", "common.router", "--config", str(p)], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "pillars.system.router", "--config", str(p)], capture_output=True,
                        text=True, timeout=30)
     assert r.returncode == 2
     assert "control.dt" in r.stderr

@@ -275,7 +275,7 @@ def test_planner_and_controller_reach_the_goal_around_the_static_objects():
     """Closed loop: Planner every planning.dt, Controller every control.dt, Eq. 10 plant; the robot reaches
     the goal and never comes within any object's safety radius."""
     from services.planning import Obstacle, Planner
-    from common.scenario import load_scenario
+    from services.loomo_sim.scenario import load_scenario
     sc = load_scenario("static_objects")
     obs = [Obstacle.static(i + 1, o.x, o.y, CFG.planning.safety_radius_object) for i, o in enumerate(sc.objects)]
     planner, ctl = Planner(CFG), Controller(CFG)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from benchmarks.slsqp_mpc import SLSQPMPC
+from pillars.study.bench.slsqp_mpc import SLSQPMPC
 from common.config import load_config
 from services.control import MPC
 
@@ -54,7 +54,7 @@ def test_slsqp_reaches_the_casadi_optimum_within_the_bounds():
 
 
 def test_benchmark_episode_reaches_the_goal():
-    from benchmarks.bench_control import run_episode
+    from pillars.study.bench.control import run_episode
     mpc = MPC(C, R, n_horizon=6)
     ep = run_episode(CFG, mpc, SLSQPMPC(mpc), seed=0)
     assert ep.reached and ep.fallbacks == 0 and ep.duration < 30.0

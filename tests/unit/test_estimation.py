@@ -13,9 +13,9 @@ from common.bus import Bus, open_client, open_router
 from common.clock import Clock
 from common.config import PillarsConfig, config_from_dict
 from common.geometry import compose
-from common.service import ServiceContext
+from common.runtime import ServiceContext
 from services.estimation.mapping import MAPPING_ALGOS, PersonTrack, SimpleMapping, TrackingMapping, make_mapping
-from services.estimation.pose_history import PoseHistory
+from common.pose_history import PoseHistory
 from services.estimation.robot_state import ROBOT_STATE_ALGOS, RobotStateEstimator, make_robot_state_estimator
 
 X0 = (2.0, -1.5, 0.6)
@@ -460,7 +460,7 @@ def test_service_without_mapping_publishes_no_map(zenoh_pair):
 
 
 def test_pose_history_same_stamp_newest_wins():
-    from services.estimation import PoseHistory
+    from common.pose_history import PoseHistory
     h = PoseHistory()
     h.add(10.0, (0.0, 0.0, 0.0))
     h.add(10.0, (0.0, 0.0, 1.0))

@@ -181,7 +181,7 @@ def test_service_runs_the_ekf():
 
     from common.bus import Bus, open_client, open_router
     from common.clock import Clock
-    from common.service import ServiceContext
+    from common.runtime import ServiceContext
     from services.estimation.service import run
 
     with socket.socket() as sock:

@@ -1,13 +1,11 @@
-"""Experiment metrics and report (common/experiment_report.py) on synthetic runs with known answers."""
+"""Experiment metrics and report (pillars/study/report.py) on synthetic runs with known answers."""
 import json
 import math
 
 import numpy as np
 import pytest
 
-from common import experiment_report as er
-
-
+from pillars.study import report as er
 def _truth(x, y, theta, objects=(), persons=(), collisions=(), length=None, seed=1, outcome="goal_reached"):
     n = len(x)
     return {"trace": {"t": list(np.arange(n) * 0.05), "x": list(x), "y": list(y), "theta": list(theta)},

@@ -3,7 +3,7 @@ import logging
 
 import pytest
 
-from common import loomo_protocol as lp
+from common import loomo as lp
 from common import messages as m
 from services.loomo_gateway.command_gate import CommandGate
 from services.loomo_gateway.gateway import bboxes_to_boxes, positions_to_objects

@@ -8,9 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from common import loomo_protocol as lp
-
-
+from common import loomo as lp
 def test_port_table_matches_the_original_protocol():
     sizes = {s.offset: s.frame_size(4) for s in lp.PORTS}
     assert sizes == {0: 8, 1: 160 * 120 * 3, 2: 20, 3: 40, 4: 40, 5: 100}

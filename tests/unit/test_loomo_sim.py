@@ -12,8 +12,8 @@ import pytest
 
 from common.config import config_from_dict
 from common.geometry import compose
-from common.loomo_protocol import Box
-from common.scenario import Noise, Person, RobotStart, Scenario, StaticObject
+from common.loomo import Box
+from services.loomo_sim.scenario import Noise, Person, RobotStart, Scenario, StaticObject
 from services.loomo_sim import camera as cam_mod
 from services.loomo_sim.camera import PinholeCamera, RenderBody, SceneRenderer
 from services.loomo_sim.depth import DepthLookup
@@ -280,7 +280,7 @@ def test_depth_lookup_slots_noise_and_misses():
 # ---- the command-line run -----------------------------------------------------------------------------------
 def test_cli_runs_scenario_and_writes_truth(tmp_path):
     scenario = tmp_path / "s.yaml"
-    from common.launcher import free_port_block
+    from pillars.system.launcher import free_port_block
     base = free_port_block(6)          # the robot's six ports in a row (one free port was not enough: flaky)
     scenario.write_text(
         "name: cli\nduration_max: 2.0\nobjects:\n  - {x: 0.9, y: 0.3}\n"
@@ -346,7 +346,7 @@ def test_cli_rejects_bad_scenario(tmp_path):
 def test_run_ends_goal_reached_and_records_truth():
     """The robot loop (no clients) driven to a goal 1 m ahead, at clock rate 20."""
     import threading
-    from common import loomo_protocol as lp
+    from common import loomo as lp
     cfg = _cfg(clock={"rate": 20.0}, planning={"goal": [1.0, 0.0]})
     sc = Scenario(name="goal", goal=(1.0, 0.0), duration_max=30.0)
     robot = SimRobot(sc, cfg)

@@ -211,7 +211,7 @@ def test_service_publishes_boxes_and_empty_lists():
     from common.bus import Bus, open_client, open_router
     from common.clock import Clock
     from common.config import config_from_dict
-    from common.service import ServiceContext
+    from common.runtime import ServiceContext
     from services.perception.service import run
 
     with socket.socket() as s:

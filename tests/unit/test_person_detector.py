@@ -10,7 +10,7 @@ from common.config import PerceptionConfig
 from services.loomo_gateway.gateway import positions_to_objects
 from services.loomo_sim.camera import PinholeCamera, RenderBody, SceneRenderer
 from services.loomo_sim.depth import DepthLookup
-from common.loomo_protocol import Box
+from common.loomo import Box
 from services.perception.detector import make_detector
 from services.perception.person import HogPersonDetector, MarkerAndPersonDetector, nms
 
@@ -88,7 +88,7 @@ def test_gateway_copies_box_labels_to_the_positions_it_answers():
 
 def test_gateway_answers_positions_with_the_labels_of_the_boxes_sent():
     """Through LoomoGateway.on_bboxes -> (robot answers) -> _on_positions, without sockets."""
-    from common import loomo_protocol as lp
+    from common import loomo as lp
     from common.clock import Clock
     from common.config import PillarsConfig
     from services.loomo_gateway.gateway import LoomoGateway

@@ -11,7 +11,7 @@ import pytest
 
 from common import messages as m
 from common.config import config_from_dict, load_config
-from common.scenario import load_scenario
+from services.loomo_sim.scenario import load_scenario
 from services.planning import (Obstacle, Planner, PRRTStar, merge_obstacles, obstacles_from_map_obj,
                                obstacles_from_p_obj, obstacles_from_t_obj, resample_path, smooth_path,
                                straight_line_collides)

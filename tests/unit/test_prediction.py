@@ -13,7 +13,7 @@ from common import messages as m
 from common.bus import Bus, open_client, open_router
 from common.clock import Clock
 from common.config import PredictionConfig, config_from_dict
-from common.service import ServiceContext
+from common.runtime import ServiceContext
 from services.prediction.linear import PREDICTORS, ConstantVelocityPredictor, Observation, make_predictor
 from services.prediction.service import PObjTracker
 

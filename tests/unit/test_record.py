@@ -13,9 +13,9 @@ from mcap.reader import make_reader
 
 from common.bus import Bus, open_client, open_router
 from common.clock import Clock
-from common.launcher import free_port
-from common.record import READY_LINE, Recorder, read_recording, trim
-from common.replay import compare
+from pillars.system.launcher import free_port
+from pillars.system.record import READY_LINE, Recorder, read_recording, trim
+from pillars.tools.replay import compare
 from common.schema import topic_schema
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -67,7 +67,7 @@ def test_recording_round_trip(endpoint, tmp_path):
 
 def test_kill_9_keeps_the_complete_chunks(endpoint, tmp_path):
     out = tmp_path / "k.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "common.record", str(out), "x_v", "--connect", endpoint,
+    proc = subprocess.Popen([sys.executable, "-m", "pillars.system.record", str(out), "x_v", "--connect", endpoint,
                              "--flush-every", "0.2"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 20

@@ -1,6 +1,6 @@
 """The topic table: every Table 1 connection, once, consistent with the process table and the config."""
 from common.config import PillarsConfig
-from common.processes import PROCESSES
+from pillars.system.processes import PROCESSES
 from common.topics import TOPICS, by_key, topic
 
 TABLE1 = ["camera", "bboxes", "p_obj", "x_imu", "x_v", "map_obj", "t_obj", "path", "control_cmds"]

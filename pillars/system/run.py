@@ -1,5 +1,5 @@
 """Orchestration of whole deployments: `pillars up` (until Ctrl-C) and `pillars run SCENARIO` (headless,
-to the end of the scenario), both from the process table in common.processes."""
+to the end of the scenario), both from the process table in pillars.system.processes."""
 from __future__ import annotations
 
 import json
@@ -12,9 +12,9 @@ from pathlib import Path
 
 from common.clock import Clock
 from common.config import PillarsConfig, dump_config, load_config
-from common.launcher import Launcher, free_port, free_port_block, wait_port
-from common.processes import enabled_processes, process
-from common.scenario import load_scenario
+from pillars.system.launcher import Launcher, free_port, free_port_block, wait_port
+from pillars.system.processes import enabled_processes, process
+from services.loomo_sim.scenario import load_scenario
 
 log = logging.getLogger("pillars.run")
 
@@ -120,13 +120,13 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     kill_after: {process name: pipeline seconds} kills that process mid-run (robustness tests).
     scenario_overrides: merged into the scenario (e.g. {"duration_max": 20}); the run folder keeps the
     scenario exactly as run, so the run can be repeated.
-    record: MCAP file to record the run into (common.record; record_keys: Table 1 names, default all),
+    record: MCAP file to record the run into (pillars.system.record; record_keys: Table 1 names, default all),
     from before the pillars start to the end of the run."""
     import yaml
 
     from common.config import deep_merge
-    from common.report import plot_run  # matplotlib only when needed
-    from common.scenario import Scenario
+    from pillars.study.figures import plot_run  # matplotlib only when needed
+    from services.loomo_sim.scenario import Scenario
 
     scn = load_scenario(scenario_path)
     if scenario_overrides:
@@ -153,12 +153,12 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
 
     def open_tap():
         nonlocal tap
-        from common.tap import BusTap
+        from pillars.system.tap import BusTap
         tap = BusTap(endpoint, cfg.namespace, clock)
         if record:   # its own process: arrival times not delayed by this one's work
-            from common.processes import ProcessSpec
-            from common.record import READY_LINE
-            rec = launcher.start(ProcessSpec("recorder", "common.record", "tool"),
+            from pillars.system.processes import ProcessSpec
+            from pillars.system.record import READY_LINE
+            rec = launcher.start(ProcessSpec("recorder", "pillars.system.record", "tool"),
                                  ["--config", str(cfg_file), str(record), *(record_keys or [])])
             deadline = time.monotonic() + STARTUP_TIMEOUT
             while not any(READY_LINE in ln for ln in rec.lines) and rec.alive() and time.monotonic() < deadline:

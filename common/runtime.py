@@ -1,32 +1,49 @@
-"""What every service's main() shares: arguments, configuration, logging, the Zenoh session, signals.
+"""What every process's main() shares: arguments, configuration, logging, the Zenoh session, signals.
 
 A service module provides `run(ctx)` (its main loop) and calls `service_main("name", run)` from main().
-The algorithm itself lives in a plain class beside it, testable without Zenoh.
+The algorithm itself lives in a plain class beside it, testable without Zenoh.  Logging and stop signals
+need no Zenoh (the simulated Loomo, a robot with no bus, uses them too), so Zenoh is imported only by
+service_main.
 """
 from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 import threading
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
-from common.bus import Bus, open_client
 from common.clock import Clock
 from common.config import ConfigError, PillarsConfig, load_config
-from common.deploy import env
-from common.lifecycle import install_stop_handlers, setup_logging
+from common.env import env
+
+if TYPE_CHECKING:
+    from common.bus import Bus
 
 EXIT_CONFIG = 2
 EXIT_TRANSPORT = 3
+
+
+def setup_logging(level: str = "INFO") -> None:
+    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO),
+                        format="%(asctime)s %(levelname)-7s %(name)s: %(message)s", datefmt="%H:%M:%S")
+
+
+def install_stop_handlers(stop: threading.Event) -> None:
+    """SIGTERM and SIGINT set `stop`; the main loop then shuts down cleanly."""
+    def handler(signum, _frame):
+        stop.set()
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
 
 
 @dataclass
 class ServiceContext:
     name: str
     cfg: PillarsConfig
-    bus: Bus
+    bus: "Bus"
     clock: Clock
     stop: threading.Event
     log: logging.Logger
@@ -57,6 +74,7 @@ def service_main(name: str, run: Callable[[ServiceContext], None], argv: list[st
     except ConfigError as e:
         print(f"{name}: {e}", file=sys.stderr)
         return EXIT_CONFIG
+    from common.bus import Bus, open_client
     endpoint = args.connect or env("PILLARS_ROUTER") or cfg.transport.connect
     stop = threading.Event()
     install_stop_handlers(stop)

@@ -1,14 +1,14 @@
 """Liveness checks for container healthchecks (compose.yaml) and scripts: exit 0 when healthy, 1 when not.
 
-    python -m common.health PROCESS          that process's Bus is up: its liveliness token
+    python -m pillars.system.health PROCESS          that process's Bus is up: its liveliness token
                                              <namespace>/@alive/PROCESS is seen through the router
-    python -m common.health --router         the Zenoh router answers (a client session opens)
-    python -m common.health --listening PORT a TCP socket listens on PORT in this network namespace
+    python -m pillars.system.health --router         the Zenoh router answers (a client session opens)
+    python -m pillars.system.health --listening PORT a TCP socket listens on PORT in this network namespace
 
 The router endpoint is --connect, else $PILLARS_ROUTER, else transport.connect; the namespace comes from
 the configuration ($PILLARS_CONFIG or the default).  --listening reads /proc/net/tcp{,6} and never
 connects: the simulated Loomo serves one client per port and a probe connection would replace the
-gateway's (common.loomo_protocol.ProtocolServer), so a connect-based check would break the robot link.
+gateway's (common.loomo.ProtocolServer), so a connect-based check would break the robot link.
 """
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 from common.config import ConfigError, load_config
-from common.deploy import env
+from common.env import env
 
 EXIT_OK, EXIT_UNHEALTHY, EXIT_CONFIG = 0, 1, 2
 TCP_LISTEN = "0A"    # the kernel's st value for LISTEN in /proc/net/tcp
@@ -64,7 +64,7 @@ def router_alive(endpoint: str) -> tuple[bool, str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m common.health", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m pillars.system.health", description=__doc__.split("\n\n")[0])
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument("process", nargs="?", help="process name of the table (its Bus liveliness token)")
     what.add_argument("--router", action="store_true", help="the Zenoh router answers a client session")

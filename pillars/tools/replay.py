@@ -41,8 +41,8 @@ import zenoh
 
 from common.clock import ACK_KEY, CLOCK_KEY, in_order
 from common.config import config_from_dict, deep_merge, dump_config
-from common.processes import PROCESSES, process
-from common.record import Recorded, Recording, read_recording
+from pillars.system.processes import PROCESSES, process
+from pillars.system.record import Recorded, Recording, read_recording
 from common.topics import TOPICS
 
 log = logging.getLogger("pillars.replay")
@@ -385,7 +385,7 @@ def replay_service(rec_path: str | Path, service: str, atol: float = 1e-6, rtol:
                    pace: str = "lockstep", speed: float = 1.0, sets: list[str] | None = None,
                    keep_budget: bool = False, work_dir: Path | None = None, echo: bool = False) -> ReplayResult:
     from common.bus import open_client, open_router
-    from common.launcher import Launcher, free_port
+    from pillars.system.launcher import Launcher, free_port
 
     rec = read_recording(rec_path)
     spec = process(service)
@@ -558,7 +558,7 @@ def republish(rec_path: str | Path, endpoint: str, rate: float = 1.0, loop: bool
 
 # ---- CLI ---------------------------------------------------------------------------------------------------
 def _cmd_replay(a) -> int:
-    from common.lifecycle import setup_logging
+    from common.runtime import setup_logging
     setup_logging("WARNING")
     if a.service:
         try:
@@ -575,7 +575,7 @@ def _cmd_replay(a) -> int:
     import signal
 
     from common.config import load_config
-    from common.deploy import env
+    from common.env import env
     cfg = load_config(a.config or env("PILLARS_CONFIG"))
     endpoint = a.connect or env("PILLARS_ROUTER") or cfg.transport.connect
     stop = threading.Event()

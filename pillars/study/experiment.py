@@ -1,6 +1,6 @@
 """`pillars experiment NAME --runs 20`: the paper's §4.2 experiments, repeated with seeds, on the simulated Loomo.
 
-Every run goes through the whole process pipeline (`common.run.run_scenario`: router, simulated Loomo, gateway,
+Every run goes through the whole process pipeline (`pillars.system.run.run_scenario`: router, simulated Loomo, gateway,
 pillars; Zenoh and the socket protocol, nothing bypassed).  Run i of a batch has seed seed0 + i: it seeds the
 simulator's noise (scenario.seed) and the planner's sampling (planning.seed); the same seeds are used for every
 variant, so PRRT* and RRT* meet the same noise.  A run folder keeps scenario.yaml and config.yaml exactly as run:
@@ -25,8 +25,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from common import experiment_report as er
-
+from pillars.study import report as er
 log = logging.getLogger("pillars.experiment")
 
 
@@ -70,7 +69,7 @@ def run_one(exp: Experiment, variant: Variant, i: int, seed: int, exp_dir: Path,
             extra_overrides: dict | None = None, scenario_overrides: dict | None = None) -> dict:
     """One seeded run through the whole pipeline; returns its runs.csv row (and leaves series.json)."""
     from common.config import deep_merge
-    from common.run import run_scenario
+    from pillars.system.run import run_scenario
     run_dir = exp_dir / f"{variant.key}-{i:02d}"
     overrides = deep_merge(deep_merge(variant.overrides, {"planning": {"seed": seed}}), extra_overrides or {})
     t0 = time.monotonic()
@@ -180,7 +179,7 @@ def _parse_set(items: list[str]) -> dict:
 
 
 def _cmd(a) -> int:
-    from common.service import setup_logging
+    from common.runtime import setup_logging
     setup_logging("WARNING")
     if a.report_only:
         p = Path(a.out) / "report.md"

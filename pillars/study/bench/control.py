@@ -8,7 +8,7 @@ and a slightly different start pose, and runs from rest to the goal, so the sequ
 start from rest, new paths, curves around the objects and the stop.
 
 Baseline on identical problems: every problem the CasADi MPC solved is recorded with its initial guess
-(x0, reference, previous command, guess) and the SLSQP solver (benchmarks/slsqp_mpc.py) solves the same
+(x0, reference, previous command, guess) and the SLSQP solver (pillars/study/bench/slsqp_mpc.py) solves the same
 problem from the same guess.  Both costs are evaluated with the same Eq. 12 function, so "mean J" shows
 that the speed is not bought with a worse solution.  At N = 20 SLSQP takes about a second per problem,
 so only an evenly spaced subset (--baseline-max) is solved there; the CasADi figures of that subset are
@@ -131,7 +131,7 @@ def _cross_track(P: np.ndarray, p) -> float:
 
 def run_episode(cfg, solver, scorer, seed: int, record: bool = True, t_max: float = 60.0) -> Episode:
     from common import messages as m
-    from common.scenario import load_scenario
+    from services.loomo_sim.scenario import load_scenario
     from services.control import Controller
     from services.control.tracker import path_array
     from services.planning import Obstacle, Planner
@@ -182,7 +182,7 @@ def run(args) -> int:
     import casadi
     import scipy
 
-    from benchmarks.slsqp_mpc import SLSQPMPC
+    from pillars.study.bench.slsqp_mpc import SLSQPMPC
     from common.config import load_config
     from services.control import MPC
 

@@ -98,7 +98,7 @@ def to_json(msg: m.Message, full_bytes: bool = False) -> str:
 def _session(a):
     from common.bus import open_client
     from common.config import load_config
-    from common.deploy import env
+    from common.env import env
     cfg = load_config(a.config or env("PILLARS_CONFIG"))
     endpoint = a.connect or env("PILLARS_ROUTER") or cfg.transport.connect
     return open_client(endpoint), cfg.namespace

@@ -1,6 +1,6 @@
 """`pillars bench NAME`: benchmarks that print median / p99 against a baseline measured in the same run.
 
-Each benchmark is a module benchmarks/bench_<name>.py with `add_arguments(parser)` and `run(args) -> int`.
+Each benchmark is a module pillars/study/bench/<name>.py with `add_arguments(parser)` and `run(args) -> int`.
 """
 from __future__ import annotations
 
@@ -14,9 +14,9 @@ def register(sub) -> None:
     bsub = p.add_subparsers(dest="bench", required=True)
     for name in BENCHMARKS:
         try:
-            mod = importlib.import_module(f"benchmarks.bench_{name}")
+            mod = importlib.import_module(f"pillars.study.bench.{name}")
         except ModuleNotFoundError as e:
-            if e.name != f"benchmarks.bench_{name}":
+            if e.name != f"pillars.study.bench.{name}":
                 raise
             continue
         bp = bsub.add_parser(name, help=(mod.__doc__ or "").strip().splitlines()[0] if mod.__doc__ else None)

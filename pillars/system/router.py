@@ -8,12 +8,12 @@ import threading
 
 from common.bus import open_router
 from common.config import ConfigError, load_config
-from common.deploy import env
-from common.service import install_stop_handlers, setup_logging
+from common.env import env
+from common.runtime import install_stop_handlers, setup_logging
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m common.router", description=__doc__)
+    p = argparse.ArgumentParser(prog="python -m pillars.system.router", description=__doc__)
     p.add_argument("--config", help="configuration file (transport.router_listen)")
     p.add_argument("--listen", help="endpoint to listen on, e.g. tcp/0.0.0.0:7447")
     args = p.parse_args(argv)

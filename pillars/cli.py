@@ -9,13 +9,13 @@ from common.config import ConfigError
 
 
 def _cmd_up(a) -> int:
-    from common.run import up
+    from pillars.system.run import up
     return up(a.config, robot_host=a.robot, scenario=a.scenario)
 
 
 def _cmd_run(a) -> int:
-    from common.run import run_scenario
-    from common.service import setup_logging
+    from pillars.system.run import run_scenario
+    from common.runtime import setup_logging
     setup_logging("WARNING")
     res = run_scenario(a.scenario, Path(a.out) if a.out else None, rate=a.rate, config_path=a.config,
                        echo=a.verbose, record=a.record, record_keys=a.record_keys or None)
@@ -40,7 +40,7 @@ def _cmd_schema(a) -> int:
 
 
 def _cmd_compose(a) -> int:
-    from common import compose
+    from pillars.system import compose
     return compose.main(["--check"] if a.check else [])
 
 
@@ -55,7 +55,7 @@ def _cmd_topics_table(a) -> int:
     return 0
 
 
-PLUGIN_COMMANDS = ("common.bench", "common.record", "common.replay", "common.topictools", "common.experiment")
+PLUGIN_COMMANDS = ("pillars.study.bench", "pillars.system.record", "pillars.tools.replay", "pillars.tools.topics", "pillars.study.experiment")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -21,7 +21,7 @@ class ProcessSpec:
 
 
 PROCESSES: tuple[ProcessSpec, ...] = (
-    ProcessSpec("router", "common.router", "router"),
+    ProcessSpec("router", "pillars.system.router", "router"),
     ProcessSpec("loomo_sim", "services.loomo_sim", "robot"),
     ProcessSpec("loomo_gateway", "services.loomo_gateway", "gateway",
                 publishes=("camera", "x_imu", "p_obj"), subscribes=("bboxes", "control_cmds")),

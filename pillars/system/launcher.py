@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from common.processes import ProcessSpec
+from pillars.system.processes import ProcessSpec
 
 _PR_SET_PDEATHSIG = 1
 

@@ -272,8 +272,8 @@ def _cmd_record(a) -> int:
 
     from common.bus import Bus, open_client
     from common.config import dump_config, load_config
-    from common.deploy import env
-    from common.lifecycle import setup_logging
+    from common.env import env
+    from common.runtime import setup_logging
 
     setup_logging("INFO")
     cfg = load_config(a.config or env("PILLARS_CONFIG"))
@@ -326,7 +326,7 @@ def register(sub) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     import argparse
-    p = argparse.ArgumentParser(prog="python -m common.record", description="pillars record")
+    p = argparse.ArgumentParser(prog="python -m pillars.system.record", description="pillars record")
     _add_arguments(p)
     a = p.parse_args(argv)
     return a.fn(a)

@@ -9,7 +9,7 @@ both alike.
 * PRRT*: services.planning.PRRTStar as the Planner calls it (obstacles inflated by planning.search_margin,
   the configured d_max, ψ_max, rewiring radius and goal region), timed from the obstacle set's construction
   to the smoothed path (steps 1-8).  The time budget is lifted so that every run does all iterations.
-* baseline: benchmarks/baseline_rrt_star.py (PythonRobotics-style: lists of Node objects, per-node loops,
+* baseline: pillars/study/bench/baseline_rrt_star.py (PythonRobotics-style: lists of Node objects, per-node loops,
   expand_dis = path_resolution = 0.2, connect_circle_dist 1.5, 5 % goal bias, search_until_max_iter).
 
 Path length: the path each planner hands on (PRRT*: the smoothed path when smoothing succeeded, else the raw
@@ -80,9 +80,9 @@ def _stats(times) -> tuple[float, float]:
 
 
 def run(args) -> int:
-    from benchmarks.baseline_rrt_star import RRTStarBaseline
+    from pillars.study.bench.baseline_rrt_star import RRTStarBaseline
     from common.config import config_from_dict, load_config
-    from common.scenario import load_scenario
+    from services.loomo_sim.scenario import load_scenario
     from services.planning import Obstacle, PRRTStar
     from services.planning.obstacles import ObstacleSet, path_collides
     from services.planning.prrt_star import polyline_times

@@ -1,1 +1,0 @@
-"""Benchmarks that print figures against a baseline measured in the same run (`pillars bench ...`)."""

@@ -1,0 +1,279 @@
+"""The Loomo <-> PC socket protocol (original-system.md §d), byte for byte: ports, payload codec, framing.
+
+The sockets that carry these frames are in common.loomo.link.
+
+The robot (a real Loomo running the VITA app, or services.loomo_sim) is the TCP *server* on six ports,
+base_port + 0 .. + 5 (config robot.base_port, 8080 on the real robot); the PC side (services.loomo_gateway)
+is the TCP *client*.  Payloads are raw arrays of little-endian IEEE-754 float32 (or raw image bytes):
+no header, no length, no id, no checksum.  Framing therefore relies on the fixed sizes alone, and every
+reader here accumulates bytes in a `FrameReader` that yields only whole frames and keeps a partial frame
+until the rest arrives (the original PC code threw bytes away on an over-long read and desynchronised for
+good, §f.14; the original robot read with one recv() and ignored partial reads).
+
+| offset | direction   | payload                                                        | bytes     |
+|--------|-------------|----------------------------------------------------------------|-----------|
+| +0     | PC -> robot | v [m/s], w [rad/s]                                  '<2f'      | 8         |
+| +1     | robot -> PC | image W x H x 3 uint8, row-major, pixel-interleaved, **BGR**   | W*H*3     |
+| +2     | robot -> PC | odometry x, y [m], theta [rad] (odom frame), v, w   '<5f'      | 20        |
+| +3     | robot -> PC | five (x, y) [m] in the robot frame (x fwd, y left)  '<10f'     | 40        |
+| +4     | robot -> PC | the same ten floats as +3                           '<10f'     | 40        |
+| +5     | PC -> robot | five boxes (cx, cy, w, h, label) [px of the sent image] '<25f' | 100       |
+
+W = 640 / ds, H = 480 / ds with ds = robot.image_downscale.  Our image bytes are BGR (OpenCV order); the
+original app's order is "probably BGR" (§e.6), so a real Loomo is read the same way.
+
+Empty slots: a position slot of exactly (0, 0) means "no return" — the protocol has no other way to say it.
+An object cannot physically be at the robot's own origin, so nothing is lost.  Unlike the original
+read-back (§f.6, §f.7) all FIVE slots are read, and a slot is empty only when BOTH x and y are 0: an
+object lying on one axis (x == 0 or y == 0) is kept.  A box slot is valid when label > 0.5; unused slots are
+all zeros.  Incoming frames with NaN or infinity are rejected as a whole (counted and logged), never
+partially used.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import struct
+from dataclasses import dataclass
+from typing import Callable, NamedTuple, Sequence
+
+import numpy as np
+
+log = logging.getLogger("pillars.loomo")
+
+# ---- ports --------------------------------------------------------------------------------------------------
+PORT_CMD = 0          # PC -> robot: (v, w)
+PORT_IMAGE = 1        # robot -> PC: raw BGR image
+PORT_STATE = 2        # robot -> PC: odometry (x, y, theta, v, w)
+PORT_POS_MAP = 3      # robot -> PC: object positions (read by mapping / planning in the original)
+PORT_POS_PRED = 4     # robot -> PC: the same positions (read by prediction in the original)
+PORT_BOXES = 5        # PC -> robot: five bounding boxes
+
+N_SLOTS = 5           # both the box frame and the position frames carry five slots
+FULL_WIDTH, FULL_HEIGHT = 640, 480
+
+CMD = struct.Struct("<2f")
+STATE = struct.Struct("<5f")
+POSITIONS = struct.Struct("<10f")
+BOXES = struct.Struct("<25f")
+
+
+class ProtocolError(ValueError):
+    """A frame that is not a valid payload of its port (wrong size, NaN/inf, bad values)."""
+
+
+@dataclass(frozen=True)
+class PortSpec:
+    offset: int
+    name: str
+    to_robot: bool        # True: PC -> robot (the robot reads); False: robot -> PC (the PC reads)
+
+    def port(self, base_port: int) -> int:
+        return base_port + self.offset
+
+    def frame_size(self, image_downscale: int) -> int:
+        if self.offset == PORT_IMAGE:
+            w, h = image_size(image_downscale)
+            return w * h * 3
+        return {PORT_CMD: CMD.size, PORT_STATE: STATE.size, PORT_POS_MAP: POSITIONS.size,
+                PORT_POS_PRED: POSITIONS.size, PORT_BOXES: BOXES.size}[self.offset]
+
+
+PORTS: tuple[PortSpec, ...] = (
+    PortSpec(PORT_CMD, "cmd", True),
+    PortSpec(PORT_IMAGE, "image", False),
+    PortSpec(PORT_STATE, "state", False),
+    PortSpec(PORT_POS_MAP, "positions_map", False),
+    PortSpec(PORT_POS_PRED, "positions_pred", False),
+    PortSpec(PORT_BOXES, "boxes", True),
+)
+
+
+def image_size(image_downscale: int) -> tuple[int, int]:
+    """(W, H) of the streamed image for IMG_DOWNSCALE = ds."""
+    if image_downscale < 1 or FULL_WIDTH % image_downscale or FULL_HEIGHT % image_downscale:
+        raise ValueError(f"image_downscale {image_downscale} must divide 640 and 480")
+    return FULL_WIDTH // image_downscale, FULL_HEIGHT // image_downscale
+
+
+# ---- payload types -------------------------------------------------------------------------------------------
+class OdomState(NamedTuple):
+    x: float        # odom frame [m]
+    y: float
+    theta: float    # [rad]
+    v: float        # [m/s]
+    w: float        # [rad/s]
+
+
+class Box(NamedTuple):
+    cx: float       # box centre [px of the sent image]
+    cy: float
+    w: float        # width, height [px]
+    h: float
+    label: float = 1.0   # > 0.5 = valid
+
+
+def _finite_or_raise(values: Sequence[float], what: str) -> None:
+    for i, v in enumerate(values):
+        if not math.isfinite(v):
+            raise ProtocolError(f"{what}: float #{i} is {v!r} (NaN/inf not allowed)")
+
+
+def _unpack(st: struct.Struct, frame: bytes, what: str) -> tuple[float, ...]:
+    if len(frame) != st.size:
+        raise ProtocolError(f"{what}: frame has {len(frame)} bytes, expected {st.size}")
+    values = st.unpack(frame)
+    _finite_or_raise(values, what)
+    return values
+
+
+def _pack(st: struct.Struct, values: Sequence[float], what: str) -> bytes:
+    values = [float(v) for v in values]
+    _finite_or_raise(values, what)
+    try:
+        return st.pack(*values)
+    except (struct.error, OverflowError) as e:   # |value| beyond float32 range
+        raise ProtocolError(f"{what}: {e}") from None
+
+
+# +0 ----------------------------------------------------------------------------------------------------------
+def encode_cmd(v: float, w: float) -> bytes:
+    return _pack(CMD, (v, w), "cmd")
+
+
+def decode_cmd(frame: bytes) -> tuple[float, float]:
+    v, w = _unpack(CMD, frame, "cmd")
+    return v, w
+
+
+# +1 ----------------------------------------------------------------------------------------------------------
+def encode_image(image: np.ndarray, image_downscale: int) -> bytes:
+    """H x W x 3 uint8 BGR array -> raw bytes (row-major, pixel-interleaved, no padding)."""
+    w, h = image_size(image_downscale)
+    if image.shape != (h, w, 3) or image.dtype != np.uint8:
+        raise ProtocolError(f"image: expected uint8 array of shape {(h, w, 3)}, got {image.dtype} {image.shape}")
+    return np.ascontiguousarray(image).tobytes()
+
+
+def decode_image(frame: bytes, image_downscale: int) -> np.ndarray:
+    """Raw bytes -> H x W x 3 uint8 BGR array (read-only view of the bytes)."""
+    w, h = image_size(image_downscale)
+    if len(frame) != w * h * 3:
+        raise ProtocolError(f"image: frame has {len(frame)} bytes, expected {w}x{h}x3 = {w * h * 3}")
+    return np.frombuffer(frame, dtype=np.uint8).reshape(h, w, 3)
+
+
+# +2 ----------------------------------------------------------------------------------------------------------
+def encode_state(x: float, y: float, theta: float, v: float, w: float) -> bytes:
+    return _pack(STATE, (x, y, theta, v, w), "state")
+
+
+def decode_state(frame: bytes) -> OdomState:
+    return OdomState(*_unpack(STATE, frame, "state"))
+
+
+# +3 / +4 -----------------------------------------------------------------------------------------------------
+def encode_positions(positions: Sequence[tuple[float, float] | None]) -> bytes:
+    """Up to five (x, y) robot-frame positions, None for an empty slot -> 40 bytes.
+
+    Slot i answers box i of the box frame.  (0, 0) is the protocol's empty marker, so a real position is
+    never exactly (0, 0) (it would be the robot's own origin)."""
+    if len(positions) > N_SLOTS:
+        raise ProtocolError(f"positions: {len(positions)} slots, at most {N_SLOTS}")
+    flat: list[float] = []
+    for p in list(positions) + [None] * (N_SLOTS - len(positions)):
+        flat.extend((0.0, 0.0) if p is None else (float(p[0]), float(p[1])))
+    return _pack(POSITIONS, flat, "positions")
+
+
+def decode_positions(frame: bytes) -> list[tuple[float, float] | None]:
+    """40 bytes -> five slots; None where the slot is empty, i.e. x == 0 AND y == 0 (all five slots read)."""
+    v = _unpack(POSITIONS, frame, "positions")
+    return [None if (v[2 * i] == 0.0 and v[2 * i + 1] == 0.0) else (v[2 * i], v[2 * i + 1])
+            for i in range(N_SLOTS)]
+
+
+# +5 ----------------------------------------------------------------------------------------------------------
+def encode_boxes(boxes: Sequence[Box]) -> bytes:
+    """Up to five boxes (centre, size, label in pixels of the sent image) -> 100 bytes, zero-padded."""
+    if len(boxes) > N_SLOTS:
+        raise ProtocolError(f"boxes: {len(boxes)} boxes, at most {N_SLOTS}")
+    flat: list[float] = []
+    for b in boxes:
+        if b.w < 0 or b.h < 0:
+            raise ProtocolError(f"boxes: negative size {b.w}x{b.h}")
+        flat.extend((b.cx, b.cy, b.w, b.h, b.label))
+    flat.extend([0.0] * (5 * (N_SLOTS - len(boxes))))
+    return _pack(BOXES, flat, "boxes")
+
+
+def decode_boxes(frame: bytes) -> list[Box | None]:
+    """100 bytes -> five slots; None where label <= 0.5 (or the box has no area)."""
+    v = _unpack(BOXES, frame, "boxes")
+    out: list[Box | None] = []
+    for i in range(N_SLOTS):
+        b = Box(*v[5 * i: 5 * i + 5])
+        out.append(b if (b.label > 0.5 and b.w > 0 and b.h > 0) else None)
+    return out
+
+
+DECODERS: dict[int, Callable] = {PORT_CMD: decode_cmd, PORT_STATE: decode_state, PORT_POS_MAP: decode_positions,
+                                 PORT_POS_PRED: decode_positions, PORT_BOXES: decode_boxes}
+
+
+# ---- framing -------------------------------------------------------------------------------------------------
+class FrameReader:
+    """Accumulates a byte stream and yields whole fixed-size frames only.
+
+    A partial frame is kept until the rest arrives (never dropped mid-connection).  Call reset() when a new
+    connection starts: bytes of a dead connection must not be glued to the next one."""
+
+    def __init__(self, frame_size: int):
+        if frame_size <= 0:
+            raise ValueError("frame size must be > 0")
+        self.frame_size = frame_size
+        self._buf = bytearray()
+        self.frames = 0
+
+    def feed(self, data: bytes) -> list[bytes]:
+        self._buf += data
+        n = len(self._buf) // self.frame_size
+        if n == 0:
+            return []
+        end = n * self.frame_size
+        chunk = bytes(self._buf[:end])
+        del self._buf[:end]
+        self.frames += n
+        fs = self.frame_size
+        return [chunk[i * fs:(i + 1) * fs] for i in range(n)]
+
+    @property
+    def pending(self) -> int:
+        """Bytes of an incomplete frame waiting for the rest."""
+        return len(self._buf)
+
+    def reset(self) -> None:
+        self._buf.clear()
+
+
+class FrameValidator:
+    """Decodes whole frames of one port; a rejected frame is counted and logged (rate-limited), never used."""
+
+    def __init__(self, name: str, decode: Callable[[bytes], object], logger: logging.Logger | None = None):
+        self.name, self.decode = name, decode
+        self.log = logger or log
+        self.accepted = 0
+        self.rejected = 0
+
+    def __call__(self, frame: bytes):
+        try:
+            value = self.decode(frame)
+        except ProtocolError as e:
+            self.rejected += 1
+            if self.rejected <= 5 or self.rejected % 100 == 0:
+                self.log.error("%s: rejected frame #%d: %s", self.name, self.rejected, e)
+            return None
+        self.accepted += 1
+        return value
+
+

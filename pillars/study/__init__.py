@@ -1,0 +1,1 @@
+"""Studies: the paper's experiments (runs, metrics, report, figures) and the benchmarks."""

@@ -1,0 +1,1 @@
+"""Tools on a live bus or a recording: topic tools (topics, echo, hz) and replay."""
