@@ -1,7 +1,11 @@
 """The topic table: the single source of truth for every Table 1 connection.
 
 Table 1 name -> key expression (under the robot namespace), message model, nominal rate, publisher,
-subscribers.  Services, the CLI, the recorder, replay and the tests all read it.
+subscribers.  Services, the CLI, the recorder, replay and the tests all read it.  This is the one statement
+of the wiring: the process table (pillars.system.processes) derives what each process publishes and
+subscribes from it, and tests/unit/test_wiring.py checks every service's publisher/subscribe/latest calls
+against it, so code and table cannot drift apart.  `subscribers` are the processes that may subscribe (some
+only in some configurations, e.g. planning reads p_obj only with Mapping off).
 """
 from __future__ import annotations
 
@@ -34,7 +38,7 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
           ("estimation", "prediction", "planning")),
     Topic("x_imu", 4, "State given by IMU", m.XImu, "odom", "", 20.0, "loomo_gateway", ("estimation",)),
     Topic("x_v", 5, "Robot's estimated state", m.XV, "world", "estimation.dt", 20.0, "estimation",
-          ("estimation", "prediction", "planning", "control")),
+          ("prediction", "planning", "control")),
     Topic("map_obj", 6, "Map of all detections", m.MapObj, "world", "estimation.mapping.dt", 20.0, "estimation",
           ("prediction", "planning")),
     Topic("t_obj", 7, "Predicted trajectories", m.TObj, "world", "prediction.dt", 5.0, "prediction",

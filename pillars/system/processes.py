@@ -1,39 +1,48 @@
 """The process table: every process of a Pillars deployment, described once.
 
-`pillars up`, `pillars run` (and the compose file of issue 4) are generated from this table.
+`pillars up`, `pillars run`, `pillars compose` and `pillars replay` are driven by this table.  What each
+process publishes and subscribes is not restated here: it is derived from the topic table (common.topics),
+the one statement of the wiring.  `loops` names the Rate loop (common.clock.Rate's `name`) that publishes
+each output; replay ticks those loops, and tests/unit/test_wiring.py checks the names against the code.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 from common.config import PillarsConfig
+from common.topics import TOPICS
 
 
 @dataclass(frozen=True)
 class ProcessSpec:
     name: str
     module: str                                   # run as `python -m <module>`
-    role: str                                     # "router" | "robot" | "gateway" | "pillar"
+    role: str                                     # "router" | "robot" | "gateway" | "pillar" | "tool"
     enabled: Callable[[PillarsConfig], bool] = lambda cfg: True
-    publishes: tuple[str, ...] = ()
-    subscribes: tuple[str, ...] = ()
+    loops: dict[str, str] = field(default_factory=dict)   # output topic -> name of the Rate loop publishing it
+
+    @property
+    def publishes(self) -> tuple[str, ...]:
+        return tuple(t.name for t in TOPICS.values() if t.publisher == self.name)
+
+    @property
+    def subscribes(self) -> tuple[str, ...]:
+        return tuple(t.name for t in TOPICS.values() if self.name in t.subscribers)
 
 
 PROCESSES: tuple[ProcessSpec, ...] = (
     ProcessSpec("router", "pillars.system.router", "router"),
     ProcessSpec("loomo_sim", "services.loomo_sim", "robot"),
-    ProcessSpec("loomo_gateway", "services.loomo_gateway", "gateway",
-                publishes=("camera", "x_imu", "p_obj"), subscribes=("bboxes", "control_cmds")),
-    ProcessSpec("perception", "services.perception", "pillar", publishes=("bboxes",), subscribes=("camera",)),
-    ProcessSpec("estimation", "services.estimation", "pillar", publishes=("x_v", "map_obj"),
-                subscribes=("x_imu", "p_obj")),
+    # the gateway publishes what the robot sends, when it sends it: no loop paces those outputs
+    ProcessSpec("loomo_gateway", "services.loomo_gateway", "gateway"),
+    ProcessSpec("perception", "services.perception", "pillar", loops={"bboxes": "perception"}),
+    ProcessSpec("estimation", "services.estimation", "pillar", loops={"x_v": "estimation", "map_obj": "mapping"}),
     # Paper §3: Prediction is an optional node; when it is off it is not started at all.
     ProcessSpec("prediction", "services.prediction", "pillar", enabled=lambda cfg: cfg.prediction.active,
-                publishes=("t_obj",), subscribes=("map_obj", "p_obj", "x_v")),
-    ProcessSpec("planning", "services.planning", "pillar", publishes=("path",),
-                subscribes=("x_v", "map_obj", "t_obj", "p_obj")),
-    ProcessSpec("control", "services.control", "pillar", publishes=("control_cmds",), subscribes=("path", "x_v")),
+                loops={"t_obj": "prediction"}),
+    ProcessSpec("planning", "services.planning", "pillar", loops={"path": "planning"}),
+    ProcessSpec("control", "services.control", "pillar", loops={"control_cmds": "control"}),
 )
 
 
