@@ -6,6 +6,9 @@ import sys
 from pathlib import Path
 
 from common.config import ConfigError
+from pillars.study import bench, experiment
+from pillars.system import record
+from pillars.tools import replay, topics
 
 
 def _cmd_up(a) -> int:
@@ -45,17 +48,14 @@ def _cmd_compose(a) -> int:
 
 
 def _cmd_topics_table(a) -> int:
-    from common.config import load_config
+    from common.runtime import resolve_config
     from common.topics import TOPICS
-    cfg = load_config(a.config)
+    cfg = resolve_config(a.config)
     print(f"{'N':>2}  {'key':<20} {'model':<12} {'Hz':>6}  publisher -> subscribers")
     for t in TOPICS.values():
         print(f"{t.n:>2}  {t.key(cfg.namespace):<20} {t.model.__name__:<12} {t.nominal_hz:>6.2f}  "
               f"{t.publisher} -> {', '.join(t.subscribers)}")
     return 0
-
-
-PLUGIN_COMMANDS = ("pillars.study.bench", "pillars.system.record", "pillars.tools.replay", "pillars.tools.topics", "pillars.study.experiment")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -90,15 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--config")
     s.set_defaults(fn=_cmd_topics_table)
 
-    # Further commands live beside the code they drive; each module has register(subparsers).
-    import importlib
-    for mod in PLUGIN_COMMANDS:
-        try:
-            module = importlib.import_module(mod)
-        except ModuleNotFoundError as e:
-            if e.name != mod:
-                raise
-            continue
+    # Further commands live beside the code they drive; each module has register(subparsers).  Plain imports:
+    # a broken or missing module is an error here, never a command that silently vanishes.
+    for module in (bench, record, replay, topics, experiment):
         module.register(sub)
     return p
 
