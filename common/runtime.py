@@ -1,4 +1,8 @@
-"""What every process's main() shares: arguments, configuration, logging, the Zenoh session, signals.
+"""What every process's main() shares: arguments, configuration, router endpoint, logging, the Zenoh session,
+stop signals and a warning throttle.
+
+Every command resolves its configuration and router endpoint here, the same way: --config, else
+$PILLARS_CONFIG, else common/pillars.yaml; --connect, else $PILLARS_ROUTER, else transport.connect.
 
 A service module provides `run(ctx)` (its main loop) and calls `service_main("name", run)` from main().
 The algorithm itself lives in a plain class beside it, testable without Zenoh.  Logging and stop signals
@@ -12,6 +16,7 @@ import logging
 import signal
 import sys
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable
 
@@ -51,16 +56,64 @@ class ServiceContext:
     extra: dict = field(default_factory=dict)
 
 
-def base_parser(name: str, description: str = "") -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=f"python -m services.{name}", description=description)
+class WarnThrottle:
+    """`warn(key, fmt, *args)` logs at most once per `every` seconds per key (a condition that lasts, such as
+    a silent input, is reported while it lasts without flooding the log).  `now`: the time source, e.g. a
+    Clock's now (pipeline seconds); default the monotonic wall clock.  Returns whether it logged."""
+
+    def __init__(self, log: logging.Logger, every: float = 5.0, now: Callable[[], float] = time.monotonic):
+        self.log, self.every, self._now = log, float(every), now
+        self._last: dict[str, float] = {}
+        self.suppressed: dict[str, int] = {}
+
+    def ready(self, key: str) -> bool:
+        t = self._now()
+        if t - self._last.get(key, -float("inf")) >= self.every:
+            self._last[key] = t
+            return True
+        self.suppressed[key] = self.suppressed.get(key, 0) + 1
+        return False
+
+    def warn(self, key: str, fmt: str, *args) -> bool:
+        if not self.ready(key):
+            return False
+        self.log.warning(fmt, *args)
+        return True
+
+
+def add_deployment_arguments(p: argparse.ArgumentParser, connect: bool = True) -> argparse.ArgumentParser:
+    """--config (and --connect) as every command has them; resolve with resolve_config / resolve_endpoint."""
     p.add_argument("--config", help="configuration file (default: $PILLARS_CONFIG or common/pillars.yaml)")
-    p.add_argument("--connect", help="Zenoh router endpoint (default: $PILLARS_ROUTER or transport.connect)")
-    p.add_argument("--log-level", default="INFO")
+    if connect:
+        p.add_argument("--connect", help="Zenoh router endpoint (default: $PILLARS_ROUTER or transport.connect)")
     return p
 
 
-def load_service_config(args: argparse.Namespace) -> PillarsConfig:
-    return load_config(args.config or env("PILLARS_CONFIG"))
+def resolve_config_path(config: str | None = None) -> str | None:
+    """The configuration file a command reads: `config` (its --config), else $PILLARS_CONFIG; None = the default."""
+    return config or env("PILLARS_CONFIG")
+
+
+def resolve_config(config: str | None = None, overrides: dict | None = None) -> PillarsConfig:
+    """The configuration a command runs with (resolve_config_path).  Raises ConfigError naming the bad field."""
+    return load_config(resolve_config_path(config), overrides)
+
+
+def resolve_endpoint(connect: str | None, cfg: PillarsConfig) -> str:
+    """The Zenoh router endpoint: `connect` (its --connect), else $PILLARS_ROUTER, else transport.connect."""
+    return connect or env("PILLARS_ROUTER") or cfg.transport.connect
+
+
+def resolve_robot_host(robot: str | None, cfg: PillarsConfig) -> str:
+    """The Loomo's address: `robot` (the gateway's --robot), else $PILLARS_ROBOT_HOST, else robot.host."""
+    return robot or env("PILLARS_ROBOT_HOST") or cfg.robot.host
+
+
+def base_parser(name: str, description: str = "") -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"python -m services.{name}", description=description)
+    add_deployment_arguments(p)
+    p.add_argument("--log-level", default="INFO")
+    return p
 
 
 def service_main(name: str, run: Callable[[ServiceContext], None], argv: list[str] | None = None,
@@ -70,12 +123,12 @@ def service_main(name: str, run: Callable[[ServiceContext], None], argv: list[st
     setup_logging(args.log_level)
     log = logging.getLogger(name)
     try:
-        cfg = load_service_config(args)
+        cfg = resolve_config(args.config)
     except ConfigError as e:
         print(f"{name}: {e}", file=sys.stderr)
         return EXIT_CONFIG
     from common.bus import Bus, open_client
-    endpoint = args.connect or env("PILLARS_ROUTER") or cfg.transport.connect
+    endpoint = resolve_endpoint(args.connect, cfg)
     stop = threading.Event()
     install_stop_handlers(stop)
     try:

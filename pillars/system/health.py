@@ -16,8 +16,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from common.config import ConfigError, load_config
-from common.env import env
+from common.config import ConfigError
+from common.runtime import add_deployment_arguments, resolve_config, resolve_endpoint
 
 EXIT_OK, EXIT_UNHEALTHY, EXIT_CONFIG = 0, 1, 2
 TCP_LISTEN = "0A"    # the kernel's st value for LISTEN in /proc/net/tcp
@@ -69,8 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     what.add_argument("process", nargs="?", help="process name of the table (its Bus liveliness token)")
     what.add_argument("--router", action="store_true", help="the Zenoh router answers a client session")
     what.add_argument("--listening", type=int, metavar="PORT", help="a TCP socket listens on PORT")
-    p.add_argument("--config", help="configuration file (default: $PILLARS_CONFIG or common/pillars.yaml)")
-    p.add_argument("--connect", help="Zenoh router endpoint (default: $PILLARS_ROUTER or transport.connect)")
+    add_deployment_arguments(p)
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for the token (default 2)")
     p.add_argument("-q", "--quiet", action="store_true")
     return p
@@ -83,11 +82,11 @@ def main(argv: list[str] | None = None) -> int:
         why = f"port {args.listening} {'is' if ok else 'is not'} listening"
     else:
         try:
-            cfg = load_config(args.config or env("PILLARS_CONFIG"))
+            cfg = resolve_config(args.config)
         except ConfigError as e:
             print(f"health: {e}", file=sys.stderr)
             return EXIT_CONFIG
-        endpoint = args.connect or env("PILLARS_ROUTER") or cfg.transport.connect
+        endpoint = resolve_endpoint(args.connect, cfg)
         if args.router:
             ok, why = router_alive(endpoint)
         else:

@@ -271,13 +271,12 @@ def _cmd_record(a) -> int:
     import signal
 
     from common.bus import Bus, open_client
-    from common.config import dump_config, load_config
-    from common.env import env
-    from common.runtime import setup_logging
+    from common.config import dump_config
+    from common.runtime import resolve_config, resolve_endpoint, setup_logging
 
     setup_logging("INFO")
-    cfg = load_config(a.config or env("PILLARS_CONFIG"))
-    endpoint = a.connect or env("PILLARS_ROUTER") or cfg.transport.connect
+    cfg = resolve_config(a.config)
+    endpoint = resolve_endpoint(a.connect, cfg)
     try:
         names = [n.rsplit("/", 1)[-1] for n in a.keys] or None
         for n in names or ():
@@ -310,8 +309,8 @@ READY_LINE = "pillars record: "      # printed once the subscriptions are declar
 def _add_arguments(p) -> None:
     p.add_argument("out", help="output file, e.g. run.mcap")
     p.add_argument("keys", nargs="*", help="Table 1 names or keys to record (default: all)")
-    p.add_argument("--config", help="configuration of the running pipeline (stored in the file)")
-    p.add_argument("--connect", help="Zenoh router endpoint (default: $PILLARS_ROUTER or transport.connect)")
+    from common.runtime import add_deployment_arguments
+    add_deployment_arguments(p)      # the configuration of the running pipeline is stored in the file
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many wall seconds (0: Ctrl-C)")
     p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE, help="bytes per MCAP chunk")
     p.add_argument("--flush-every", type=float, default=DEFAULT_FLUSH_EVERY,

@@ -7,9 +7,8 @@ import sys
 import threading
 
 from common.bus import open_router
-from common.config import ConfigError, load_config
-from common.env import env
-from common.runtime import install_stop_handlers, setup_logging
+from common.config import ConfigError
+from common.runtime import install_stop_handlers, resolve_config, setup_logging
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -20,7 +19,7 @@ def main(argv: list[str] | None = None) -> int:
     setup_logging()
     log = logging.getLogger("router")
     try:
-        cfg = load_config(args.config or env("PILLARS_CONFIG"))
+        cfg = resolve_config(args.config)
     except ConfigError as e:
         print(f"router: {e}", file=sys.stderr)
         return 2

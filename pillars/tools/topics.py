@@ -97,10 +97,9 @@ def to_json(msg: m.Message, full_bytes: bool = False) -> str:
 # ---- CLI ---------------------------------------------------------------------------------------------------
 def _session(a):
     from common.bus import open_client
-    from common.config import load_config
-    from common.env import env
-    cfg = load_config(a.config or env("PILLARS_CONFIG"))
-    endpoint = a.connect or env("PILLARS_ROUTER") or cfg.transport.connect
+    from common.runtime import resolve_config, resolve_endpoint
+    cfg = resolve_config(a.config)
+    endpoint = resolve_endpoint(a.connect, cfg)
     return open_client(endpoint), cfg.namespace
 
 
@@ -192,9 +191,7 @@ def _cmd_hz(a) -> int:
 
 
 def register(sub) -> None:
-    def common_args(p):
-        p.add_argument("--config", help="configuration (transport.connect, namespace)")
-        p.add_argument("--connect", help="Zenoh router endpoint")
+    from common.runtime import add_deployment_arguments as common_args
 
     p = sub.add_parser("topics", help="each key with its live rate and publisher; processes alive")
     common_args(p)

@@ -7,8 +7,7 @@ protocol clients' and Zenoh's threads.  On SIGTERM/SIGINT it sends (0, 0) to the
 from __future__ import annotations
 
 from common.clock import Rate
-from common.env import env
-from common.runtime import ServiceContext, base_parser, service_main
+from common.runtime import ServiceContext, base_parser, resolve_robot_host, service_main
 
 from .gateway import LoomoGateway
 
@@ -16,7 +15,7 @@ NAME = "loomo_gateway"
 
 
 def robot_host(ctx: ServiceContext) -> str:
-    return getattr(ctx.args, "robot", None) or env("PILLARS_ROBOT_HOST") or ctx.cfg.robot.host
+    return resolve_robot_host(getattr(ctx.args, "robot", None), ctx.cfg)
 
 
 def run(ctx: ServiceContext) -> None:

@@ -14,8 +14,7 @@ import threading
 
 from common.clock import Clock
 from common.config import ConfigError
-from common.env import env
-from common.runtime import install_stop_handlers, setup_logging
+from common.runtime import install_stop_handlers, resolve_config_path, setup_logging
 from services.loomo_sim.scenario import load_scenario
 
 from .robot import SimRobot
@@ -47,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     log = logging.getLogger("loomo_sim")
     try:
         scenario = load_scenario(args.scenario)
-        cfg = scenario.pipeline_config(args.config or env("PILLARS_CONFIG"))
+        cfg = scenario.pipeline_config(resolve_config_path(args.config))
     except ConfigError as e:
         print(f"loomo_sim: {e}", file=sys.stderr)
         return EXIT_CONFIG
