@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from services.control.algorithms import CONTROL_ALGOS
 from services.control.mpc import MPC
 from services.control.tracker import PathTracker, path_array
 
@@ -52,7 +53,7 @@ def _pose(x_v) -> np.ndarray:
 class Controller:
     def __init__(self, cfg, mpc: MPC | None = None):
         self.cfg = cfg
-        self.mpc = mpc or MPC(cfg.control, cfg.robot)
+        self.mpc = mpc or CONTROL_ALGOS.make(cfg.control.algo, cfg.control, cfg.robot)
         self.tracker = PathTracker(self.mpc.N, cfg.planning.arrive_tolerance)
         self.u_prev = np.zeros(2)
 

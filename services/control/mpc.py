@@ -76,6 +76,8 @@ class MPCResult:
 
 
 class MPC:
+    name = "mpc"
+
     def __init__(self, control_cfg, robot_cfg, n_horizon: int | None = None):
         c = control_cfg
         self.N = N = int(n_horizon or c.n_horizon)
@@ -89,6 +91,10 @@ class MPC:
         self._build(c.qp_solver, c.sqp_tol, c.sqp_max_iter)
         self._u_warm: np.ndarray | None = None
         self.last_guess: np.ndarray | None = None  # the u-space starting point of the last solve
+
+    @classmethod
+    def from_config(cls, control_cfg, robot_cfg) -> "MPC":
+        return cls(control_cfg, robot_cfg)
 
     # -- construction (once) ----------------------------------------------------------------------------------
     def _rollout(self, x0, V, W):

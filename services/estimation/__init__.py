@@ -1,8 +1,9 @@
 """State estimation pillar (paper §3.2): x_imu -> x_v (Eq. 3-5, optionally + EKF) and Simple Mapping
-p_obj -> map_obj."""
-from .mapping import LOOMO_FOV_HALF, MAPPING_ALGOS, SimpleMapping, make_mapping
+p_obj -> map_obj.  The algorithm tables (Algo_Robot, Algo_Map) are in `algorithms`."""
+from .algorithms import MAPPING_ALGOS, ROBOT_STATE_ALGOS
 from .ekf import EKFRobotStateEstimator, UnicycleEKF
-from .robot_state import ROBOT_STATE_ALGOS, RobotState, RobotStateEstimator, make_robot_state_estimator
+from .mapping import LOOMO_FOV_HALF, SimpleMapping, TrackingMapping
+from .robot_state import RobotState, RobotStateEstimator
 
-__all__ = ["LOOMO_FOV_HALF", "MAPPING_ALGOS", "SimpleMapping", "make_mapping",
-           "EKFRobotStateEstimator", "UnicycleEKF", "ROBOT_STATE_ALGOS", "RobotState", "RobotStateEstimator", "make_robot_state_estimator"]
+__all__ = ["MAPPING_ALGOS", "ROBOT_STATE_ALGOS", "EKFRobotStateEstimator", "UnicycleEKF", "LOOMO_FOV_HALF",
+           "SimpleMapping", "TrackingMapping", "RobotState", "RobotStateEstimator"]

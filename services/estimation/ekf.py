@@ -28,7 +28,7 @@ import numpy as np
 
 from common.geometry import wrap
 
-from .robot_state import ROBOT_STATE_ALGOS, RobotState, RobotStateEstimator
+from .robot_state import RobotState, RobotStateEstimator
 
 log = logging.getLogger("estimation.ekf")
 
@@ -141,6 +141,3 @@ class EKFRobotStateEstimator:
         x, y, th, v, w = (float(a) for a in self.filter.s)
         self._last = RobotState(t, x, y, th, v, w, m.restarted)
         return self._last
-
-
-ROBOT_STATE_ALGOS[EKFRobotStateEstimator.name] = EKFRobotStateEstimator

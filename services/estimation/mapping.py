@@ -307,19 +307,3 @@ class TrackingMapping(SimpleMapping):
             self._tracks[e.key] = PersonTrack(wx, wy, stamp, self.person_meas_std, self.person_accel_std,
                                               self.person_speed0_std)
         return e
-
-
-# Algo_Map registry: config estimation.mapping.algo -> mapping class.
-MAPPING_ALGOS: dict[str, type] = {
-    SimpleMapping.name: SimpleMapping,
-    TrackingMapping.name: TrackingMapping,
-}
-
-
-def make_mapping(mapping_cfg, robot_cfg=None):
-    try:
-        cls = MAPPING_ALGOS[mapping_cfg.algo]
-    except KeyError:
-        raise ValueError(f"unknown estimation.mapping.algo {mapping_cfg.algo!r}; "
-                         f"known: {', '.join(MAPPING_ALGOS)}") from None
-    return cls.from_config(mapping_cfg, robot_cfg)

@@ -101,19 +101,3 @@ class RobotStateEstimator:
         x, y, th = relative(self.x0, p)                   # Eq. 4-5
         self._last = RobotState(stamp, x, y, th, float(x_imu.v), float(x_imu.w), restarted)
         return self._last
-
-
-# Algo_Robot registry: config estimation.algo -> estimator class.  "ekf" (ekf.py, which builds on this
-# module) adds itself; the package __init__ imports it, so the registry is complete whenever it is used.
-ROBOT_STATE_ALGOS: dict[str, type] = {
-    RobotStateEstimator.name: RobotStateEstimator,
-}
-
-
-def make_robot_state_estimator(estimation_cfg, robot_cfg=None):
-    try:
-        cls = ROBOT_STATE_ALGOS[estimation_cfg.algo]
-    except KeyError:
-        raise ValueError(f"unknown estimation.algo {estimation_cfg.algo!r}; "
-                         f"known: {', '.join(ROBOT_STATE_ALGOS)}") from None
-    return cls.from_config(estimation_cfg, robot_cfg)

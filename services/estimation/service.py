@@ -18,11 +18,10 @@ from collections import deque
 import numpy as np
 
 from common.clock import Rate
+from common.pose_history import PoseHistory
 from common.runtime import ServiceContext, service_main
 
-from .mapping import make_mapping
-from common.pose_history import PoseHistory
-from .robot_state import make_robot_state_estimator
+from .algorithms import MAPPING_ALGOS, ROBOT_STATE_ALGOS
 
 WARN_EVERY = 5.0          # pipeline seconds between repeated warnings
 POSE_WAIT = 0.2           # how long a p_obj may wait for the x_imu that covers its stamp [s]
@@ -43,7 +42,7 @@ class _Throttle:
 
 def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
     mcfg = ctx.cfg.estimation.mapping
-    mapping = make_mapping(mcfg, ctx.cfg.robot)
+    mapping = MAPPING_ALGOS.make(mcfg.algo, mcfg, ctx.cfg.robot)
     queue: deque = deque(maxlen=100)
     ctx.bus.subscribe("p_obj", queue.append)
     pub = ctx.bus.publisher("map_obj")
@@ -82,7 +81,7 @@ def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
 
 def run(ctx: ServiceContext) -> None:
     cfg = ctx.cfg.estimation
-    estimator = make_robot_state_estimator(cfg, ctx.cfg.robot)
+    estimator = ROBOT_STATE_ALGOS.make(cfg.algo, cfg, ctx.cfg.robot)
     history = PoseHistory()
     lock = threading.Lock()
     newest = {"state": None}

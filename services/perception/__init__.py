@@ -1,4 +1,6 @@
-"""Perception pillar (paper §3.1): camera -> bboxes.  Algorithms in `detector`, the loop in `service`."""
-from .detector import DETECTORS, Detection, MarkerDetector, decode_image, make_detector
+"""Perception pillar (paper §3.1): camera -> bboxes.  Algorithms in `detector` and `person`, their table in
+`algorithms`, the loop in `service`."""
+from .algorithms import DETECTORS
+from .detector import Detection, MarkerDetector, decode_image
 
-__all__ = ["DETECTORS", "Detection", "MarkerDetector", "decode_image", "make_detector"]
+__all__ = ["DETECTORS", "Detection", "MarkerDetector", "decode_image"]

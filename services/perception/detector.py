@@ -172,25 +172,6 @@ class MarkerDetector:
         return y1 + stop
 
 
-# Algo_perc registry: config perception.algo -> detector class; make_detector adds the person detectors of
-# person.py ("hog", "marker+hog"); a learned detector joins here later.
-DETECTORS: dict[str, type] = {
-    MarkerDetector.name: MarkerDetector,
-}
-
-
-def make_detector(perception_cfg):
-    if not any(k != MarkerDetector.name for k in DETECTORS):
-        from .person import HogPersonDetector, MarkerAndPersonDetector   # cv2's HOG, loaded when asked for
-        DETECTORS.update({HogPersonDetector.name: HogPersonDetector,
-                          MarkerAndPersonDetector.name: MarkerAndPersonDetector})
-    try:
-        cls = DETECTORS[perception_cfg.algo]
-    except KeyError:
-        raise ValueError(f"unknown perception.algo {perception_cfg.algo!r}; known: {', '.join(DETECTORS)}") from None
-    return cls.from_config(perception_cfg)
-
-
 def decode_image(width: int, height: int, encoding: str, data: bytes) -> np.ndarray:
     """Camera message bytes -> HxWx3 BGR uint8 (a view when already BGR)."""
     if len(data) != width * height * 3:

@@ -31,7 +31,7 @@ import math
 import cv2
 import numpy as np
 
-from .detector import Detection
+from .detector import Detection, MarkerDetector
 
 
 def nms(rects: np.ndarray, scores: np.ndarray, iou_max: float) -> list[int]:
@@ -149,7 +149,6 @@ class MarkerAndPersonDetector:
 
     @classmethod
     def from_config(cls, c) -> "MarkerAndPersonDetector":
-        from .detector import MarkerDetector
         return cls(MarkerDetector.from_config(c), HogPersonDetector.from_config(c), c.max_boxes)
 
     def update(self, image_bgr: np.ndarray) -> list[Detection]:

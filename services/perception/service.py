@@ -10,7 +10,8 @@ from common.clock import Rate
 from common.messages import BBox
 from common.runtime import ServiceContext, service_main
 
-from .detector import decode_image, make_detector
+from .algorithms import DETECTORS
+from .detector import decode_image
 
 STALE_WARN_EVERY = 5.0   # pipeline seconds between "no new camera frame" warnings
 
@@ -22,7 +23,7 @@ def frame_key(msg) -> tuple:
 
 def run(ctx: ServiceContext) -> None:
     cfg = ctx.cfg.perception
-    detector = make_detector(cfg)
+    detector = DETECTORS.make(cfg.algo, cfg)
     camera = ctx.bus.latest("camera")
     pub = ctx.bus.publisher("bboxes")
     rate = Rate(cfg.dt, ctx.clock, "perception", ctx.log)

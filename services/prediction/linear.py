@@ -128,17 +128,3 @@ class ConstantVelocityPredictor:
     def update(self, observations, now: float) -> list[Trajectory]:
         self.observe(observations)
         return self.predict(now)
-
-
-# Algo_pred registry: config prediction.algo -> predictor class (a learned predictor joins here later).
-PREDICTORS: dict[str, type] = {
-    ConstantVelocityPredictor.name: ConstantVelocityPredictor,
-}
-
-
-def make_predictor(prediction_cfg):
-    try:
-        cls = PREDICTORS[prediction_cfg.algo]
-    except KeyError:
-        raise ValueError(f"unknown prediction.algo {prediction_cfg.algo!r}; known: {', '.join(PREDICTORS)}") from None
-    return cls.from_config(prediction_cfg)

@@ -16,7 +16,8 @@ from common.runtime import ServiceContext, service_main
 from services.estimation.mapping import SimpleMapping
 from common.pose_history import PoseHistory
 
-from .linear import Observation, make_predictor
+from .algorithms import PREDICTORS
+from .linear import Observation
 
 WARN_EVERY = 5.0
 POSE_WAIT = 0.2           # how long a p_obj may wait for an x_v covering its stamp [s]
@@ -42,7 +43,7 @@ def map_observations(map_msg) -> list[Observation]:
 def run(ctx: ServiceContext) -> None:
     cfg = ctx.cfg.prediction
     mcfg = ctx.cfg.estimation.mapping
-    predictor = make_predictor(cfg)
+    predictor = PREDICTORS.make(cfg.algo, cfg)
     pub = ctx.bus.publisher("t_obj")
     rate = Rate(cfg.dt, ctx.clock, "prediction", ctx.log)
     last_warn = {}

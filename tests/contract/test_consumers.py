@@ -20,15 +20,15 @@ from common import messages as m
 from common.clock import Clock
 from common.config import config_from_dict
 from services.control.controller import Controller
-from services.estimation.mapping import make_mapping
+from services.estimation.algorithms import MAPPING_ALGOS, ROBOT_STATE_ALGOS
 from common.pose_history import PoseHistory
-from services.estimation.robot_state import make_robot_state_estimator
 from services.loomo_gateway.gateway import LoomoGateway
-from services.perception.detector import decode_image, make_detector
+from services.perception.algorithms import DETECTORS
+from services.perception.detector import decode_image
 from services.planning.obstacles import (merge_obstacles, obstacles_from_map_obj, obstacles_from_p_obj,
                                          obstacles_from_t_obj)
 from services.planning.planner import Planner
-from services.prediction.linear import make_predictor
+from services.prediction.algorithms import PREDICTORS
 from services.prediction.service import PObjTracker, map_observations
 from tests.contract.strategies import camera_messages, messages
 from tests.samples import sample
@@ -83,7 +83,7 @@ def make_gateway():
 
 
 # ---- 1. camera -> perception ---------------------------------------------------------------------------------
-DETECTOR = make_detector(CFG.perception)
+DETECTOR = DETECTORS.make(CFG.perception.algo, CFG.perception)
 
 
 def perceive(msg):
@@ -149,7 +149,7 @@ def test_bboxes_gateway_wide(msg):
 @given(msgs=st.lists(messages("p_obj", now=NOW), min_size=1, max_size=5),
        pose=st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-4, 4)))
 def test_p_obj_consumers(msgs, pose):
-    mapping = make_mapping(CFG.estimation.mapping, CFG.robot)
+    mapping = MAPPING_ALGOS.make(CFG.estimation.mapping.algo, CFG.estimation.mapping, CFG.robot)
     tracker = PObjTracker(CFG.estimation.mapping.range_max, CFG.estimation.mapping.motion_max, 1.0)
     x_v = m.XV(header=header(), x=pose[0], y=pose[1], theta=pose[2], v=0.0, w=0.0)
     for k, msg in enumerate(sorted(msgs, key=lambda p: p.header.stamp)):
@@ -172,7 +172,7 @@ def test_p_obj_consumers(msgs, pose):
 @SETTINGS
 @given(msgs=st.lists(messages("x_imu", now=NOW), min_size=1, max_size=8))
 def test_x_imu_estimation(msgs):
-    est = make_robot_state_estimator(CFG.estimation, CFG.robot)
+    est = ROBOT_STATE_ALGOS.make(CFG.estimation.algo, CFG.estimation, CFG.robot)
     history = PoseHistory()
     for msg in sorted(msgs, key=lambda x: x.header.stamp):
         s = est.update(msg)
@@ -240,7 +240,7 @@ def test_map_obj_planning(msg):
 @SETTINGS
 @given(msgs=st.lists(messages("map_obj", now=NOW), min_size=1, max_size=4))
 def test_map_obj_prediction(msgs):
-    predictor = make_predictor(CFG.prediction)
+    predictor = PREDICTORS.make(CFG.prediction.algo, CFG.prediction)
     for msg in msgs:
         predictor.observe(map_observations(msg))
         trajectories = predictor.predict(NOW)

@@ -14,9 +14,10 @@ from common.clock import Clock
 from common.config import PillarsConfig, config_from_dict
 from common.geometry import compose
 from common.runtime import ServiceContext
-from services.estimation.mapping import MAPPING_ALGOS, PersonTrack, SimpleMapping, TrackingMapping, make_mapping
+from services.estimation.algorithms import MAPPING_ALGOS, ROBOT_STATE_ALGOS
+from services.estimation.mapping import PersonTrack, SimpleMapping, TrackingMapping
 from common.pose_history import PoseHistory
-from services.estimation.robot_state import ROBOT_STATE_ALGOS, RobotStateEstimator, make_robot_state_estimator
+from services.estimation.robot_state import RobotStateEstimator
 
 X0 = (2.0, -1.5, 0.6)
 
@@ -109,10 +110,10 @@ def test_no_false_restart():
 
 def test_registries():
     cfg = PillarsConfig()
-    assert ROBOT_STATE_ALGOS["default"] is RobotStateEstimator
-    assert isinstance(make_robot_state_estimator(cfg.estimation, cfg.robot), RobotStateEstimator)
-    assert MAPPING_ALGOS["simple"] is SimpleMapping and MAPPING_ALGOS["tracking"] is TrackingMapping
-    mp = make_mapping(cfg.estimation.mapping)
+    assert ROBOT_STATE_ALGOS.get("default") is RobotStateEstimator
+    assert isinstance(ROBOT_STATE_ALGOS.make("default", cfg.estimation, cfg.robot), RobotStateEstimator)
+    assert MAPPING_ALGOS.get("simple") is SimpleMapping and MAPPING_ALGOS.get("tracking") is TrackingMapping
+    mp = MAPPING_ALGOS.make(cfg.estimation.mapping.algo, cfg.estimation.mapping)
     assert isinstance(mp, TrackingMapping)
     assert (mp.range_max, mp.motion_max, mp.forget_after) == (10.0, 0.5, 30.0)
     assert (mp.min_obs, mp.confirm_window, mp.forget_after_person) == (3, 1.5, 3.0)
@@ -212,7 +213,8 @@ def test_a_gap_in_p_obj_does_not_forget():
 
 # ---- confirmation and person forgetting (the configured mapping) --------------------------------------------
 def configured_mapping():
-    return make_mapping(PillarsConfig().estimation.mapping)     # min_obs 3, confirm_window 1.5 s, persons 3 s
+    mcfg = PillarsConfig().estimation.mapping       # min_obs 3, confirm_window 1.5 s, persons 3 s
+    return MAPPING_ALGOS.make(mcfg.algo, mcfg)
 
 
 def test_a_single_spurious_detection_never_reaches_the_map():

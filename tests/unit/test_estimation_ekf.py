@@ -11,7 +11,8 @@ from common import messages as m
 from common.config import PillarsConfig, config_from_dict
 from common.geometry import compose, relative
 from services.estimation.ekf import EKFRobotStateEstimator, UnicycleEKF
-from services.estimation.robot_state import ROBOT_STATE_ALGOS, RobotStateEstimator, make_robot_state_estimator
+from services.estimation.algorithms import ROBOT_STATE_ALGOS
+from services.estimation.robot_state import RobotStateEstimator
 
 CFG = PillarsConfig()
 X0 = (2.0, -1.0, 0.7)                           # where the odometry frame puts the robot's start
@@ -163,12 +164,12 @@ def test_reinitialises_on_a_long_gap_or_time_going_back():
 
 def test_registry_and_config():
     cfg = config_from_dict({"estimation": {"algo": "ekf", "ekf": {"sigma_xy": 0.1, "max_gap": 2.0}}})
-    assert ROBOT_STATE_ALGOS["ekf"] is EKFRobotStateEstimator
-    est = make_robot_state_estimator(cfg.estimation, cfg.robot)
+    assert ROBOT_STATE_ALGOS.get("ekf") is EKFRobotStateEstimator
+    est = ROBOT_STATE_ALGOS.make(cfg.estimation.algo, cfg.estimation, cfg.robot)
     assert isinstance(est, EKFRobotStateEstimator) and est.max_gap == 2.0
     assert est.filter.R[0, 0] == pytest.approx(0.01)
     assert est.calibration.on_restart == cfg.estimation.on_restart
-    assert isinstance(make_robot_state_estimator(CFG.estimation, CFG.robot), RobotStateEstimator)
+    assert isinstance(ROBOT_STATE_ALGOS.make(CFG.estimation.algo, CFG.estimation, CFG.robot), RobotStateEstimator)
 
 
 def test_service_runs_the_ekf():

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from common.config import PerceptionConfig
-from services.perception.detector import DETECTORS, MarkerDetector, decode_image, make_detector
+from services.perception.algorithms import DETECTORS
+from services.perception.detector import MarkerDetector, decode_image
 
 W, H = 320, 240
 YELLOW, GOGGLE, OVERALLS = (0, 210, 255), (40, 40, 40), (160, 80, 20)
@@ -182,8 +183,8 @@ def test_decode_image_encodings_and_registry():
         decode_image(16, 12, "bgr8", img.tobytes()[:-1])
     with pytest.raises(ValueError):
         detector().update(np.zeros((10, 10), np.uint8))
-    assert DETECTORS["marker"] is MarkerDetector
-    assert isinstance(make_detector(PerceptionConfig()), MarkerDetector)
+    assert DETECTORS.get("marker") is MarkerDetector
+    assert isinstance(DETECTORS.make("marker", PerceptionConfig()), MarkerDetector)
 
 
 def test_speed_320x240():

@@ -11,7 +11,7 @@ from services.loomo_gateway.gateway import positions_to_objects
 from services.loomo_sim.camera import PinholeCamera, RenderBody, SceneRenderer
 from services.loomo_sim.depth import DepthLookup
 from common.loomo import Box
-from services.perception.detector import make_detector
+from services.perception.algorithms import DETECTORS
 from services.perception.person import HogPersonDetector, MarkerAndPersonDetector, nms
 
 CAM = PinholeCamera.loomo(2)
@@ -23,9 +23,9 @@ def _render(*bodies):
     return RENDER.render(list(bodies))
 
 
-def test_make_detector_knows_hog_and_the_combination():
-    assert isinstance(make_detector(PerceptionConfig(algo="hog")), HogPersonDetector)
-    assert isinstance(make_detector(PerceptionConfig(algo="marker+hog")), MarkerAndPersonDetector)
+def test_detector_table_knows_hog_and_the_combination():
+    assert isinstance(DETECTORS.make("hog", PerceptionConfig(algo="hog")), HogPersonDetector)
+    assert isinstance(DETECTORS.make("marker+hog", PerceptionConfig(algo="marker+hog")), MarkerAndPersonDetector)
 
 
 @pytest.mark.parametrize("d,y", [(2.0, 0.0), (2.5, 0.4), (3.0, -0.3), (3.5, 0.0)])
@@ -67,7 +67,7 @@ def test_ground_plane_check_drops_windows_off_the_horizon():
 
 
 def test_marker_plus_hog_reports_both_kinds():
-    det = make_detector(PerceptionConfig(algo="marker+hog"))
+    det = DETECTORS.make("marker+hog", PerceptionConfig(algo="marker+hog"))
     img, _ = _render(RenderBody("object", 1.2, -0.4, 0.12, 0.6), RenderBody("person", 2.5, 0.4, 0.25, 1.7))
     labels = {x.label for x in det.update(img)}
     assert labels == {"object", "person"}

@@ -14,7 +14,8 @@ from common.bus import Bus, open_client, open_router
 from common.clock import Clock
 from common.config import PredictionConfig, config_from_dict
 from common.runtime import ServiceContext
-from services.prediction.linear import PREDICTORS, ConstantVelocityPredictor, Observation, make_predictor
+from services.prediction.algorithms import PREDICTORS
+from services.prediction.linear import ConstantVelocityPredictor, Observation
 from services.prediction.service import PObjTracker
 
 
@@ -101,8 +102,8 @@ def test_repeated_and_stale_observations():
 
 
 def test_registry_and_config():
-    assert PREDICTORS["linear"] is ConstantVelocityPredictor
-    pr = make_predictor(PredictionConfig(horizon=3.0, n_pred=4, n_past=6))
+    assert PREDICTORS.get("linear") is ConstantVelocityPredictor
+    pr = PREDICTORS.make("linear", PredictionConfig(horizon=3.0, n_pred=4, n_past=6))
     assert (pr.horizon, pr.n_pred, pr.n_past) == (3.0, 4, 6)
     with pytest.raises(ValueError):
         ConstantVelocityPredictor(n_past=1)

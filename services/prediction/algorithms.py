@@ -1,0 +1,11 @@
+"""Algo_pred: prediction.algo -> predictor class (`observe(observations)`, `predict(now) -> list[Trajectory]`),
+built with `from_config(prediction_cfg)`.  A learned predictor joins here later."""
+from __future__ import annotations
+
+from common.registry import Registry
+
+from .linear import ConstantVelocityPredictor
+
+PREDICTORS = Registry("prediction.algo", {
+    ConstantVelocityPredictor.name: ConstantVelocityPredictor,
+})
