@@ -21,7 +21,6 @@ from pathlib import Path
 
 import pytest
 
-from common.clock import Clock
 from common.config import dump_config
 from pillars.system.launcher import Launcher
 from pillars.system.processes import enabled_processes, process

@@ -3,6 +3,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -36,6 +37,39 @@ def _alive(pid: int) -> bool:
         return False
 
 
+PROCESSES = ("router", "loomo_sim", "loomo_gateway", "perception", "estimation", "planning", "control")
+START_TIMEOUT = 90.0                 # wall s for every process to start and log (CasADi builds, a loaded CI)
+
+
+class _Output:
+    """Reads `pillars up`'s output while it runs, so a test waits for what it needs, not for a fixed time."""
+
+    def __init__(self, proc):
+        self.lines: list[str] = []
+        self._cond = threading.Condition()
+        self._thread = threading.Thread(target=self._pump, args=(proc,), daemon=True)
+        self._thread.start()
+
+    def _pump(self, proc) -> None:
+        for line in proc.stdout:
+            with self._cond:
+                self.lines.append(line)
+                self._cond.notify_all()
+
+    def wait_for(self, predicate, timeout: float) -> bool:
+        with self._cond:
+            return self._cond.wait_for(lambda: predicate(self.lines), timeout)
+
+    def text(self) -> str:
+        self._thread.join(timeout=30)
+        with self._cond:
+            return "".join(self.lines)
+
+
+def _logged(names):
+    return lambda lines: all(any(line.startswith(f"[{n}") for line in lines) for n in names)
+
+
 def _start_up(tmp_path):
     port = free_port()
     cfg = PillarsConfig().model_dump(mode="json")
@@ -46,15 +80,14 @@ def _start_up(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "pillars.cli", "up", "--config", str(cfg_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
                             start_new_session=True)
-    deadline = time.monotonic() + 40
-    kids: set[int] = set()
-    while time.monotonic() < deadline:
-        kids = _children(proc.pid)
-        if len(kids) >= 7:           # router, sim, gateway, perception, estimation, planning, control
-            break
-        time.sleep(0.2)
-    time.sleep(3.0)                  # let them connect and exchange data
-    return proc, kids
+    out = _Output(proc)
+    # every process has started and said so (its first log line), however long that takes under load
+    started = out.wait_for(_logged(PROCESSES), START_TIMEOUT)
+    kids = _children(proc.pid)
+    if not started:
+        os.killpg(proc.pid, signal.SIGKILL)
+    assert started, f"not every process logged within {START_TIMEOUT:.0f} s:\n" + "".join(out.lines)[-3000:]
+    return proc, kids, out
 
 
 def _wait_gone(pids, timeout=30):
@@ -65,18 +98,19 @@ def _wait_gone(pids, timeout=30):
 
 
 def test_ctrl_c_stops_everything(tmp_path):
-    proc, kids = _start_up(tmp_path)
+    proc, kids, out = _start_up(tmp_path)
     assert len(kids) >= 7, f"only {len(kids)} processes started"
     os.killpg(proc.pid, signal.SIGINT)        # what a terminal's Ctrl-C does
-    out, _ = proc.communicate(timeout=30)
-    assert proc.returncode == 0, out[-3000:]
+    proc.wait(timeout=30)
+    text = out.text()
+    assert proc.returncode == 0, text[-3000:]
     assert _wait_gone(kids) == []
-    for name in ("router", "loomo_sim", "loomo_gateway", "perception", "estimation", "planning", "control"):
-        assert f"[{name}" in out, f"no prefixed log line from {name}"
+    for name in PROCESSES:
+        assert f"[{name}" in text, f"no prefixed log line from {name}"
 
 
 def test_kill_9_of_launcher_leaves_no_orphans(tmp_path):
-    proc, kids = _start_up(tmp_path)
+    proc, kids, _ = _start_up(tmp_path)
     assert len(kids) >= 7
     proc.kill()
     proc.wait(timeout=10)
