@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from common.geometry import wrap
+
 # ---- the paper's numbers (paper.md §4.2) -------------------------------------------------------------------
 PAPER = {
     "t15": {"0.25": {"x": 0.026, "y": 0.018, "theta": 0.084}, "0.5": {"x": 0.049, "y": 0.054, "theta": 0.137}},
@@ -42,10 +44,6 @@ SPEED_VARIANT = {"0.25": "v025", "0.5": "v050"}     # Table 15/16 column -> no_d
 CSV_FIELDS = ("variant", "run", "seed", "outcome", "goal_reached", "duration", "path_length", "collisions",
               "hits", "min_clearance", "side", "mse_x", "mse_y", "mse_theta", "du_v", "du_w", "n_plans",
               "n_rrt_plans", "n_person_pobj", "overrun_share", "worst_overrun", "died", "wall_s", "run_dir")
-
-
-def wrap(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 # ---- series saved from the bus tap ---------------------------------------------------------------------------
@@ -94,7 +92,9 @@ def planned_vs_estimated(series: dict, path_timeout: float = 3.0) -> dict:
             ey.append(-s * dx + c * dy)
             eth.append(float(wrap(th - pth)))
     ex, ey, eth = np.array(ex), np.array(ey), np.array(eth)
-    mse = (lambda e: float(np.mean(e ** 2)) if len(e) else float("nan"))
+
+    def mse(e):
+        return float(np.mean(e ** 2)) if len(e) else float("nan")
     return {"ex": ex, "ey": ey, "eth": eth, "mse_x": mse(ex), "mse_y": mse(ey), "mse_theta": mse(eth)}
 
 
@@ -415,8 +415,8 @@ def t26(obj, prrt, rrt, with_paper: bool, exp: str) -> list[str]:
     a2 = anova({k: lens[k] for k in ("prrt", "rrt")})
     L.append("One-way ANOVA of the path lengths (scipy.stats.f_oneway), as in §4.2.3:")
     L.append("")
-    L.append(f"- all three groups: " + (f"F = {a3[0]:.2f}, p = {a3[1]:.3g}" if a3 else "not enough runs"))
-    L.append(f"- PRRT* (Person) vs RRT* (Person): " + (
+    L.append("- all three groups: " + (f"F = {a3[0]:.2f}, p = {a3[1]:.3g}" if a3 else "not enough runs"))
+    L.append("- PRRT* (Person) vs RRT* (Person): " + (
         f"F = {a2[0]:.2f}, p = {a2[1]:.3g} -> means {'differ' if a2[1] < 0.05 else 'not distinguishable'} at 5 %"
         if a2 else "not enough runs"))
     L.append("")
