@@ -4,10 +4,10 @@ For each p_obj message (every slot is read, unlike the original's 4 of 5, bug §
 1. Range gate: keep detections with sqrt(x² + y²) <= range_max.  A slot at exactly (0, 0) is the robot's
    "no detection" filler (original §c.1 step 9) and is skipped: nothing can be detected at the camera.
 2. Transform to world with the robot pose at the detection time (`common.geometry.body_to_world`).
-3. One-to-one association: the distances between the detections and the map objects of the same label
-   form a cost matrix; `scipy.optimize.linear_sum_assignment` gives the assignment of least total
-   distance, and only pairs closer than motion_max count.  So two detections never update the same
-   object and two close objects stay two.  A matched object moves to
+3. One-to-one association (`common.association.associate`): the distances between the detections and the
+   map objects of the same label form a cost matrix; `scipy.optimize.linear_sum_assignment` gives the
+   assignment of least total distance, and only pairs closer than motion_max count.  So two detections
+   never update the same object and two close objects stay two.  A matched object moves to
    the exponential moving average  p <- p + α (p_det − p), α = max(alpha, 1 / n_obs):
    the running mean for the first 1/alpha observations, then an exponential average.  Not a plain running
    mean, because the map also holds persons: a running mean would freeze a walking person at his average
@@ -21,7 +21,7 @@ For each p_obj message (every slot is read, unlike the original's 4 of 5, bug §
    by then.  Only confirmed objects are published (`objects`); tentative ones still take part in the
    association, so their later detections count.  A confirmed object gets the next id 1, 2, 3, ... at its
    confirmation (tentative entries take none, so the ids consumers see have no gaps; never reused).
-   min_obs = 1 confirms every detection at once (the prediction's short-memory tracker uses that).
+   min_obs = 1 confirms every detection at once.
 4. Forgetting: an object is dropped when it has not been seen for forget_after seconds *while it should
    have been visible*: only updates in which the object lay inside the camera's view (range <= range_max
    and |bearing| <= fov_half_angle from the robot's heading) add to its unseen time, and every match
@@ -29,8 +29,7 @@ For each p_obj message (every slot is read, unlike the original's 4 of 5, bug §
    them says nothing.  Occlusion is not modelled (an occluded object is forgotten after forget_after).
    The time between two updates counts for at most MAX_UPDATE_GAP: when p_obj stops coming (perception
    down) there is no evidence either way.
-   fov_half_angle None: plain time-based forgetting, stamp − last_seen > forget_after (the
-   prediction's short-memory tracker uses that).
+   fov_half_angle None: plain time-based forgetting, stamp − last_seen > forget_after.
    Persons (label "person") move: not seeing one where he was says nothing about where he is, so the
    view rule does not apply; a person is dropped after forget_after_person seconds without a match, in
    view or not (the same gap-capped unseen time; fov_half_angle None: stamp − last_seen).
@@ -42,8 +41,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
+from common.association import associate
 from common.geometry import body_to_world, world_to_body
 from common.messages import MappedObject
 
@@ -81,8 +80,8 @@ class SimpleMapping:
     def __init__(self, range_max: float = 10.0, motion_max: float = 0.5, forget_after: float = 30.0,
                  alpha: float = 0.5, fov_half_angle: float | None = LOOMO_FOV_HALF, min_obs: int = 1,
                  confirm_window: float = 1.5, forget_after_person: float | None = None):
-        # min_obs 1 and forget_after_person None (= forget_after) switch the two checks off: the prediction's
-        # tracker builds this class directly; the estimation service takes every value from MappingConfig.
+        # min_obs 1 and forget_after_person None (= forget_after) switch the two checks off (tests build the
+        # class directly); the estimation service takes every value from MappingConfig.
         if not 0 < alpha <= 1:
             raise ValueError("alpha must be in (0, 1]")
         if min_obs < 1 or confirm_window <= 0:
@@ -161,24 +160,17 @@ class SimpleMapping:
 
         # 3: one-to-one association within each entry's gate (motion_max here).
         entries = list(self._objects.values())
+        expected = [self._expected(e, stamp) for e in entries] if dets else []
         matched_dets = set()
-        if dets and entries:
-            expected = [self._expected(e, stamp) for e in entries]
-            D = np.array([[math.hypot(dx - ex, dy - ey) if lab == e.label else np.inf
-                           for e, (ex, ey, _) in zip(entries, expected)] for dx, dy, lab in dets])
-            gate = np.array([g for _, _, g in expected])[None, :]
-            big = 1e6  # gated pairs get a cost no real assignment can prefer
-            rows, cols = linear_sum_assignment(np.where(D <= gate, D, big))
-            for r, c in zip(rows, cols):
-                if D[r, c] > gate[0, c]:
-                    continue
-                e = entries[c]
-                e.n_obs += 1
-                self._absorb(e, dets[r][0], dets[r][1], stamp)
-                e.last_seen = max(e.last_seen, stamp)
-                e.unseen = 0.0
-                matched_dets.add(r)
-                self._confirm(e)
+        for r, c in associate(dets, [(ex, ey, e.label) for e, (ex, ey, _) in zip(entries, expected)],
+                              [gate for _, _, gate in expected]):
+            e = entries[c]
+            e.n_obs += 1
+            self._absorb(e, dets[r][0], dets[r][1], stamp)
+            e.last_seen = max(e.last_seen, stamp)
+            e.unseen = 0.0
+            matched_dets.add(r)
+            self._confirm(e)
 
         for r, (wx, wy, lab) in enumerate(dets):
             if r not in matched_dets:

@@ -5,35 +5,24 @@ Input, chosen by estimation.mapping.active:
   so an object the map did not see again adds no observation;
 * mapping off: p_obj (base_link) placed in the world with the x_v interpolated at the p_obj stamp (never
   robot-frame positions published as global, bug §f.8), ids from a short-memory nearest-neighbour tracker
-  (SimpleMapping's one-to-one association, raw positions, forgotten after prediction.track_memory s unseen).
+  (tracker.py: Mapping's one-to-one association, raw positions, forgotten after prediction.track_memory s
+  unseen).
 """
 from __future__ import annotations
 
 from collections import deque
 
 from common.clock import Rate
-from common.runtime import ServiceContext, service_main
-from services.estimation.mapping import SimpleMapping
 from common.pose_history import PoseHistory
+from common.runtime import ServiceContext, service_main
 
 from .algorithms import PREDICTORS
 from .linear import Observation
+from .tracker import PObjTracker
 
 WARN_EVERY = 5.0
 POSE_WAIT = 0.2           # how long a p_obj may wait for an x_v covering its stamp [s]
 MAX_TRAJECTORIES = 256
-
-
-class PObjTracker:
-    """p_obj + robot pose -> observations with ids (used when mapping is off)."""
-
-    def __init__(self, range_max: float, motion_max: float, memory: float = 1.0):
-        self._assoc = SimpleMapping(range_max=range_max, motion_max=motion_max, forget_after=memory,
-                                    alpha=1.0, fov_half_angle=None)
-
-    def update(self, detections, pose, stamp: float) -> list[Observation]:
-        objs = self._assoc.update(detections, pose, stamp)
-        return [Observation(o.id, o.last_seen, o.x, o.y, o.label) for o in objs if o.last_seen == stamp]
 
 
 def map_observations(map_msg) -> list[Observation]:

@@ -136,6 +136,53 @@ def test_pobj_tracker_reads_all_five_slots_and_places_them_in_the_world():
     assert (-3.0, -0.6) in world                        # the fifth slot
 
 
+def _old_pobj_tracker(range_max, motion_max, memory):
+    """The tracker as it was before prediction had its own: Simple Mapping as a short-memory tracker."""
+    from services.estimation.mapping import SimpleMapping
+    assoc = SimpleMapping(range_max=range_max, motion_max=motion_max, forget_after=memory, alpha=1.0,
+                          fov_half_angle=None)
+
+    def update(detections, pose, stamp):
+        objs = assoc.update(detections, pose, stamp)
+        return [Observation(o.id, o.last_seen, o.x, o.y, o.label) for o in objs if o.last_seen == stamp]
+    return update
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_pobj_tracker_gives_the_observations_of_the_mapping_based_one(seed):
+    """A random stream: walkers and static objects close together (within motion_max of each other), both
+    labels, missed detections, gaps longer than the memory, a few stamps out of order, filler (0, 0) slots
+    and detections beyond range_max."""
+    rng = np.random.default_rng(seed)
+    new, old = PObjTracker(4.0, 0.5, memory=1.0), _old_pobj_tracker(4.0, 0.5, 1.0)
+    # each object swings about its own centre (so they stay in range and now and then pass close to another)
+    objs = [(rng.uniform(-1.5, 1.5, 2), rng.uniform(0.2, 0.8), rng.uniform(0, 2 * math.pi),
+             rng.choice(["person", "object"])) for _ in range(6)]
+    t, n_obs = 10.0, 0
+    for _ in range(400):
+        t += rng.choice([0.2, 0.2, 0.2, 0.7, 1.3])
+        stamp = t - 0.3 if rng.random() < 0.05 else t
+        pose = (rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-math.pi, math.pi))
+        slots = []
+        for centre, amplitude, phase, label in objs:
+            if rng.random() < 0.3:
+                continue
+            wx, wy = (centre + amplitude * np.array([math.cos(0.3 * t + phase), math.sin(0.2 * t + phase)])
+                      + rng.normal(0, 0.05, 2))
+            c, s = math.cos(pose[2]), math.sin(pose[2])
+            dx, dy = wx - pose[0], wy - pose[1]
+            slots.append(m.ObjectPosition(x=c * dx + s * dy, y=-s * dx + c * dy, label=str(label)))
+        slots = slots[:3] + [m.ObjectPosition(x=0.0, y=0.0), m.ObjectPosition(x=4.5, y=0.1)]
+        rng.shuffle(slots)
+        got, want = new.update(slots, pose, stamp), old(slots, pose, stamp)
+        assert [(o.id, o.t, o.label) for o in got] == [(o.id, o.t, o.label) for o in want]
+        for a, b in zip(got, want):
+            # SimpleMapping with alpha 1 wrote x + 1·(x_det − x), the new one x_det: equal up to rounding
+            assert (a.x, a.y) == pytest.approx((b.x, b.y), abs=1e-12)
+        n_obs += len(got)
+    assert n_obs > 500 and max(o.id for o in got) > 20       # the stream did exercise new ids and forgetting
+
+
 # ---- the service over Zenoh --------------------------------------------------------------------------------
 def free_port() -> int:
     with socket.socket() as s:
