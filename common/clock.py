@@ -22,12 +22,14 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import dataclass
 
 import msgpack
 
 
 CLOCK_KEY = "@clock"                    # <namespace>/@clock: driven time (see the module docstring)
 ACK_KEY = "@clock/ack"                  # <namespace>/@clock/ack/<process>: lockstep acknowledgements
+STATS_KEY = "@stats"                    # <namespace>/@stats/<process>: the Rate loops' counters (common.runtime)
 FIRST_TIME_TIMEOUT = 60.0               # wall seconds a driven clock waits for its first time
 
 
@@ -46,6 +48,15 @@ class Clock:
             raise ValueError("clock rate must be > 0")
         self.rate = float(rate)
         self.epoch = float(epoch)
+        self._rates: list[Rate] = []         # every Rate loop paced by this clock, in creation order
+
+    def add_loop(self, rate: "Rate") -> None:
+        """Called by Rate: the process's loops, whose counters `loop_stats` reports."""
+        self._rates.append(rate)
+
+    def loop_stats(self) -> list["LoopStats"]:
+        """The counters of every Rate loop of this clock (one process: one clock)."""
+        return [r.stats() for r in list(self._rates)]
 
     @classmethod
     def from_config(cls, clock_cfg) -> "Clock":
@@ -70,12 +81,35 @@ class Clock:
         return not stop.wait(wall)
 
 
+@dataclass(frozen=True)
+class LoopStats:
+    """The counters of one Rate loop at one moment (what `Rate.stats()` returns, what @stats carries)."""
+    name: str                  # the loop's name (common.topics' process table names each output's loop)
+    dt: float                  # period [pipeline s]
+    ticks: int                 # ticks so far
+    overruns: int              # ticks that started more than dt/2 late
+    worst_lag: float           # worst lag over the whole run [pipeline s]
+    window_worst_lag: float    # worst lag since the last report line (report_every)
+    lag: float                 # lag of the current tick
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "dt": self.dt, "ticks": self.ticks, "overruns": self.overruns,
+                "worst_lag": self.worst_lag, "window_worst_lag": self.window_worst_lag, "lag": self.lag}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "LoopStats":
+        return cls(str(d["name"]), float(d["dt"]), int(d["ticks"]), int(d["overruns"]), float(d["worst_lag"]),
+                   float(d.get("window_worst_lag", 0.0)), float(d.get("lag", 0.0)))
+
+
 class Rate:
     """Paces a loop at period dt (pipeline seconds) and measures how late each tick is.
 
     Missed ticks are skipped, not bunched: after an overrun the next tick is the next grid point in
     the future.  `lag` is how late the current tick started; `overruns` counts ticks that started more
-    than half a period late.  Every `report_every` s it logs the worst lag seen.
+    than half a period late.  Every `report_every` s it logs the worst lag of that window; `stats()` gives
+    the counters as data, and the loop registers with its clock so the process can publish them all
+    (common.runtime.service_main, on <namespace>/@stats/<process>).
     """
 
     def __init__(self, dt: float, clock: Clock, name: str, log: logging.Logger | None = None,
@@ -90,9 +124,15 @@ class Rate:
         self.ticks = 0
         self.overruns = 0
         self.lag = 0.0
-        self.worst_lag = 0.0
+        self.worst_lag = 0.0             # over the whole run
+        self.window_worst_lag = 0.0      # since the last report line
         self._report_every = report_every
         self._last_report = self._next
+        clock.add_loop(self)
+
+    def stats(self) -> LoopStats:
+        return LoopStats(self.name, self.dt, self.ticks, self.overruns, self.worst_lag, self.window_worst_lag,
+                         self.lag)
 
     def sleep(self, stop: threading.Event | None = None) -> bool:
         """Wait for the next tick. Returns False if `stop` was set."""
@@ -118,13 +158,14 @@ class Rate:
             missed = int(self.lag // self.dt)
             self._next += missed * self.dt
         self.worst_lag = max(self.worst_lag, self.lag)
+        self.window_worst_lag = max(self.window_worst_lag, self.lag)
         self.ticks += 1
         if now - self._last_report >= self._report_every:
             if self.overruns:
                 self.log.warning("%s: %d of %d ticks overran dt=%.3fs (worst lag %.3fs)",
-                                 self.name, self.overruns, self.ticks, self.dt, self.worst_lag)
+                                 self.name, self.overruns, self.ticks, self.dt, self.window_worst_lag)
             self._last_report = now
-            self.worst_lag = 0.0
+            self.window_worst_lag = 0.0
         return True
 
 

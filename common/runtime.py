@@ -20,7 +20,7 @@ import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable
 
-from common.clock import Clock
+from common.clock import STATS_KEY, Clock
 from common.config import ConfigError, PillarsConfig, load_config
 from common.env import env
 
@@ -29,6 +29,7 @@ if TYPE_CHECKING:
 
 EXIT_CONFIG = 2
 EXIT_TRANSPORT = 3
+STATS_PERIOD = 2.0          # wall seconds between two @stats publications of a process
 
 
 def setup_logging(level: str = "INFO") -> None:
@@ -116,6 +117,47 @@ def base_parser(name: str, description: str = "") -> argparse.ArgumentParser:
     return p
 
 
+def stats_payload(process: str, clock: Clock, final: bool = False) -> bytes:
+    """The msgpack body of <namespace>/@stats/<process> (docs/wire-format.md, "Diagnostics"): the counters of
+    every Rate loop of the process's clock."""
+    import msgpack
+    return msgpack.packb({"process": process, "wall": time.time(), "final": final,
+                          "loops": [s.as_dict() for s in clock.loop_stats()]})
+
+
+class StatsPublisher:
+    """Publishes the process's loop counters on <namespace>/@stats/<process> every `period` wall seconds
+    (from its own thread) and once more, marked final, at `close()` (before the session closes)."""
+
+    def __init__(self, session, namespace: str, process: str, clock: Clock, period: float = STATS_PERIOD):
+        self.process, self.clock, self.period = process, clock, period
+        self.key = f"{namespace}/{STATS_KEY}/{process}"
+        self._pub = session.declare_publisher(self.key)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="stats", daemon=True)
+        self._thread.start()
+
+    def publish(self, final: bool = False) -> None:
+        try:
+            self._pub.put(stats_payload(self.process, self.clock, final))
+        except Exception as e:      # diagnostics must never take a service down
+            logging.getLogger(self.process).debug("stats publication failed: %s", e)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.period):
+            if self.clock.loop_stats():
+                self.publish()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.publish(final=True)
+        try:
+            self._pub.undeclare()
+        except Exception:
+            pass
+
+
 def service_main(name: str, run: Callable[[ServiceContext], None], argv: list[str] | None = None,
                  parser: argparse.ArgumentParser | None = None) -> int:
     parser = parser or base_parser(name)
@@ -138,12 +180,14 @@ def service_main(name: str, run: Callable[[ServiceContext], None], argv: list[st
         return EXIT_TRANSPORT
     clock = Clock.from_config(cfg.clock)
     bus = Bus(session, cfg.namespace, name, clock)
+    stats = StatsPublisher(session, cfg.namespace, name, clock)
     log.info("started (router %s, namespace %s, clock rate %.2f)", endpoint, cfg.namespace, clock.rate)
     try:
         run(ServiceContext(name, cfg, bus, clock, stop, log, args))
     finally:
         if bus.decode_errors:
             log.warning("dropped malformed payloads: %s", dict(bus.decode_errors))
+        stats.close()           # the final counters, before the session closes
         bus.close()
         log.info("stopped")
     return 0

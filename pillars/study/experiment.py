@@ -89,7 +89,8 @@ def run_one(exp: Experiment, variant: Variant, i: int, seed: int, exp_dir: Path,
         row.update(er.run_metrics(res.truth, series, cfg.control.path_timeout))
     else:
         row.update(outcome="failed")
-    share, worst = er.overruns_from_logs(run_dir / "logs")
+    summary = json.loads((run_dir / "summary.json").read_text())
+    share, worst = er.overruns(summary.get("loops", {}))
     row.update(overrun_share=round(share, 4), worst_overrun=worst, died=" ".join(res.died),
                wall_s=round(time.monotonic() - t0, 1))
     return row

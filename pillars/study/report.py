@@ -177,22 +177,16 @@ def run_metrics(truth: dict, series: dict, path_timeout: float = 3.0) -> dict:
     }
 
 
-def overruns_from_logs(log_dir: Path) -> tuple[float, str]:
-    """Share of pillar ticks that overran their dt (the Rate class's last report per loop) and the worst loop."""
-    import re
-    pat = re.compile(r"(\S+): (\d+) of (\d+) ticks overran dt=([0-9.]+)s")
-    last: dict[str, tuple[int, int]] = {}
-    for f in sorted(Path(log_dir).glob("*.log")):
-        for line in f.read_text(errors="replace").splitlines():
-            m = pat.search(line)
-            if m:
-                last[m.group(1)] = (int(m.group(2)), int(m.group(3)))
-    if not last:
+def overruns(loops: dict[str, dict[str, dict]]) -> tuple[float, str]:
+    """Share of all Rate-loop ticks of the run that overran their dt, and the loop with the largest share
+    ("process/loop overruns/ticks"), from summary.json's loops ({process: {loop: {ticks, overruns, ...}}})."""
+    flat = {f"{p}/{name}": lp for p, ls in loops.items() for name, lp in ls.items()}
+    n = sum(lp["ticks"] for lp in flat.values())
+    if not n:
         return 0.0, ""
-    n_over = sum(a for a, _ in last.values())
-    n = sum(b for _, b in last.values())
-    worst = max(last, key=lambda k: last[k][0] / max(1, last[k][1]))
-    return (n_over / max(1, n)), f"{worst} {last[worst][0]}/{last[worst][1]}"
+    worst = max(flat, key=lambda k: flat[k]["overruns"] / max(1, flat[k]["ticks"]))
+    share = sum(lp["overruns"] for lp in flat.values()) / n
+    return share, (f"{worst} {flat[worst]['overruns']}/{flat[worst]['ticks']}" if flat[worst]["overruns"] else "")
 
 
 # ---- CSV ------------------------------------------------------------------------------------------------------

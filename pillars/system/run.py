@@ -192,7 +192,12 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
             log.error("the simulated Loomo did not finish in time; stopping it")
             launcher.stop("loomo_sim")
     finally:
+        # the pillars and the gateway first: each publishes its final @stats before its session closes
+        launcher.stop_all(order=[n for n in reversed(list(launcher.children)) if n not in ("router", "recorder")])
+        if tap:
+            tap.wait_final_stats()
         snapshot = tap.snapshot() if tap else {}
+        loops = loops_from_stats(tap.stats) if tap else {}
         if tap:
             tap.close()
         if record:
@@ -216,5 +221,14 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     (out_dir / "summary.json").write_text(json.dumps({
         "scenario": result.scenario, "outcome": result.outcome, "goal_reached": result.goal_reached,
         "collisions": result.collisions, "path_length": result.path_length, "duration": result.duration,
-        "cpu_share": result.cpu, "died": died, "clock_rate": rate}, indent=2))
+        "cpu_share": result.cpu, "died": died, "clock_rate": rate, "loops": loops}, indent=2))
     return result
+
+
+def loops_from_stats(stats: dict[str, dict]) -> dict[str, dict[str, dict]]:
+    """@stats bodies (process -> body) -> {process: {loop: {dt, ticks, overruns, worst_lag}}} for summary.json."""
+    out: dict[str, dict[str, dict]] = {}
+    for proc, body in sorted(stats.items()):
+        out[proc] = {lp["name"]: {"dt": lp["dt"], "ticks": lp["ticks"], "overruns": lp["overruns"],
+                                     "worst_lag": lp["worst_lag"]} for lp in body.get("loops", [])}
+    return out

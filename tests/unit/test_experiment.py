@@ -79,7 +79,7 @@ def test_report_tables_come_from_the_csv(tmp_path):
         (d / "experiment.json").write_text(json.dumps({"rate": 2.0, "jobs": 2, "wall_s": 10}))
     text = er.build_report(tmp_path)
     L_obj = np.array([r["path_length"] for r in obj])
-    assert f"| Collisions (ours) | 1 | 0 | 0 |" in text                  # Table 18
+    assert "| Collisions (ours) | 1 | 0 | 0 |" in text                  # Table 18
     assert f"{L_obj.min():.2f} m (paper 3.36 m)" in text                 # Table 19
     assert f"| μ Length [m] | {L_obj.mean():.2f} (paper 3.57)" in text   # Table 26
     assert "| N Collisions (runs) | 1 (paper 2) | 0 (paper 2) | 3 (paper 4) |" in text
@@ -91,9 +91,10 @@ def test_report_tables_come_from_the_csv(tmp_path):
     assert [r["collisions"] for r in back] == [r["collisions"] for r in prrt + rrt]
 
 
-def test_overruns_from_logs(tmp_path):
-    (tmp_path / "planning.log").write_text("x WARNING planning: planning: 2 of 10 ticks overran dt=0.900s (worst)\n"
-                                           "x WARNING planning: planning: 3 of 20 ticks overran dt=0.900s (worst)\n")
-    (tmp_path / "control.log").write_text("nothing\n")
-    share, worst = er.overruns_from_logs(tmp_path)
-    assert share == pytest.approx(3 / 20) and worst == "planning 3/20"
+def test_overruns_come_from_the_loop_counters_of_summary_json():
+    loops = {"planning": {"planning": {"dt": 0.9, "ticks": 20, "overruns": 3, "worst_lag": 0.5}},
+             "control": {"control": {"dt": 0.1, "ticks": 180, "overruns": 1, "worst_lag": 0.06}}}
+    share, worst = er.overruns(loops)
+    assert share == pytest.approx(4 / 200) and worst == "planning/planning 3/20"
+    assert er.overruns({}) == (0.0, "")
+    assert er.overruns({"control": {"control": {"dt": 0.1, "ticks": 5, "overruns": 0, "worst_lag": 0}}}) == (0.0, "")
