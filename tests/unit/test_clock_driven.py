@@ -8,7 +8,7 @@ from common.bus import Bus, open_client, open_router
 from common.clock import Clock, DrivenClock, Rate
 from common.config import ClockConfig
 from pillars.system.launcher import free_port
-from pillars.tools.replay import ClockDriver
+from pillars.tools.replay.driver import ClockDriver
 
 
 @pytest.fixture()

@@ -15,7 +15,7 @@ from common.bus import Bus, open_client, open_router
 from common.clock import Clock
 from pillars.system.launcher import free_port
 from pillars.system.record import READY_LINE, Recorder, read_recording, trim
-from pillars.tools.replay import compare
+from pillars.tools.replay.compare import compare
 from common.schema import topic_schema
 
 ROOT = Path(__file__).resolve().parents[2]

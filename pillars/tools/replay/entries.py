@@ -1,0 +1,143 @@
+"""What the replay knows of each pillar: one ReplayEntry per pillar of the process table (like openpilot's
+process_replay CONFIGS).  The outputs and inputs of a pillar, and the Rate loop publishing each output, come
+from the process table (pillars.system.processes: spec.publishes, spec.subscribes, spec.loops); an entry adds
+only what the general machinery (schedule.py, service.py) cannot know:
+
+* references: the recorded input each output names, and the rule that tells (schedule.pin places the tick
+  between that input and the next one on the same key):
+  x_v <- x_imu (stamp), bboxes <- camera (image_stamp), control_cmds <- path (path_seq) and x_v
+  (predicted[0] is the state the MPC started from), path <- x_v (points[0] is the robot position) and
+  map_obj (its obstacles are the map's objects), map_obj <- p_obj (the newest last_seen).
+* not_a_tick: recorded outputs that no loop tick published (control's shutdown command).
+* stamped_by_input: outputs whose header.stamp is that of their input, not the tick's time (x_v: the
+  x_imu's), so the tick time is estimated from the loop's grid.
+* ignored_fields: the wall-clock fields of its outputs, beyond the envelope (plan_time, solve_time).
+* prepare(recording, recorded configuration, keep_budget) -> (configuration overrides, notes): planning's
+  PRRT* has an anytime wall-time budget.  When no recorded plan was cut by it (every plan ran
+  planning.max_iter iterations), the replay lifts the budget so machine load cannot change a plan; otherwise
+  (or with --keep-budget) the recorded budget is kept and the plans it cut are named in the report.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, NamedTuple
+
+from common.config import PillarsConfig
+from pillars.system.processes import ProcessSpec, process
+from pillars.system.record import Recording
+from pillars.tools.replay.compare import ENVELOPE_FIELDS
+from pillars.tools.replay.schedule import NONE_YET, Rule
+
+
+class Reference(NamedTuple):
+    input: str          # the input topic the output names
+    rule: Rule          # rule(output, input) -> True/False, NONE_YET, or None (does not apply)
+
+
+# prepare(recording, recorded configuration, keep_budget) -> (configuration overrides, notes for the report)
+Prepare = Callable[[Recording, PillarsConfig, bool], tuple[dict, list[str]]]
+
+
+def _nothing_to_prepare(_rec: Recording, _cfg: PillarsConfig, _keep_budget: bool) -> tuple[dict, list[str]]:
+    return {}, []
+
+
+@dataclass(frozen=True)
+class ReplayEntry:
+    process: str                                                  # its name in the process table
+    references: dict[str, tuple[Reference, ...]] = field(default_factory=dict)   # output -> its references
+    not_a_tick: dict[str, Callable[[dict], bool]] = field(default_factory=dict)  # output -> is not a tick
+    stamped_by_input: tuple[str, ...] = ()                        # outputs timed by their loop's grid
+    ignored_fields: tuple[str, ...] = ()                          # beyond ENVELOPE_FIELDS
+    prepare: Prepare = _nothing_to_prepare
+
+    @property
+    def spec(self) -> ProcessSpec:
+        return process(self.process)
+
+    @property
+    def outputs(self) -> list[str]:
+        """The outputs a loop publishes: one tick each."""
+        spec = self.spec
+        return [n for n in spec.publishes if n in spec.loops]
+
+    @property
+    def inputs(self) -> list[str]:
+        spec = self.spec
+        return [n for n in spec.subscribes if n not in spec.publishes]
+
+    @property
+    def compare_ignores(self) -> tuple[str, ...]:
+        return ENVELOPE_FIELDS + self.ignored_fields
+
+
+# ---- rules -------------------------------------------------------------------------------------------------
+def _close(a: float, b: float, tol: float = 1e-9) -> bool:
+    return abs(float(a) - float(b)) <= tol
+
+
+def _pos_matches(point: dict, x_v: dict) -> bool:
+    return _close(point["x"], x_v["x"]) and _close(point["y"], x_v["y"])
+
+
+def _map_used(path: dict, map_obj: dict) -> bool | None:
+    """Did the plan use this map?  Every mapped object is among the plan's obstacles (by id), and the ones
+    that are single static points there (not replaced by a prediction of the same id) sit where the map has
+    them.  None when the plan carries no obstacles to tell by."""
+    obstacles = path.get("obstacles") or []
+    if not obstacles and not map_obj.get("objects"):
+        return None
+    points: dict[int, list[dict]] = {}
+    for ob in obstacles:
+        points.setdefault(ob["id"], []).append(ob)
+    for mo in map_obj.get("objects", []):
+        pts = points.get(mo["id"])
+        if pts is None:
+            return False
+        if len(pts) == 1 and not (_close(pts[0]["x"], mo["x"]) and _close(pts[0]["y"], mo["y"])):
+            return False
+    return True
+
+
+def _planning_budget(rec: Recording, cfg: PillarsConfig, keep_budget: bool) -> tuple[dict, list[str]]:
+    """Lift PRRT*'s wall-time budget when no recorded plan was cut by it."""
+    if keep_budget:
+        return {}, []
+    cut = [r for r in rec.of("path") if 0 < r.msg.get("iterations", 0) < cfg.planning.max_iter]
+    if cut:
+        return {}, [f"{len(cut)} recorded plan(s) stopped by planning.time_budget before max_iter "
+                    f"(first at t={cut[0].msg['header']['stamp']:.3f}); the budget is kept, those plans "
+                    "may differ with machine load"]
+    return ({"planning": {"time_budget": 1e6}},
+            ["no recorded plan was cut by planning.time_budget: replayed without the budget"])
+
+
+# ---- the table ---------------------------------------------------------------------------------------------
+ENTRIES: tuple[ReplayEntry, ...] = (
+    ReplayEntry("perception", references={
+        "bboxes": (Reference("camera", lambda o, i: i["header"]["stamp"] == o["image_stamp"]),)}),
+    ReplayEntry("estimation", stamped_by_input=("x_v",), references={
+        "x_v": (Reference("x_imu", lambda o, i: i["header"]["stamp"] == o["header"]["stamp"]),),
+        # the newest detection on the map is the newest p_obj the mapping had taken in
+        "map_obj": (Reference("p_obj", lambda o, i: i["header"]["stamp"] == max(ob["last_seen"] for ob in o["objects"])
+                              if o.get("objects") else None),)}),
+    ReplayEntry("prediction"),
+    ReplayEntry("planning", ignored_fields=("plan_time",), prepare=_planning_budget, references={
+        "path": (Reference("x_v", lambda o, i: _pos_matches(o["points"][0], i)
+                           if o.get("status") in ("straight", "rrt", "hold") and o.get("points") else None),
+                 Reference("map_obj", _map_used))}),
+    ReplayEntry("control", ignored_fields=("solve_time",), references={
+        "control_cmds": (
+            # path_seq -1: the tick came before any path arrived
+            Reference("path", lambda o, i: NONE_YET if o.get("path_seq", -1) < 0
+                      else i["header"]["seq"] == o["path_seq"]),
+            Reference("x_v", lambda o, i: _pos_matches(o["predicted"][0], i) if o.get("predicted") else None))},
+        not_a_tick={"control_cmds": lambda o: o.get("solver_status") == "shutdown"}),
+)
+
+
+def entry(name: str) -> ReplayEntry:
+    for e in ENTRIES:
+        if e.process == name:
+            return e
+    raise KeyError(f"no replay entry for {name!r}; replay one of {', '.join(e.process for e in ENTRIES)}")
