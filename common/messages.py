@@ -10,7 +10,6 @@ Schema rules (see docs/wire-format.md):
 """
 from __future__ import annotations
 
-import math
 from typing import Annotated, Literal
 
 import msgpack
@@ -212,8 +211,3 @@ def decode(payload: bytes, model: type[Message]) -> Message:
         first = e.errors()[0]
         loc = ".".join(str(p) for p in first["loc"])
         raise DecodeError(f"{model.__name__}: {loc}: {first['msg']} ({e.error_count()} error(s))") from None
-
-
-def wrap_angle(a: float) -> float:
-    """Wrap to (-pi, pi]."""
-    return math.atan2(math.sin(a), math.cos(a))

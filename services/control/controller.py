@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from common.geometry import wrap
 from services.control.algorithms import CONTROL_ALGOS
 from services.control.mpc import MPC
 from services.control.tracker import PathTracker, path_array
@@ -35,7 +36,7 @@ class ControlOutput:
         """Fields of a common.messages.ControlCmds (everything but the header); finite by construction."""
         from common import messages as m
         pred = [m.PredictedState(x=float(p[0]), y=float(p[1]),
-                                 theta=float(math.atan2(math.sin(p[2]), math.cos(p[2]))))
+                                 theta=float(wrap(p[2])))
                 for p in self.predicted[:200] if np.all(np.isfinite(p))]
         v = float(self.v) if math.isfinite(self.v) else 0.0
         w = float(self.w) if math.isfinite(self.w) else 0.0

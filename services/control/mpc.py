@@ -34,6 +34,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from common.geometry import wrap
+
 log = logging.getLogger("control.mpc")
 
 
@@ -80,7 +82,7 @@ class MPC:
 
     def __init__(self, control_cfg, robot_cfg, n_horizon: int | None = None):
         c = control_cfg
-        self.N = N = int(n_horizon or c.n_horizon)
+        self.N = int(n_horizon or c.n_horizon)
         self.dt = dt = float(c.dt)
         self.v_max = float(robot_cfg.v_max)
         self.w_max = float(robot_cfg.w_max)
@@ -118,7 +120,8 @@ class MPC:
             ex = ca.cos(tr) * dx + ca.sin(tr) * dy            # along the reference heading
             ey = -ca.sin(tr) * dx + ca.cos(tr) * dy           # across it
             dth = xs[k][2] - tr
-            eth = ca.atan2(ca.sin(dth), ca.cos(dth))          # wrapped: +179° vs −179° is 2°, not 358°
+            # wrapped: +179° vs −179° is 2°, not 358° (common.geometry.wrap, spelt in CasADi symbols)
+            eth = ca.atan2(ca.sin(dth), ca.cos(dth))
             J += Qx * ex ** 2 + Qy * ey ** 2 + Qt * eth ** 2
         dV = ca.vertcat(V[0] - u_prev[0], V[1:] - V[:-1])
         dW = ca.vertcat(W[0] - u_prev[1], W[1:] - W[:-1])
@@ -193,7 +196,7 @@ class MPC:
         ref = np.asarray(ref, dtype=float).reshape(self.N + 1, 3)
         v = np.hypot(np.diff(ref[:, 0]), np.diff(ref[:, 1])) / self.dt
         dth = np.diff(ref[:, 2])
-        w = np.arctan2(np.sin(dth), np.cos(dth)) / self.dt
+        w = wrap(dth) / self.dt
         return self._enforce(np.concatenate([v, w]), self._clip_prev(u_prev))
 
     def initial_guess(self, u_prev, ref=None) -> np.ndarray:

@@ -20,6 +20,7 @@ from collections import deque
 from common import loomo as lp
 from common import messages as m
 from common.clock import Clock
+from common.geometry import wrap
 
 from .command_gate import CommandGate
 
@@ -146,7 +147,7 @@ class LoomoGateway:
         s = self._state(frame)
         if s is None:
             return
-        self._pub_x_imu.publish(stamp=self.clock.now(), x=s.x, y=s.y, theta=m.wrap_angle(s.theta), v=s.v, w=s.w)
+        self._pub_x_imu.publish(stamp=self.clock.now(), x=s.x, y=s.y, theta=wrap(s.theta), v=s.v, w=s.w)
         self.counts["x_imu"] += 1
 
     def _on_positions(self, frame: bytes) -> None:

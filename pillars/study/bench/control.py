@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from common.geometry import wrap
+
 DEFAULT_NS = (6, 20)
 
 
@@ -157,8 +159,8 @@ def run_episode(cfg, solver, scorer, seed: int, record: bool = True, t_max: floa
             next_plan += dt_plan
             if path.points:
                 P = path_array(path)
-        xv = m.XV(header=hdr(t, 0), x=float(x[0]), y=float(x[1]), theta=float(math.atan2(math.sin(x[2]),
-                  math.cos(x[2]))), v=0.0, w=0.0)
+        xv = m.XV(header=hdr(t, 0), x=float(x[0]), y=float(x[1]), theta=float(wrap(x[2])),
+                  v=0.0, w=0.0)
         out = ctl.update(path, t - path.header.stamp, xv, 0.0)
         if out.status == "goal_reached":
             ep.reached = True
