@@ -4,6 +4,7 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
+from common.runtime import add_deployment_arguments
 from pillars.system.processes import PROCESSES
 from pillars.tools.replay.playback import republish
 from pillars.tools.replay.service import replay_service
@@ -24,15 +25,11 @@ def _cmd_replay(a) -> int:
         if a.diff:
             Path(a.diff).write_text(text + "\n")
         return 0 if res.ok else 1
-    import signal
-
-    from common.config import load_config
-    from common.env import env
-    cfg = load_config(a.config or env("PILLARS_CONFIG"))
-    endpoint = a.connect or env("PILLARS_ROUTER") or cfg.transport.connect
+    from common.runtime import install_stop_handlers, resolve_config, resolve_endpoint
+    cfg = resolve_config(a.config)
+    endpoint = resolve_endpoint(a.connect, cfg)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    install_stop_handlers(stop)
     try:
         n = republish(a.recording, endpoint, rate=a.rate, loop=a.loop, names=a.keys or None, stop=stop)
     except (ValueError, OSError, ConnectionError) as e:
@@ -50,8 +47,7 @@ def register(sub) -> None:
     p.add_argument("--rate", type=float, default=1.0, help="speed-up of the recorded timing")
     p.add_argument("--loop", action="store_true", help="republish: start again at the end")
     p.add_argument("--keys", nargs="+", help="republish: only these Table 1 names")
-    p.add_argument("--config", help="republish: configuration (transport.connect)")
-    p.add_argument("--connect", help="republish: Zenoh router endpoint")
+    add_deployment_arguments(p)           # republish: where the bus is
     p.add_argument("--pace", choices=["lockstep", "recorded"], default="lockstep",
                    help="--service: as fast as the service answers, or with the recorded timing")
     p.add_argument("--atol", type=float, default=1e-6, help="absolute tolerance of numeric fields")
