@@ -15,6 +15,8 @@ from typing import Annotated, Literal
 import msgpack
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from common.loomo.frames import FULL_HEIGHT, FULL_WIDTH, N_SLOTS
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
@@ -22,7 +24,21 @@ NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 # "base_link" = robot body, x forward, y left; "camera" = image pixels.
 Frame = Literal["odom", "world", "base_link", "camera"]
 
-MAX_IMAGE_BYTES = 640 * 480 * 3
+# Size bounds of the messages: a decoder rejects a payload beyond them, so a faulty producer cannot make a
+# consumer allocate without limit, and every consumer can size its buffers.  Producers cut to them.
+MAX_IMAGE_WIDTH, MAX_IMAGE_HEIGHT = FULL_WIDTH, FULL_HEIGHT   # the Loomo camera's full resolution
+MAX_IMAGE_BYTES = MAX_IMAGE_WIDTH * MAX_IMAGE_HEIGHT * 3      # one BGR / RGB frame of that size
+MAX_BOXES = N_SLOTS              # the robot's box frame (port 8085) carries five boxes: more cannot reach it
+MAX_POSITIONS = N_SLOTS          # the robot's position frames carry five slots, one per box
+MAX_MAP_OBJECTS = 256            # a map of a room holds tens of objects; bounds map_obj to ~25 kB
+MAX_TRAJECTORIES = MAX_MAP_OBJECTS   # Prediction predicts at most one trajectory per map object
+MAX_TRAJ_POINTS = 200            # prediction.n_pred + 1 points, n_pred at most 100 (common.config), with room
+MAX_PATH_POINTS = 2000           # points control.dt apart: 500 s of driving at the default 0.25 s
+MAX_OBSTACLES = 2000             # the planner's safety circles, one per obstacle and predicted time
+MAX_PREDICTED_STATES = 200       # the MPC's N + 1 predicted states (N = 6 by default)
+MAX_LABEL_LEN = 32               # class names ("object", "person") are short
+MAX_SOURCE_LEN = 64              # a publisher's name (a service name, with a host or an instance suffix)
+MAX_SOLVER_STATUS_LEN = 64       # a solver's return status, or a short error text
 
 
 class DecodeError(ValueError):
@@ -38,7 +54,7 @@ class _Model(BaseModel):
 class Header(_Model):
     stamp: NonNeg                 # seconds on the pipeline clock (common.clock)
     seq: int = Field(ge=0)        # per-publisher counter, starts at 0
-    source: str = Field(max_length=64)
+    source: str = Field(max_length=MAX_SOURCE_LEN)
     frame: Frame
     valid: bool = True            # False: the producer knows this content is unusable (e.g. stale input)
 
@@ -49,8 +65,8 @@ class Message(_Model):
 
 # ---- 1. camera ---------------------------------------------------------------------------------------------
 class Camera(Message):
-    width: int = Field(gt=0, le=640)
-    height: int = Field(gt=0, le=480)
+    width: int = Field(gt=0, le=MAX_IMAGE_WIDTH)
+    height: int = Field(gt=0, le=MAX_IMAGE_HEIGHT)
     encoding: Literal["bgr8", "rgb8"] = "bgr8"
     data: bytes = Field(max_length=MAX_IMAGE_BYTES)
 
@@ -68,25 +84,25 @@ class BBox(_Model):
     w: NonNeg
     h: NonNeg
     score: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 1.0
-    label: str = Field("object", max_length=32)   # "object" (static marker) or "person"
+    label: str = Field("object", max_length=MAX_LABEL_LEN)   # "object" (static marker) or "person"
 
 
 class BBoxes(Message):
-    image_width: int = Field(gt=0, le=640)
-    image_height: int = Field(gt=0, le=480)
+    image_width: int = Field(gt=0, le=MAX_IMAGE_WIDTH)
+    image_height: int = Field(gt=0, le=MAX_IMAGE_HEIGHT)
     image_stamp: NonNeg           # header.stamp of the camera frame the boxes come from
-    boxes: list[BBox] = Field(max_length=5)
+    boxes: list[BBox] = Field(max_length=MAX_BOXES)
 
 
 # ---- 3. p_obj ----------------------------------------------------------------------------------------------
 class ObjectPosition(_Model):
     x: Finite                     # base_link frame [m]: x forward, y left (Eq. 1)
     y: Finite
-    label: str = Field("object", max_length=32)
+    label: str = Field("object", max_length=MAX_LABEL_LEN)
 
 
 class PObj(Message):
-    objects: list[ObjectPosition] = Field(max_length=5)
+    objects: list[ObjectPosition] = Field(max_length=MAX_POSITIONS)
 
 
 # ---- 4. x_imu ----------------------------------------------------------------------------------------------
@@ -112,14 +128,14 @@ class MappedObject(_Model):
     id: int = Field(ge=1)
     x: Finite                     # world frame [m]
     y: Finite
-    label: str = Field("object", max_length=32)
+    label: str = Field("object", max_length=MAX_LABEL_LEN)
     first_seen: NonNeg
     last_seen: NonNeg
     n_obs: int = Field(ge=1)
 
 
 class MapObj(Message):
-    objects: list[MappedObject] = Field(max_length=256)
+    objects: list[MappedObject] = Field(max_length=MAX_MAP_OBJECTS)
 
 
 # ---- 7. t_obj ----------------------------------------------------------------------------------------------
@@ -132,14 +148,14 @@ class TrajPoint(_Model):
 
 class Trajectory(_Model):
     id: int = Field(ge=1)
-    label: str = Field("object", max_length=32)
+    label: str = Field("object", max_length=MAX_LABEL_LEN)
     vx: Finite = 0.0              # estimated velocity [m/s], world frame
     vy: Finite = 0.0
-    points: list[TrajPoint] = Field(min_length=1, max_length=200)
+    points: list[TrajPoint] = Field(min_length=1, max_length=MAX_TRAJ_POINTS)
 
 
 class TObj(Message):
-    trajectories: list[Trajectory] = Field(max_length=256)
+    trajectories: list[Trajectory] = Field(max_length=MAX_TRAJECTORIES)
 
 
 # ---- 8. path -----------------------------------------------------------------------------------------------
@@ -166,8 +182,8 @@ class Path(Message):
     status: PathStatus
     goal_x: Finite
     goal_y: Finite
-    points: list[PathPoint] = Field(max_length=2000)
-    obstacles: list[Obstacle] = Field(default_factory=list, max_length=2000)
+    points: list[PathPoint] = Field(max_length=MAX_PATH_POINTS)
+    obstacles: list[Obstacle] = Field(default_factory=list, max_length=MAX_OBSTACLES)
     plan_time: NonNeg = 0.0       # wall seconds the planner took
     iterations: int = Field(0, ge=0)
 
@@ -186,10 +202,10 @@ class ControlCmds(Message):
     v: Finite                     # [m/s]
     w: Finite                     # [rad/s]
     status: ControlStatus = "ok"
-    solver_status: str = Field("", max_length=64)
+    solver_status: str = Field("", max_length=MAX_SOLVER_STATUS_LEN)
     solve_time: NonNeg = 0.0      # wall seconds
     path_seq: int = Field(-1, ge=-1)
-    predicted: list[PredictedState] = Field(default_factory=list, max_length=200)
+    predicted: list[PredictedState] = Field(default_factory=list, max_length=MAX_PREDICTED_STATES)
 
 
 # ---- wire format -------------------------------------------------------------------------------------------

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from common import messages as m
 from common.geometry import wrap
 from services.control.algorithms import CONTROL_ALGOS
 from services.control.mpc import MPC
@@ -34,13 +35,12 @@ class ControlOutput:
 
     def fields(self) -> dict:
         """Fields of a common.messages.ControlCmds (everything but the header); finite by construction."""
-        from common import messages as m
         pred = [m.PredictedState(x=float(p[0]), y=float(p[1]),
                                  theta=float(wrap(p[2])))
-                for p in self.predicted[:200] if np.all(np.isfinite(p))]
+                for p in self.predicted[:m.MAX_PREDICTED_STATES] if np.all(np.isfinite(p))]
         v = float(self.v) if math.isfinite(self.v) else 0.0
         w = float(self.w) if math.isfinite(self.w) else 0.0
-        return dict(v=v, w=w, status=self.status, solver_status=self.solver_status[:64],
+        return dict(v=v, w=w, status=self.status, solver_status=self.solver_status[:m.MAX_SOLVER_STATUS_LEN],
                     solve_time=max(0.0, float(self.solve_time)), path_seq=max(-1, int(self.path_seq)),
                     predicted=pred)
 

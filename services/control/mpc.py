@@ -35,6 +35,7 @@ import casadi as ca
 import numpy as np
 
 from common.geometry import wrap
+from common.messages import MAX_SOLVER_STATUS_LEN
 
 log = logging.getLogger("control.mpc")
 
@@ -187,7 +188,7 @@ class MPC:
             U = np.concatenate([np.full(self.N, v), np.full(self.N, w)])
             pred = self.rollout(np.asarray(x0, dtype=float), U)
         st = 0.0 if t0 is None else time.perf_counter() - t0
-        return MPCResult(v, w, pred, f"fallback: {reason}"[:64], st, False,
+        return MPCResult(v, w, pred, f"fallback: {reason}"[:MAX_SOLVER_STATUS_LEN], st, False,
                          np.column_stack([np.full(self.N, v), np.full(self.N, w)]))
 
     def feedforward(self, ref, u_prev) -> np.ndarray:
@@ -269,9 +270,9 @@ class MPC:
                     U = self._enforce(U, up)
                     self._u_warm = U
                     pred = self.rollout(x0, U)
-                    return MPCResult(float(U[0]), float(U[N]), pred, status[:64], time.perf_counter() - t0,
+                    return MPCResult(float(U[0]), float(U[N]), pred, status[:MAX_SOLVER_STATUS_LEN], time.perf_counter() - t0,
                                      True, np.column_stack([U[:N], U[N:]]))
             except RuntimeError as e:           # CasADi raises on evaluation errors
-                status = f"error: {e}"[:64]
+                status = f"error: {e}"[:MAX_SOLVER_STATUS_LEN]
             log.debug("mpc: %s failed (%s)", name, status)
         return self.fallback(u_prev, status, x0, t0)

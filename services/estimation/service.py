@@ -18,6 +18,7 @@ from collections import deque
 import numpy as np
 
 from common.clock import Rate
+from common.messages import MAX_MAP_OBJECTS
 from common.pose_history import PoseHistory
 from common.runtime import ServiceContext, service_main
 
@@ -25,7 +26,6 @@ from .algorithms import MAPPING_ALGOS, ROBOT_STATE_ALGOS
 
 WARN_EVERY = 5.0          # pipeline seconds between repeated warnings
 POSE_WAIT = 0.2           # how long a p_obj may wait for the x_imu that covers its stamp [s]
-MAX_MAP_OBJECTS = 256     # MapObj carries at most 256 objects
 
 
 class _Throttle:

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from common.messages import MAX_BOXES
+
 # HSV ranges on OpenCV's scale (H 0-180, S and V 0-255).  Marker yellow BGR (0, 210, 255) is
 # H 24.7, S 255, V 255.  H >= 20 and S >= 130 keep skin tones (H 5-18, S ~60-170) and orange out.
 YELLOW_HSV_LO = (20, 130, 110)
@@ -68,7 +70,7 @@ class MarkerDetector:
 
     name = "marker"
 
-    def __init__(self, max_boxes: int = 5, min_box_area_px: int = 12):
+    def __init__(self, max_boxes: int = MAX_BOXES, min_box_area_px: int = 12):
         if max_boxes < 1:
             raise ValueError("max_boxes must be >= 1")
         self.max_boxes = int(max_boxes)

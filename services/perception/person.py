@@ -31,6 +31,8 @@ import math
 import cv2
 import numpy as np
 
+from common.messages import MAX_BOXES
+
 from .detector import Detection, MarkerDetector
 
 
@@ -60,7 +62,7 @@ class HogPersonDetector:
 
     name = "hog"
 
-    def __init__(self, max_boxes: int = 5, upscale: float = 1.5, scale: float = 1.05, hit_threshold: float = 0.0,
+    def __init__(self, max_boxes: int = MAX_BOXES, upscale: float = 1.5, scale: float = 1.05, hit_threshold: float = 0.0,
                  win_stride: int = 8, pad_frac: float = 0.15, nms_iou: float = 0.3, horizon_row: float = 0.525,
                  body_frac: tuple[float, float] = (0.5, 0.8), min_box_area_px: int = 12,
                  min_above_horizon: float = 0.4, near_scale: float = 0.6):
@@ -144,7 +146,7 @@ class MarkerAndPersonDetector:
 
     name = "marker+hog"
 
-    def __init__(self, marker, person, max_boxes: int = 5):
+    def __init__(self, marker, person, max_boxes: int = MAX_BOXES):
         self.marker, self.person, self.max_boxes = marker, person, int(max_boxes)
 
     @classmethod

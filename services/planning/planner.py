@@ -35,7 +35,7 @@ from common import messages as m
 from common.geometry import wrap
 from services.planning.obstacles import Obstacle, ObstacleSet, path_collides
 from services.planning.prrt_star import PRRTStar, straight_line_collides
-from services.planning.resample import MAX_POINTS, T, THETA, V, X, Y, resample_path
+from services.planning.resample import T, THETA, V, X, Y, resample_path
 
 log = logging.getLogger("planning")
 
@@ -55,10 +55,10 @@ class PlanOutput:
     def duration(self) -> float:
         return float(self.points[-1, T]) if len(self.points) else math.inf
 
-    def path_fields(self, max_obstacle_points: int = 2000) -> dict:
+    def path_fields(self, max_obstacle_points: int = m.MAX_OBSTACLES) -> dict:
         """Fields of a common.messages.Path (everything but the header)."""
         pts = [m.PathPoint(x=float(p[X]), y=float(p[Y]), theta=float(wrap(float(p[THETA]))), v=float(p[V]),
-                           t=max(0.0, float(p[T]))) for p in self.points[:MAX_POINTS]]
+                           t=max(0.0, float(p[T]))) for p in self.points[:m.MAX_PATH_POINTS]]
         obs = []
         for ob in self.obstacles:
             for k in range(len(ob.t)):

@@ -13,10 +13,10 @@ import math
 import numpy as np
 
 from common.geometry import wrap
+from common.messages import MAX_PATH_POINTS
 
 # columns of a resampled path
 X, Y, THETA, V, T = range(5)
-MAX_POINTS = 2000                 # Path.points max_length
 
 
 def _arc_lengths(poly: np.ndarray) -> np.ndarray:
@@ -67,7 +67,7 @@ def resample_path(poly, start_heading: float, speed: float, dt: float, w_max: fl
     err = float(wrap(first_dir - heading))
     if abs(err) > align_threshold:
         step = 0.5 * w_max * dt
-        while abs(err) > max(align_tolerance, step) and len(rows) < MAX_POINTS // 2:
+        while abs(err) > max(align_tolerance, step) and len(rows) < MAX_PATH_POINTS // 2:
             heading = float(wrap(heading + math.copysign(step, err)))
             rows.append((start[0], start[1], heading, 0.0))
             err = float(wrap(first_dir - heading))
@@ -76,7 +76,7 @@ def resample_path(poly, start_heading: float, speed: float, dt: float, w_max: fl
     s_prog = 0.0
     max_steps = int(3 * total / e) + 200
     for _ in range(max_steps):
-        if len(rows) >= MAX_POINTS - 1:
+        if len(rows) >= MAX_PATH_POINTS - 1:
             break
         goal_left = float(np.hypot(*(poly[-1] - p)))
         if goal_left <= e and total - s_prog <= 2 * e:

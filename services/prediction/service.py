@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections import deque
 
 from common.clock import Rate
+from common.messages import MAX_TRAJECTORIES
 from common.pose_history import PoseHistory
 from common.runtime import ServiceContext, service_main
 
@@ -22,7 +23,6 @@ from .tracker import PObjTracker
 
 WARN_EVERY = 5.0
 POSE_WAIT = 0.2           # how long a p_obj may wait for an x_v covering its stamp [s]
-MAX_TRAJECTORIES = 256
 
 
 def map_observations(map_msg) -> list[Observation]:

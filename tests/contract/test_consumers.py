@@ -154,7 +154,7 @@ def test_p_obj_consumers(msgs, pose):
     x_v = m.XV(header=header(), x=pose[0], y=pose[1], theta=pose[2], v=0.0, w=0.0)
     for k, msg in enumerate(sorted(msgs, key=lambda p: p.header.stamp)):
         objs = mapping.update(msg.objects, pose, msg.header.stamp)
-        m.MapObj(header=header(), objects=objs[:256])               # what estimation publishes
+        m.MapObj(header=header(), objects=objs[:m.MAX_MAP_OBJECTS])               # what estimation publishes
         for o in objs:
             assert finite(o.x, o.y) and o.n_obs >= 1 and o.id >= 1
         obs = obstacles_from_p_obj(msg, x_v, CFG.planning)
