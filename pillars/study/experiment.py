@@ -81,16 +81,15 @@ def run_one(exp: Experiment, variant: Variant, i: int, seed: int, exp_dir: Path,
         log.error("run %s-%02d failed: %s", variant.key, i, e)
         row.update(outcome="failed", died=str(e)[:200], wall_s=time.monotonic() - t0)
         return row
-    series = er.series_from_messages(res.messages)
-    (run_dir / "series.json").write_text(json.dumps(series))
+    from pillars.system.artifacts import SERIES_FILE, load_summary
+    (run_dir / SERIES_FILE).write_text(res.series.model_dump_json())
     if res.truth:
         from common.config import load_config
         cfg = load_config(run_dir / "config.yaml")
-        row.update(er.run_metrics(res.truth, series, cfg.control.path_timeout))
+        row.update(er.run_metrics(res.truth, res.series, cfg.control.path_timeout))
     else:
         row.update(outcome="failed")
-    summary = json.loads((run_dir / "summary.json").read_text())
-    share, worst = er.overruns(summary.get("loops", {}))
+    share, worst = er.overruns(load_summary(run_dir).loops)
     row.update(overrun_share=round(share, 4), worst_overrun=worst, died=" ".join(res.died),
                wall_s=round(time.monotonic() - t0, 1))
     return row
@@ -146,6 +145,8 @@ def run_experiment(name: str, runs: int = 20, out: Path | str = "experiments", r
 def write_figures(exp: Experiment, exp_dir: Path, chosen, rows: list[dict]) -> None:
     """Per variant: the median-length run in the manner of Figures 6-10, and all traces together."""
     from common.config import load_config
+    from pillars.study.figures import figure_traces, plot_run
+    from pillars.system.artifacts import load_series, load_truth
     for v in chosen:
         vr = [r for r in rows if r["variant"] == v.key and (exp_dir / r["run_dir"] / "truth.json").exists()]
         if not vr:
@@ -155,8 +156,9 @@ def write_figures(exp: Experiment, exp_dir: Path, chosen, rows: list[dict]) -> N
         # the figure shows a run with a collision if there is one (what went wrong), else the median length
         hit = [r for r in vr if r.get("collisions", 0)]
         pick = hit[0] if hit else sorted(vr, key=lambda r: r.get("path_length", 0))[len(vr) // 2]
-        er.figure_run(exp_dir / f"fig_{v.key}.png", exp_dir / pick["run_dir"], area, f"{exp.name} {v.label}")
-        er.figure_traces(exp_dir / f"traces_{v.key}.png", [exp_dir / r["run_dir"] for r in vr], area,
+        run = exp_dir / pick["run_dir"]
+        plot_run(exp_dir / f"fig_{v.key}.png", load_truth(run), load_series(run), area, f"{exp.name} {v.label}")
+        figure_traces(exp_dir / f"traces_{v.key}.png", [exp_dir / r["run_dir"] for r in vr], area,
                          f"{exp.name} {v.label}")
 
 

@@ -1,68 +1,127 @@
-"""Figures of a run in the manner of the paper's Figures 6-10: planned paths, MPC predictions, obstacles
-with their safety circles, mapped detections and the robot's ground-truth trace."""
+"""Figures of runs: one run in the manner of the paper's Figures 6-10 (`plot_run`, drawn by `pillars run` and by
+`pillars experiment` for the run it shows) and all runs of a variant together (`figure_traces`)."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
+from pillars.system.artifacts import RunSeries, Truth, load_truth  # noqa: E402
 
-def plot_run(png: Path, scn, cfg, truth: dict, messages: dict, duration: float | None = None) -> Path:
-    """duration: the driving time to print (from the first motion command); default the simulator's time."""
-    fig, ax = plt.subplots(figsize=(9, 6.5), dpi=110)
-    x0, x1, y0, y1 = cfg.planning.work_area
+
+def plot_run(png: Path, truth: Truth, series: RunSeries, work_area, title: str,
+             duration: float | None = None) -> Path:
+    """One run: every plan faintly, the first avoiding plan (else the first plan) with the obstacles as the
+    planner saw them then (safety circles: solid = detection, dashed = prediction), the robot's pose and the MPC's
+    predicted states at that time, the last plan, mapped detections, the true objects and person tracks, the
+    robot's ground-truth trace, collisions where they happened and the goal.
+    duration: the driving time for the title (default: from the first motion command, Truth.driving_time)."""
+    t0 = truth.t0_pipeline
+    tr = truth.trace
+    fig, ax = plt.subplots(figsize=(8.5, 6.5), dpi=110)
+    x0, x1, y0, y1 = work_area
     ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="0.5", label="work area"))
-    paths = messages.get("path", [])
-    first = True
-    for p in paths:
-        if len(p.points) < 2:
-            continue
-        ax.plot([q.x for q in p.points], [q.y for q in p.points], color="tab:red", alpha=0.15, lw=0.8,
-                label="planned paths" if first else None)
-        first = False
-    last = next((p for p in reversed(paths) if p.status in ("rrt", "straight") and len(p.points) > 1), None)
-    if last is not None:
-        ax.plot([q.x for q in last.points], [q.y for q in last.points], "--", color="tab:red", lw=1.6,
+    for j, p in enumerate(p for p in series.path if len(p.points) > 1):
+        ax.plot([q.x for q in p.points], [q.y for q in p.points], color="tab:red", alpha=0.12, lw=0.7,
+                label="all plans" if j == 0 else None)
+    paths = [p for p in series.path if p.status in ("straight", "rrt") and len(p.points) > 1]
+    show = next((p for p in paths if p.status == "rrt"), paths[0] if paths else None)
+
+    def trace_index(t_pipeline: float) -> int:
+        return int(np.argmin(np.abs(np.asarray(tr.t) - (t_pipeline - t0))))
+    if show is not None:
+        stamp = show.header.stamp
+        ax.plot([q.x for q in show.points], [q.y for q in show.points], "--", color="tab:red", lw=1.8,
+                label=f"planned path ({'PRRT*/RRT*' if show.status == 'rrt' else 'straight'}, t={stamp - t0:.1f} s)")
+        for j, o in enumerate(show.obstacles):
+            now = o.t == 0
+            ax.add_patch(Circle((o.x, o.y), o.radius, fill=False, ls="-" if now else "--", color="tab:blue", lw=1.2,
+                                alpha=1.0 if now else 0.6,
+                                label="safety circles (solid: detection, dashed: predictions)" if j == 0 else None))
+            ax.plot(o.x, o.y, "o" if now else ".", color="tab:blue", ms=4)
+        if tr.t:
+            k = trace_index(stamp)
+            ax.annotate("", xy=(tr.x[k] + 0.25 * math.cos(tr.theta[k]), tr.y[k] + 0.25 * math.sin(tr.theta[k])),
+                        xytext=(tr.x[k], tr.y[k]), arrowprops=dict(arrowstyle="->", color="tab:blue", lw=2))
+        cmds = [c for c in series.control_cmds if c.predicted and c.header.stamp >= stamp]
+        for j, c in enumerate(cmds[:12:2]):
+            ax.plot([s.x for s in c.predicted], [s.y for s in c.predicted], ".", color="tab:cyan", ms=4,
+                    label="MPC predicted states" if j == 0 else None)
+    if paths and paths[-1] is not show:
+        last = paths[-1]
+        ax.plot([q.x for q in last.points], [q.y for q in last.points], ":", color="tab:red", lw=1.2,
                 label=f"last plan ({last.status})")
-        for o in last.obstacles:
-            ax.add_patch(Circle((o.x, o.y), o.radius, fill=False, ls="--", color="tab:blue", alpha=0.7))
-    cmds = messages.get("control_cmds", [])
-    for c in cmds[:: max(1, len(cmds) // 25)]:
-        if c.predicted:
-            ax.plot([s.x for s in c.predicted], [s.y for s in c.predicted], ".", color="tab:cyan", ms=2)
-    for i, o in enumerate(truth.get("objects", [])):
-        ax.add_patch(Circle((o["x"], o["y"]), o["radius"], color="tab:green", alpha=0.8,
+    mapped = [(o.x, o.y) for mm in series.map_obj[::5] for o in mm.objects]
+    if mapped:
+        a = np.asarray(mapped)
+        ax.plot(a[:, 0], a[:, 1], "x", color="darkgreen", ms=3, alpha=0.4, label="mapped detections")
+    for i, o in enumerate(truth.objects):
+        ax.add_patch(Circle((o.x, o.y), o.radius, color="tab:green", alpha=0.8,
                             label="objects (truth)" if i == 0 else None))
-    for i, p in enumerate(truth.get("persons", [])):
-        track = p.get("track", p)          # truth.json keeps a person's walked positions under "track"
-        ax.plot(track["x"], track["y"], color="tab:purple", lw=1, label="person (truth)" if i == 0 else None)
-        if track["x"]:
-            ax.add_patch(Circle((track["x"][-1], track["y"][-1]), p["radius"], color="tab:purple", alpha=0.4))
-    maps = messages.get("map_obj", [])
-    if maps and maps[-1].objects:
-        ax.plot([o.x for o in maps[-1].objects], [o.y for o in maps[-1].objects], "x", color="darkgreen",
-                ms=8, label="map_obj (last)")
-    tr = truth.get("trace", {})
-    if tr.get("x"):
-        ax.plot(tr["x"], tr["y"], color="k", lw=1.8, label="robot trace (truth)")
-        ax.annotate("", xy=(tr["x"][0] + 0.25, tr["y"][0]), xytext=(tr["x"][0], tr["y"][0]),
-                    arrowprops=dict(arrowstyle="->", color="tab:blue", lw=2))
-    for c in truth.get("collisions", []):
-        ax.plot(c.get("x", 0), c.get("y", 0), "r*", ms=14)
-    gx, gy = cfg.planning.goal
+    for i, p in enumerate(truth.persons):
+        if p.track.x:
+            ax.plot(p.track.x, p.track.y, color="tab:purple", lw=1, label="person (truth)" if i == 0 else None)
+            k = trace_index(show.header.stamp) if show is not None and tr.t else -1
+            k = min(k, len(p.track.x) - 1)
+            ax.add_patch(Circle((p.track.x[k], p.track.y[k]), p.radius, color="tab:purple", alpha=0.4))
+    if tr.x:
+        ax.plot(tr.x, tr.y, color="k", lw=1.8, label="robot trace (truth)")
+    for j, c in enumerate(truth.collisions):
+        if tr.t:
+            k = int(np.argmin(np.abs(np.asarray(tr.t) - c.t)))
+            ax.plot(tr.x[k], tr.y[k], "r*", ms=14, label="collision" if j == 0 else None)
+    gx, gy = truth.goal
     ax.plot(gx, gy, "rx", ms=12, mew=3, label="goal")
     ax.set_aspect("equal")
+    ax.set_xlim(min(x0, -0.3) - 0.2, max(x1, gx) + 0.5)
+    ax.set_ylim(min(y0, -1.0) - 0.5, max(y1, gy) + 0.8)
     ax.set_xlabel("x [m] (start frame)")
     ax.set_ylabel("y [m]")
-    outcome = truth.get("outcome", "?")
-    ax.set_title(f"{scn.name}: {outcome}, {len(truth.get('collisions', []))} collisions, "
-                 f"path {truth.get('path_length', 0):.2f} m, "
-                 f"{truth.get('duration', 0) if duration is None else duration:.1f} s")
-    ax.legend(loc="upper left", fontsize=7, framealpha=0.8)
+    d = truth.driving_time() if duration is None else duration
+    ax.set_title(f"{title}: {truth.outcome}, {len(truth.collisions)} collisions, {truth.path_length:.2f} m, "
+                 f"{d:.1f} s (seed {truth.seed})")
+    ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(png)
+    plt.close(fig)
+    return png
+
+
+def figure_traces(png: Path, run_dirs: list[Path], work_area, title: str) -> Path:
+    """All runs of one variant: ground-truth traces (red = a run with a collision), objects, person tracks.
+    Runs without a truth.json (failed) are left out."""
+    fig, ax = plt.subplots(figsize=(8.5, 6.0), dpi=110)
+    x0, x1, y0, y1 = work_area
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="0.5"))
+    truth = None
+    n_coll = 0
+    for d in run_dirs:
+        if not (d / "truth.json").exists():
+            continue
+        truth = load_truth(d)
+        hit = bool(truth.collisions)
+        n_coll += hit
+        ax.plot(truth.trace.x, truth.trace.y, color="tab:red" if hit else "k", lw=1.0, alpha=0.9 if hit else 0.45)
+        for p in truth.persons:
+            ax.plot(p.track.x, p.track.y, color="tab:purple", lw=0.6, alpha=0.3)
+    if truth:
+        for o in truth.objects:
+            ax.add_patch(Circle((o.x, o.y), o.radius, color="tab:green", alpha=0.8))
+        gx, gy = truth.goal
+        ax.plot(gx, gy, "rx", ms=12, mew=3)
+    ax.set_aspect("equal")
+    ax.set_xlim(min(x0, -0.3) - 0.2, x1 + 0.5)
+    ax.set_ylim(y0 - 0.5, y1 + 0.8)
+    ax.set_title(f"{title}: {len(run_dirs)} runs, {n_coll} with a collision (red)")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(png)

@@ -26,7 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from common import messages as cm
 from common.geometry import wrap
+from pillars.system.artifacts import LoopCounters, RunSeries, Truth
 
 # ---- the paper's numbers (paper.md §4.2) -------------------------------------------------------------------
 PAPER = {
@@ -46,51 +48,35 @@ CSV_FIELDS = ("variant", "run", "seed", "outcome", "goal_reached", "duration", "
               "n_rrt_plans", "n_person_pobj", "overrun_share", "worst_overrun", "died", "wall_s", "run_dir")
 
 
-# ---- series saved from the bus tap ---------------------------------------------------------------------------
-def series_from_messages(messages: dict) -> dict:
-    """The parts of a run's BusTap snapshot the metrics and figures need, as plain JSON-able lists."""
-    def hdr(m):
-        return m.header.stamp
-    out = {"x_v": [[hdr(m), m.x, m.y, m.theta, m.v, m.w] for m in messages.get("x_v", []) if m.header.valid]}
-    out["path"] = [{"stamp": hdr(p), "status": p.status,
-                    "points": [[q.x, q.y, q.theta, q.v, q.t] for q in p.points],
-                    "obstacles": [[o.x, o.y, o.radius, o.t, o.id] for o in p.obstacles]}
-                   for p in messages.get("path", [])]
-    out["control_cmds"] = [{"stamp": hdr(c), "v": c.v, "w": c.w, "status": c.status,
-                            "predicted": [[s.x, s.y, s.theta] for s in c.predicted]}
-                           for c in messages.get("control_cmds", [])]
-    out["map_obj"] = [{"stamp": hdr(mm), "objects": [[o.id, o.x, o.y, o.label] for o in mm.objects]}
-                      for mm in messages.get("map_obj", [])]
-    out["t_obj"] = [{"stamp": hdr(t), "trajectories": [{"id": tr.id, "label": tr.label,
-                                                        "points": [[q.x, q.y, q.t] for q in tr.points]}
-                                                       for tr in t.trajectories]}
-                    for t in messages.get("t_obj", [])]
-    out["p_obj"] = [[hdr(p), [[o.x, o.y, o.label] for o in p.objects]] for p in messages.get("p_obj", [])]
-    return out
-
-
 # ---- per-run metrics ------------------------------------------------------------------------------------------
-def planned_vs_estimated(series: dict, path_timeout: float = 3.0) -> dict:
+def _plans(series: RunSeries) -> list[cm.Path]:
+    """Plans the robot follows (straight or rrt, at least two points), by stamp."""
+    return sorted((p for p in series.path if p.status in ("straight", "rrt") and len(p.points) > 1),
+                  key=lambda p: p.header.stamp)
+
+
+def planned_vs_estimated(series: RunSeries, path_timeout: float = 3.0) -> dict:
     """Table 15 errors (see the module docstring). Returns arrays ex (along), ey (across), eth and their MSE."""
-    paths = sorted((p for p in series.get("path", []) if p["status"] in ("straight", "rrt") and len(p["points"]) > 1),
-                   key=lambda p: p["stamp"])
-    xv = np.asarray(series.get("x_v", []), dtype=float).reshape(-1, 6)
+    paths = _plans(series)
+    xv = [s for s in series.x_v if s.header.valid]
     ex, ey, eth = [], [], []
-    if paths and len(xv):
-        stamps = np.array([p["stamp"] for p in paths])
-        for t, x, y, th, _, _ in xv:
+    if paths and xv:
+        stamps = np.array([p.header.stamp for p in paths])
+        points = [np.array([[q.x, q.y, q.theta, q.v, q.t] for q in p.points], dtype=float) for p in paths]
+        for s in xv:
+            t = s.header.stamp
             k = int(np.searchsorted(stamps, t, side="right")) - 1
             if k < 0 or t - stamps[k] > path_timeout:
                 continue
-            pts = np.asarray(paths[k]["points"], dtype=float)
+            pts = points[k]
             tau = t - stamps[k]
             px, py = np.interp(tau, pts[:, 4], pts[:, 0]), np.interp(tau, pts[:, 4], pts[:, 1])
-            pth = np.interp(tau, pts[:, 4], np.unwrap(pts[:, 2]))
-            dx, dy = x - px, y - py
-            c, s = math.cos(pth), math.sin(pth)
-            ex.append(c * dx + s * dy)
-            ey.append(-s * dx + c * dy)
-            eth.append(float(wrap(th - pth)))
+            pth = float(np.interp(tau, pts[:, 4], np.unwrap(pts[:, 2])))
+            dx, dy = s.x - px, s.y - py
+            c, sn = math.cos(pth), math.sin(pth)
+            ex.append(c * dx + sn * dy)
+            ey.append(-sn * dx + c * dy)
+            eth.append(wrap(s.theta - pth))
     ex, ey, eth = np.array(ex), np.array(ey), np.array(eth)
 
     def mse(e):
@@ -98,19 +84,19 @@ def planned_vs_estimated(series: dict, path_timeout: float = 3.0) -> dict:
     return {"ex": ex, "ey": ey, "eth": eth, "mse_x": mse(ex), "mse_y": mse(ey), "mse_theta": mse(eth)}
 
 
-def control_rates(series: dict) -> tuple[float, float]:
-    cmds = sorted((c for c in series.get("control_cmds", []) if c["status"] == "ok"), key=lambda c: c["stamp"])
+def control_rates(series: RunSeries) -> tuple[float, float]:
+    cmds = sorted((c for c in series.control_cmds if c.status == "ok"), key=lambda c: c.header.stamp)
     if len(cmds) < 2:
         return float("nan"), float("nan")
-    v = np.array([c["v"] for c in cmds])
-    w = np.array([c["w"] for c in cmds])
+    v = np.array([c.v for c in cmds])
+    w = np.array([c.w for c in cmds])
     return float(np.mean(np.abs(np.diff(v)))), float(np.mean(np.abs(np.diff(w))))
 
 
-def _closest(truth: dict, bx, by) -> tuple[float, str]:
+def _closest(truth: Truth, bx, by) -> tuple[float, str]:
     """Smallest centre distance robot-body over the run and the side the robot passed on."""
-    tr = truth["trace"]
-    x, y, th = (np.asarray(tr[k], dtype=float) for k in ("x", "y", "theta"))
+    tr = truth.trace
+    x, y, th = (np.asarray(v, dtype=float) for v in (tr.x, tr.y, tr.theta))
     bx = np.broadcast_to(np.asarray(bx, dtype=float), x.shape)
     by = np.broadcast_to(np.asarray(by, dtype=float), x.shape)
     d = np.hypot(bx - x, by - y)
@@ -119,37 +105,26 @@ def _closest(truth: dict, bx, by) -> tuple[float, str]:
     return float(d[i]), ("Right" if cross > 0 else "Left")
 
 
-def bodies(truth: dict) -> list[tuple[str, int, object, object, float]]:
+def bodies(truth: Truth) -> list[tuple[str, int, object, object, float]]:
     """(kind, index, x, y, radius) of every object (scalars) and person (trace-aligned tracks)."""
     out = []
-    objs = truth.get("objects", [])
-    for i, o in enumerate(objs):
-        out.append(("object", i, o["x"], o["y"], o["radius"]))
-    for i, p in enumerate(truth.get("persons", [])):
-        tr = p.get("track", {})
-        n = len(truth["trace"]["x"])
-        px, py = np.asarray(tr.get("x", []), float), np.asarray(tr.get("y", []), float)
+    for i, o in enumerate(truth.objects):
+        out.append(("object", i, o.x, o.y, o.radius))
+    n = len(truth.trace.x)
+    for i, p in enumerate(truth.persons):
+        px, py = np.asarray(p.track.x, float), np.asarray(p.track.y, float)
         if len(px) == n:
-            out.append(("person", i, px, py, p["radius"]))
+            out.append(("person", i, px, py, p.radius))
     return out
 
 
-def driving_time(truth: dict) -> float:
-    """Pipeline seconds from the first motion command to the end of the run (start-up is not driving)."""
-    tr = truth.get("trace", {})
-    moving = [t for t, v, w in zip(tr.get("t", []), tr.get("v_cmd", []), tr.get("w_cmd", []))
-              if abs(v) > 1e-3 or abs(w) > 1e-3]
-    return round(float(truth.get("duration", 0.0)) - (moving[0] if moving else 0.0), 3)
-
-
-def run_metrics(truth: dict, series: dict, path_timeout: float = 3.0) -> dict:
+def run_metrics(truth: Truth, series: RunSeries, path_timeout: float = 3.0) -> dict:
     """One row of runs.csv from a run's truth and series."""
-    coll = truth.get("collisions", [])
-    hits = {}
-    for c in coll:
-        key = f"{c['kind']}{c['index'] + 1}"
+    hits: dict[str, int] = {}
+    for c in truth.collisions:
+        key = f"{c.kind}{c.index + 1}"
         hits[key] = hits.get(key, 0) + 1
-    fp = truth.get("footprint_radius", 0.25)
+    fp = truth.footprint_radius
     clear, side = {}, ""
     bl = bodies(truth)
     # object 1 = the first object in x (paper Table 18), else the first person
@@ -162,31 +137,30 @@ def run_metrics(truth: dict, series: dict, path_timeout: float = 3.0) -> dict:
             side = s
     e = planned_vs_estimated(series, path_timeout)
     du_v, du_w = control_rates(series)
-    plans = series.get("path", [])
+    plans = series.path
     return {
-        "seed": truth.get("seed"), "outcome": truth.get("outcome", "failed"),
-        "goal_reached": truth.get("outcome") == "goal_reached",
-        "duration": driving_time(truth), "path_length": truth.get("path_length", 0.0),
-        "collisions": len(coll), "hits": json.dumps(hits, sort_keys=True),
+        "seed": truth.seed, "outcome": truth.outcome, "goal_reached": truth.outcome == "goal_reached",
+        "duration": truth.driving_time(), "path_length": truth.path_length,
+        "collisions": len(truth.collisions), "hits": json.dumps(hits, sort_keys=True),
         "min_clearance": json.dumps(clear, sort_keys=True), "side": side,
         "mse_x": e["mse_x"], "mse_y": e["mse_y"], "mse_theta": e["mse_theta"], "du_v": du_v, "du_w": du_w,
-        "n_plans": sum(1 for p in plans if p["status"] in ("straight", "rrt")),
-        "n_rrt_plans": sum(1 for p in plans if p["status"] == "rrt"),
+        "n_plans": sum(1 for p in plans if p.status in ("straight", "rrt")),
+        "n_rrt_plans": sum(1 for p in plans if p.status == "rrt"),
         # p_obj messages with at least one person (did the detector see the person at all?)
-        "n_person_pobj": sum(1 for p in series.get("p_obj", []) if any(o[2] == "person" for o in p[1])),
+        "n_person_pobj": sum(1 for p in series.p_obj if any(o.label == "person" for o in p.objects)),
     }
 
 
-def overruns(loops: dict[str, dict[str, dict]]) -> tuple[float, str]:
+def overruns(loops: dict[str, dict[str, LoopCounters]]) -> tuple[float, str]:
     """Share of all Rate-loop ticks of the run that overran their dt, and the loop with the largest share
-    ("process/loop overruns/ticks"), from summary.json's loops ({process: {loop: {ticks, overruns, ...}}})."""
+    ("process/loop overruns/ticks"), from summary.json's loops (RunSummary.loops)."""
     flat = {f"{p}/{name}": lp for p, ls in loops.items() for name, lp in ls.items()}
-    n = sum(lp["ticks"] for lp in flat.values())
+    n = sum(lp.ticks for lp in flat.values())
     if not n:
         return 0.0, ""
-    worst = max(flat, key=lambda k: flat[k]["overruns"] / max(1, flat[k]["ticks"]))
-    share = sum(lp["overruns"] for lp in flat.values()) / n
-    return share, (f"{worst} {flat[worst]['overruns']}/{flat[worst]['ticks']}" if flat[worst]["overruns"] else "")
+    worst = max(flat, key=lambda k: flat[k].overruns / max(1, flat[k].ticks))
+    share = sum(lp.overruns for lp in flat.values()) / n
+    return share, (f"{worst} {flat[worst].overruns}/{flat[worst].ticks}" if flat[worst].overruns else "")
 
 
 # ---- CSV ------------------------------------------------------------------------------------------------------
@@ -415,130 +389,3 @@ def t26(obj, prrt, rrt, with_paper: bool, exp: str) -> list[str]:
         if a2 else "not enough runs"))
     L.append("")
     return L
-
-
-# ---- figures ----------------------------------------------------------------------------------------------------
-def _load_run(run_dir: Path) -> tuple[dict, dict]:
-    truth = json.loads((run_dir / "truth.json").read_text())
-    series = json.loads((run_dir / "series.json").read_text()) if (run_dir / "series.json").exists() else {}
-    return truth, series
-
-
-def figure_run(png: Path, run_dir: Path, work_area, title: str) -> Path:
-    """Figures 6-10 for one run: planned path (first avoiding plan and last plan), MPC predicted states,
-    detections (map) and predictions with their safety circles at the moment of the first avoiding plan, and
-    the robot's ground-truth trace; the person's true track."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle, Rectangle
-    truth, series = _load_run(run_dir)
-    t0 = truth.get("t0_pipeline", 0.0)
-    fig, ax = plt.subplots(figsize=(8.5, 6.5), dpi=110)
-    x0, x1, y0, y1 = work_area
-    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="0.5", label="work area"))
-    paths = [p for p in series.get("path", []) if p["status"] in ("straight", "rrt") and len(p["points"]) > 1]
-    show = next((p for p in paths if p["status"] == "rrt"), paths[0] if paths else None)
-    tr = truth.get("trace", {})
-    if show is not None:
-        pts = np.asarray(show["points"])
-        ax.plot(pts[:, 0], pts[:, 1], "--", color="tab:red", lw=1.8,
-                label=f"planned path ({'PRRT*/RRT*' if show['status'] == 'rrt' else 'straight'}, "
-                      f"t={show['stamp'] - t0:.1f} s)")
-        # obstacles as the planner saw them: current (t=0) solid, predictions dashed
-        first = True
-        for ox, oy, r, t, _ in show["obstacles"]:
-            ax.add_patch(Circle((ox, oy), r, fill=False, ls="-" if t == 0 else "--", color="tab:blue", lw=1.2,
-                                alpha=1.0 if t == 0 else 0.6,
-                                label=("safety circles (solid: detection, dashed: predictions)" if first else None)))
-            ax.plot(ox, oy, "o" if t == 0 else ".", color="tab:blue", ms=4)
-            first = False
-        # the robot's pose then
-        if tr.get("t"):
-            k = int(np.argmin(np.abs(np.asarray(tr["t"]) - (show["stamp"] - t0))))
-            ax.annotate("", xy=(tr["x"][k] + 0.25 * math.cos(tr["theta"][k]), tr["y"][k] + 0.25 * math.sin(tr["theta"][k])),
-                        xytext=(tr["x"][k], tr["y"][k]), arrowprops=dict(arrowstyle="->", color="tab:blue", lw=2))
-        # MPC predictions of the commands at that time
-        cmds = [c for c in series.get("control_cmds", []) if c["predicted"] and c["stamp"] >= show["stamp"]]
-        for j, c in enumerate(cmds[:12:2]):
-            pr = np.asarray(c["predicted"])
-            ax.plot(pr[:, 0], pr[:, 1], ".", color="tab:cyan", ms=4, label="MPC predicted states" if j == 0 else None)
-    if paths and paths[-1] is not show:
-        pts = np.asarray(paths[-1]["points"])
-        ax.plot(pts[:, 0], pts[:, 1], ":", color="tab:red", lw=1.2, label="last plan")
-    maps = series.get("map_obj", [])
-    if maps:
-        allx = [(o[1], o[2]) for mm in maps[::5] for o in mm["objects"]]
-        if allx:
-            a = np.asarray(allx)
-            ax.plot(a[:, 0], a[:, 1], "x", color="darkgreen", ms=3, alpha=0.4, label="mapped detections")
-    for i, o in enumerate(truth.get("objects", [])):
-        ax.add_patch(Circle((o["x"], o["y"]), o["radius"], color="tab:green", alpha=0.8,
-                            label="objects (truth)" if i == 0 else None))
-    for i, p in enumerate(truth.get("persons", [])):
-        track = p.get("track", {})
-        if track.get("x"):
-            ax.plot(track["x"], track["y"], color="tab:purple", lw=1, label="person (truth)" if i == 0 else None)
-            if show is not None and tr.get("t"):
-                k = int(np.argmin(np.abs(np.asarray(tr["t"]) - (show["stamp"] - t0))))
-                ax.add_patch(Circle((track["x"][k], track["y"][k]), p["radius"], color="tab:purple", alpha=0.4))
-    if tr.get("x"):
-        ax.plot(tr["x"], tr["y"], color="k", lw=1.8, label="robot trace (truth)")
-    for c in truth.get("collisions", []):
-        k = int(np.argmin(np.abs(np.asarray(tr["t"]) - c["t"])))
-        ax.plot(tr["x"][k], tr["y"][k], "r*", ms=14, label="collision" if c is truth["collisions"][0] else None)
-    gx, gy = truth.get("goal", (3.0, 1.0))
-    ax.plot(gx, gy, "rx", ms=12, mew=3, label="goal")
-    ax.set_aspect("equal")
-    ax.set_xlim(min(x0, -0.3) - 0.2, max(x1, gx) + 0.5)
-    ax.set_ylim(min(y0, -1.0) - 0.5, max(y1, gy) + 0.8)
-    ax.set_xlabel("x [m] (start frame)")
-    ax.set_ylabel("y [m]")
-    ax.set_title(f"{title}: {truth.get('outcome')}, {len(truth.get('collisions', []))} collisions, "
-                 f"{truth.get('path_length', 0):.2f} m (seed {truth.get('seed')})")
-    ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(png)
-    plt.close(fig)
-    return png
-
-
-def figure_traces(png: Path, run_dirs: list[Path], work_area, title: str) -> Path:
-    """All runs of one variant: ground-truth traces (red = a run with a collision), objects, person tracks."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle, Rectangle
-    fig, ax = plt.subplots(figsize=(8.5, 6.0), dpi=110)
-    x0, x1, y0, y1 = work_area
-    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ls=":", color="0.5"))
-    truth = None
-    n_coll = 0
-    for d in run_dirs:
-        if not (d / "truth.json").exists():
-            continue
-        truth = json.loads((d / "truth.json").read_text())
-        tr = truth["trace"]
-        hit = bool(truth.get("collisions"))
-        n_coll += hit
-        ax.plot(tr["x"], tr["y"], color="tab:red" if hit else "k", lw=1.0, alpha=0.9 if hit else 0.45)
-        for p in truth.get("persons", []):
-            tk = p.get("track", {})
-            ax.plot(tk.get("x", []), tk.get("y", []), color="tab:purple", lw=0.6, alpha=0.3)
-    if truth:
-        for o in truth.get("objects", []):
-            ax.add_patch(Circle((o["x"], o["y"]), o["radius"], color="tab:green", alpha=0.8))
-        gx, gy = truth.get("goal", (3.0, 1.0))
-        ax.plot(gx, gy, "rx", ms=12, mew=3)
-    ax.set_aspect("equal")
-    ax.set_xlim(min(x0, -0.3) - 0.2, x1 + 0.5)
-    ax.set_ylim(y0 - 0.5, y1 + 0.8)
-    ax.set_title(f"{title}: {len(run_dirs)} runs, {n_coll} with a collision (red)")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(png)
-    plt.close(fig)
-    return png

@@ -2,7 +2,6 @@
 to the end of the scenario), both from the process table in pillars.system.processes."""
 from __future__ import annotations
 
-import json
 import logging
 import signal
 import threading
@@ -12,6 +11,7 @@ from pathlib import Path
 
 from common.clock import Clock
 from common.config import PillarsConfig, dump_config, load_config
+from pillars.system.artifacts import LoopCounters, RunSeries, RunSummary, Truth, TruthFileError, load_truth
 from pillars.system.launcher import Launcher, free_port, free_port_block, wait_port
 from pillars.system.processes import enabled_processes, process
 from services.loomo_sim.scenario import load_scenario
@@ -34,8 +34,9 @@ class RunResult:
     cpu: dict[str, float] = field(default_factory=dict)   # process -> share of one core during the run
     died: list[str] = field(default_factory=list)
     killed: dict[str, float] = field(default_factory=dict)   # process -> pipeline time it was killed
-    truth: dict = field(default_factory=dict)
-    messages: dict = field(default_factory=dict, repr=False)   # BusTap snapshot: topic -> decoded messages
+    truth: Truth | None = None        # truth.json (None: the simulator left none, outcome "failed")
+    series: RunSeries = field(default_factory=RunSeries, repr=False)   # what the pipeline published
+    summary_file: Path | None = None
 
     def summary(self) -> str:
         lines = [
@@ -203,32 +204,31 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
         if record:
             launcher.stop("recorder", timeout=30.0)     # SIGTERM: it closes the file (summary section)
         launcher.stop_all()
-    truth_path = out_dir / "truth.json"
-    truth = json.loads(truth_path.read_text()) if truth_path.exists() else {}
-    outcome = truth.get("outcome", "failed")
+    try:
+        truth: Truth | None = load_truth(out_dir)
+    except TruthFileError as e:
+        log.error("%s", e)
+        truth = None
+    outcome = truth.outcome if truth else "failed"
     # Duration counts from the first motion command: start-up of the processes is not driving time.
-    tr = truth.get("trace", {})
-    moving = [t for t, v, w in zip(tr.get("t", []), tr.get("v_cmd", []), tr.get("w_cmd", []))
-              if abs(v) > 1e-3 or abs(w) > 1e-3]
-    duration = float(truth.get("duration", 0.0)) - (moving[0] if moving else 0.0)
+    duration = truth.driving_time() if truth else 0.0
+    series = RunSeries.from_messages(snapshot)
     result = RunResult(
         scenario=scn.name, outcome=outcome, goal_reached=outcome == "goal_reached",
-        collisions=len(truth.get("collisions", [])), path_length=float(truth.get("path_length", 0.0)),
-        duration=duration, run_dir=out_dir, died=died, killed=killed, truth=truth, messages=snapshot,
+        collisions=len(truth.collisions) if truth else 0, path_length=truth.path_length if truth else 0.0,
+        duration=duration, run_dir=out_dir, died=died, killed=killed, truth=truth, series=series,
         cpu={k: c / max(w, 1e-9) for k, (c, w) in cpu.items()})
     if plot and truth:
-        result.png = plot_run(out_dir / "run.png", scn, cfg, truth, snapshot, duration=result.duration)
-    (out_dir / "summary.json").write_text(json.dumps({
-        "scenario": result.scenario, "outcome": result.outcome, "goal_reached": result.goal_reached,
-        "collisions": result.collisions, "path_length": result.path_length, "duration": result.duration,
-        "cpu_share": result.cpu, "died": died, "clock_rate": rate, "loops": loops}, indent=2))
+        result.png = plot_run(out_dir / "run.png", truth, series, cfg.planning.work_area, scn.name,
+                              duration=result.duration)
+    result.summary_file = RunSummary(
+        scenario=result.scenario, outcome=result.outcome, goal_reached=result.goal_reached,
+        collisions=result.collisions, path_length=result.path_length, duration=result.duration,
+        cpu_share=result.cpu, died=died, clock_rate=rate, loops=loops).write(out_dir)
     return result
 
 
-def loops_from_stats(stats: dict[str, dict]) -> dict[str, dict[str, dict]]:
-    """@stats bodies (process -> body) -> {process: {loop: {dt, ticks, overruns, worst_lag}}} for summary.json."""
-    out: dict[str, dict[str, dict]] = {}
-    for proc, body in sorted(stats.items()):
-        out[proc] = {lp["name"]: {"dt": lp["dt"], "ticks": lp["ticks"], "overruns": lp["overruns"],
-                                     "worst_lag": lp["worst_lag"]} for lp in body.get("loops", [])}
-    return out
+def loops_from_stats(stats: dict[str, dict]) -> dict[str, dict[str, LoopCounters]]:
+    """@stats bodies (process -> body) -> process -> loop -> counters (RunSummary.loops)."""
+    return {proc: {lp["name"]: LoopCounters.model_validate(lp) for lp in body.get("loops", [])}
+            for proc, body in sorted(stats.items())}

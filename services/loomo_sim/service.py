@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         robot.close()
     result = robot.truth()
     path = write_truth(args.out, result)
-    print(f"loomo_sim: scenario={scenario.name} outcome={outcome} duration={result['duration']:.2f}s "
-          f"path_length={result['path_length']:.2f}m goal_distance={result['final_goal_distance']:.2f}m "
-          f"collisions={result['n_collisions']} truth={path}", flush=True)
+    print(f"loomo_sim: scenario={scenario.name} outcome={outcome} duration={result.duration:.2f}s "
+          f"path_length={result.path_length:.2f}m goal_distance={result.final_goal_distance:.2f}m "
+          f"collisions={result.n_collisions} truth={path}", flush=True)
     return 0

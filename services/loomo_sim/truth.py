@@ -1,14 +1,107 @@
-"""Ground-truth recording of a simulated run and the truth.json it leaves in the run directory."""
+"""Ground-truth recording of a simulated run and the truth.json it leaves in the run directory.
+
+`Truth` is the model of truth.json (the simulator writes it, `pillars run` / `pillars experiment` read it with
+`load_truth`); it lives here because the simulator may import only common/.
+"""
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
+from typing import Literal
 
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from .scenario import Person, StaticObject
 from .world import World
 
 TRACE_FIELDS = ("t", "x", "y", "theta", "v_cmd", "w_cmd", "v", "w", "odom_x", "odom_y", "odom_theta")
+
+
+class TruthFileError(ValueError):
+    """truth.json missing, unreadable or not a valid Truth; the message names the file."""
+
+
+class _T(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Track(_T):
+    """A person's true positions, one per trace sample (start frame) [m]."""
+    x: list[float] = Field(default_factory=list)
+    y: list[float] = Field(default_factory=list)
+
+
+class Trace(_T):
+    """The robot's ground truth sampled at 20 Hz of pipeline time (start frame; odom_* in the odometry frame)."""
+    t: list[float] = Field(default_factory=list)          # simulator seconds since the run started
+    x: list[float] = Field(default_factory=list)
+    y: list[float] = Field(default_factory=list)
+    theta: list[float] = Field(default_factory=list)
+    v_cmd: list[float] = Field(default_factory=list)      # the command last received from the gateway
+    w_cmd: list[float] = Field(default_factory=list)
+    v: list[float] = Field(default_factory=list)          # the base's actual speeds
+    w: list[float] = Field(default_factory=list)
+    odom_x: list[float] = Field(default_factory=list)
+    odom_y: list[float] = Field(default_factory=list)
+    odom_theta: list[float] = Field(default_factory=list)
+    persons: list[Track] = Field(default_factory=list)
+
+
+class Collision(_T):
+    """One ground-truth contact episode (services.loomo_sim.world.CollisionMonitor)."""
+    kind: Literal["object", "person"]
+    index: int                        # index in the scenario's objects / persons
+    t: float                          # simulator seconds at first touch
+    t_end: float | None = None        # separation (None: still touching at the end)
+    min_distance: float = 0.0         # deepest overlap [m] (negative)
+
+
+class TruthPerson(Person):
+    track: Track = Field(default_factory=Track)
+
+
+class Truth(_T):
+    scenario: str
+    description: str = ""
+    seed: int = 0
+    outcome: Literal["goal_reached", "timeout", "interrupted"]
+    duration: float                   # pipeline seconds simulated
+    t0_pipeline: float = 0.0          # pipeline clock at t = 0 (aligns with message stamps)
+    goal: tuple[float, float]
+    goal_radius: float = 0.0
+    final_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    final_goal_distance: float = 0.0
+    path_length: float
+    start_odom: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    footprint_radius: float
+    collisions: list[Collision] = Field(default_factory=list)
+    n_collisions: int = 0
+    trace: Trace
+    objects: list[StaticObject] = Field(default_factory=list)
+    persons: list[TruthPerson] = Field(default_factory=list)
+    stats: dict[str, int | float] = Field(default_factory=dict)  # protocol counters of the simulated robot
+
+    def driving_time(self) -> float:
+        """Pipeline seconds from the first motion command to the end of the run (start-up is not driving)."""
+        tr = self.trace
+        moving = [t for t, v, w in zip(tr.t, tr.v_cmd, tr.w_cmd) if abs(v) > 1e-3 or abs(w) > 1e-3]
+        return round(self.duration - (moving[0] if moving else 0.0), 3)
+
+
+def load_truth(path: str | Path) -> Truth:
+    """Read a truth.json (or RUN_DIR/truth.json); TruthFileError names the file if it is missing or malformed."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "truth.json"
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise TruthFileError(f"{path}: cannot read the ground truth ({e.strerror})") from None
+    try:
+        return Truth.model_validate_json(text)
+    except ValidationError as e:
+        raise TruthFileError(f"{path}: not a valid truth.json: {e}") from None
 
 
 class TruthRecorder:
@@ -30,11 +123,11 @@ class TruthRecorder:
             track["x"].append(round(px, 5))
             track["y"].append(round(py, 5))
 
-    def result(self, scenario, cfg, outcome: str, t0_pipeline: float, stats: dict | None = None) -> dict:
+    def result(self, scenario, cfg, outcome: str, t0_pipeline: float, stats: dict | None = None) -> Truth:
         w = self.world
         goal = tuple(cfg.planning.goal)
         x, y, th = w.robot.pose
-        return {
+        return Truth.model_validate({
             "scenario": scenario.name,
             "description": scenario.description,
             "seed": scenario.seed,
@@ -54,15 +147,15 @@ class TruthRecorder:
             "objects": [o.model_dump() for o in scenario.objects],
             "persons": [{**p.model_dump(), "track": track} for p, track in zip(scenario.persons, self.person_tracks)],
             "stats": stats or {},
-        }
+        })
 
 
-def write_truth(run_dir: str | Path, result: dict) -> Path:
+def write_truth(run_dir: str | Path, result: Truth) -> Path:
     """Write RUN_DIR/truth.json atomically (a reader never sees half a file)."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / "truth.json"
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(result, indent=1))
+    tmp.write_text(result.model_dump_json(indent=1))
     os.replace(tmp, path)
     return path

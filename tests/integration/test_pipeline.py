@@ -17,13 +17,13 @@ def _logs(res):
 def test_static_objects_reaches_goal_without_collision(tmp_path):
     res = run_scenario("scenarios/static_objects.yaml", tmp_path / "run", rate=2.0)
     assert res.outcome == "goal_reached", _logs(res)
-    assert res.collisions == 0, res.truth["collisions"]
+    assert res.collisions == 0, res.truth.collisions
     assert res.died == [], _logs(res)
-    tr = res.truth["trace"]
-    x, y = np.array(tr["x"]), np.array(tr["y"])
+    tr = res.truth.trace
+    x, y = np.array(tr.x), np.array(tr.y)
     # It went around the markers: every object stays clear of the robot footprint at all times...
-    for o in res.truth["objects"]:
-        clearance = np.hypot(x - o["x"], y - o["y"]).min() - o["radius"] - res.truth["footprint_radius"]
+    for o in res.truth.objects:
+        clearance = np.hypot(x - o.x, y - o.y).min() - o.radius - res.truth.footprint_radius
         assert clearance > 0.0
     # ...so it drove further than the 3.16 m straight line, and ended at the goal.
     assert 3.25 < res.path_length < 5.0
@@ -39,10 +39,10 @@ def test_killing_control_stops_robot_and_spares_the_others(tmp_path):
                        kill_after={"control": 8.0}, scenario_overrides={"duration_max": 15.0})
     assert res.outcome == "timeout"
     assert res.died == [], _logs(res)
-    t_kill = res.killed["control"] - res.truth["t0_pipeline"]         # in the simulator's time
-    tr = res.truth["trace"]
-    t, v, w = np.array(tr["t"]), np.array(tr["v"]), np.array(tr["w"])
-    v_cmd, w_cmd = np.array(tr["v_cmd"]), np.array(tr["w_cmd"])
+    t_kill = res.killed["control"] - res.truth.t0_pipeline         # in the simulator's time
+    tr = res.truth.trace
+    t, v, w = np.array(tr.t), np.array(tr.v), np.array(tr.w)
+    v_cmd, w_cmd = np.array(tr.v_cmd), np.array(tr.w_cmd)
     before = (t > t_kill - 2.0) & (t < t_kill - 0.2)
     after = t > t_kill + 1.5          # command deadline 0.6 s, actuation lag, sampling
     assert np.abs(v[before]).max() > 0.1 or np.abs(w[before]).max() > 0.1, "the robot was not moving"

@@ -5,38 +5,60 @@ import math
 import numpy as np
 import pytest
 
+from common import messages as m
 from pillars.study import report as er
+from pillars.system.artifacts import LoopCounters, RunSeries, Truth
+
+
 def _truth(x, y, theta, objects=(), persons=(), collisions=(), length=None, seed=1, outcome="goal_reached"):
     n = len(x)
-    return {"trace": {"t": list(np.arange(n) * 0.05), "x": list(x), "y": list(y), "theta": list(theta)},
-            "objects": [{"x": ox, "y": oy, "radius": 0.12} for ox, oy in objects],
-            "persons": [{"radius": 0.25, "track": {"x": list(px), "y": list(py)}} for px, py in persons],
-            "collisions": list(collisions), "footprint_radius": 0.25, "seed": seed, "outcome": outcome,
-            "duration": n * 0.05, "path_length": length if length is not None else float(np.sum(np.hypot(
-                np.diff(x), np.diff(y))))}
+    return Truth.model_validate({
+        "scenario": "synthetic", "goal": (3.0, 1.0),
+        "trace": {"t": list(np.arange(n) * 0.05), "x": list(x), "y": list(y), "theta": list(theta)},
+        "objects": [{"x": ox, "y": oy, "radius": 0.12} for ox, oy in objects],
+        "persons": [{"start": (0, 0), "goal": (1, 1), "radius": 0.25, "track": {"x": list(px), "y": list(py)}}
+                    for px, py in persons],
+        "collisions": list(collisions), "footprint_radius": 0.25, "seed": seed, "outcome": outcome,
+        "duration": n * 0.05, "path_length": length if length is not None else float(np.sum(np.hypot(
+            np.diff(x), np.diff(y))))})
+
+
+def _hdr(stamp, frame="world"):
+    return m.Header(stamp=stamp, seq=0, source="test", frame=frame)
+
+
+def _xv(t, x, y, th, v=0.0, w=0.0):
+    return m.XV(header=_hdr(t), x=x, y=y, theta=th, v=v, w=w)
+
+
+def _cmd(t, v, w, status="ok"):
+    return m.ControlCmds(header=_hdr(t, "base_link"), v=v, w=w, status=status)
 
 
 def test_planned_vs_estimated_errors_are_in_the_plans_local_frame():
     """Plan along +y (theta = pi/2) at 0.5 m/s; the robot is 0.1 m behind (along) and 0.05 m to the right."""
-    pts = [[0.0, 0.5 * t, math.pi / 2, 0.5, t] for t in np.linspace(0, 4, 41)]
-    series = {"path": [{"stamp": 10.0, "status": "straight", "points": pts, "obstacles": []}],
-              "x_v": [[10.0 + t, 0.05, 0.5 * t - 0.1, math.pi / 2 + 0.02, 0.5, 0.0] for t in np.linspace(0, 2, 21)]}
+    pts = [m.PathPoint(x=0.0, y=0.5 * t, theta=math.pi / 2, v=0.5, t=t) for t in np.linspace(0, 4, 41)]
+    path = m.Path(header=_hdr(10.0), status="straight", goal_x=0.0, goal_y=2.0, points=pts)
+    series = RunSeries(path=[path], x_v=[_xv(10.0 + t, 0.05, 0.5 * t - 0.1, math.pi / 2 + 0.02, 0.5)
+                                         for t in np.linspace(0, 2, 21)])
     e = er.planned_vs_estimated(series)
     assert e["mse_x"] == pytest.approx(0.01, rel=1e-6)           # along-track: 0.1 m behind
     assert e["mse_y"] == pytest.approx(0.0025, rel=1e-6)         # cross-track: 0.05 m to the right
     assert e["mse_theta"] == pytest.approx(0.0004, rel=1e-6)
     assert np.all(e["ey"] < 0)                                    # right of the path = negative local y
     # samples before the first plan, or with a plan older than the timeout, do not count
-    series["x_v"].append([9.0, 5.0, 5.0, 0.0, 0, 0])
-    series["x_v"].append([20.0, 5.0, 5.0, 0.0, 0, 0])
+    series.x_v += [_xv(9.0, 5.0, 5.0, 0.0), _xv(20.0, 5.0, 5.0, 0.0)]
+    assert er.planned_vs_estimated(series, path_timeout=3.0)["mse_x"] == pytest.approx(0.01, rel=1e-6)
+    # an x_v marked invalid by its producer does not count either
+    series.x_v.append(m.XV(header=m.Header(stamp=11.0, seq=1, source="t", frame="world", valid=False),
+                           x=5.0, y=5.0, theta=0.0, v=0.0, w=0.0))
     assert er.planned_vs_estimated(series, path_timeout=3.0)["mse_x"] == pytest.approx(0.01, rel=1e-6)
 
 
 def test_control_rates_are_mean_absolute_steps():
-    cmds = [{"stamp": i, "v": v, "w": w, "status": "ok", "predicted": []}
-            for i, (v, w) in enumerate([(0, 0), (0.1, 0.02), (0.2, 0.0), (0.2, 0.0)])]
-    cmds.append({"stamp": 9, "v": 5.0, "w": 5.0, "status": "stop_no_path", "predicted": []})
-    dv, dw = er.control_rates({"control_cmds": cmds})
+    cmds = [_cmd(i, v, w) for i, (v, w) in enumerate([(0, 0), (0.1, 0.02), (0.2, 0.0), (0.2, 0.0)])]
+    cmds.append(_cmd(9, 5.0, 5.0, "stop_no_path"))
+    dv, dw = er.control_rates(RunSeries(control_cmds=cmds))
     assert dv == pytest.approx(0.2 / 3) and dw == pytest.approx(0.04 / 3)
 
 
@@ -44,17 +66,17 @@ def test_run_metrics_counts_hits_per_body_and_the_side_taken():
     x = np.linspace(0, 3, 61)
     below = _truth(x, -0.3 * np.sin(np.pi * x / 3), np.zeros(61), objects=[(1.5, 0.0), (0.5, 0.8)],
                    collisions=[{"kind": "object", "index": 1, "t": 1.0}, {"kind": "object", "index": 1, "t": 2.0}])
-    r = er.run_metrics(below, {})
+    r = er.run_metrics(below, RunSeries())
     # the side is taken at the object first in x, (0.5, 0.8): the robot passed below it -> on its right
     assert r["side"] == "Right"
     assert json.loads(r["hits"]) == {"object2": 2}
     clear = json.loads(r["min_clearance"])
     assert clear["object1"] == pytest.approx(0.3 - 0.12 - 0.25, abs=1e-3)   # truth order, (1.5, 0)
     above = _truth(x, 1.2 * np.sin(np.pi * x / 3), np.zeros(61), objects=[(1.5, 0.0)])
-    assert er.run_metrics(above, {})["side"] == "Left"
+    assert er.run_metrics(above, RunSeries())["side"] == "Left"
     # a person: side at the closest approach, with the person where he is at that time
     px, py = np.full(61, 1.5), np.linspace(1.0, -1.0, 61)
-    r = er.run_metrics(_truth(x, np.zeros(61), np.zeros(61), persons=[(px, py)]), {})
+    r = er.run_metrics(_truth(x, np.zeros(61), np.zeros(61), persons=[(px, py)]), RunSeries())
     assert "person1" in json.loads(r["min_clearance"]) and r["side"] in ("Left", "Right")
 
 
@@ -92,9 +114,9 @@ def test_report_tables_come_from_the_csv(tmp_path):
 
 
 def test_overruns_come_from_the_loop_counters_of_summary_json():
-    loops = {"planning": {"planning": {"dt": 0.9, "ticks": 20, "overruns": 3, "worst_lag": 0.5}},
-             "control": {"control": {"dt": 0.1, "ticks": 180, "overruns": 1, "worst_lag": 0.06}}}
+    loops = {"planning": {"planning": LoopCounters(dt=0.9, ticks=20, overruns=3, worst_lag=0.5)},
+             "control": {"control": LoopCounters(dt=0.1, ticks=180, overruns=1, worst_lag=0.06)}}
     share, worst = er.overruns(loops)
     assert share == pytest.approx(4 / 200) and worst == "planning/planning 3/20"
     assert er.overruns({}) == (0.0, "")
-    assert er.overruns({"control": {"control": {"dt": 0.1, "ticks": 5, "overruns": 0, "worst_lag": 0}}}) == (0.0, "")
+    assert er.overruns({"control": {"control": LoopCounters(dt=0.1, ticks=5, overruns=0, worst_lag=0)}}) == (0.0, "")

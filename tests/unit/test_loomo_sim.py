@@ -301,6 +301,17 @@ def test_cli_runs_scenario_and_writes_truth(tmp_path):
     track = truth["persons"][0]["track"]
     assert math.hypot(track["x"][-1] - 1.0, track["y"][-1] - 0.2) == pytest.approx(1.0, abs=0.03)
     assert truth["objects"][0]["x"] == 0.9 and truth["n_collisions"] == 0
+    from services.loomo_sim.truth import load_truth
+    assert load_truth(out).trace.t == tr["t"]               # the file is a valid Truth
+
+
+def test_load_truth_names_the_file_when_missing_or_malformed(tmp_path):
+    from services.loomo_sim.truth import TruthFileError, load_truth
+    with pytest.raises(TruthFileError, match="truth.json: cannot read"):
+        load_truth(tmp_path)
+    (tmp_path / "truth.json").write_text('{"scenario": "x", "outcome": "nowhere"}')
+    with pytest.raises(TruthFileError, match=r"(?s)truth.json: not a valid truth.json.*outcome"):
+        load_truth(tmp_path / "truth.json")
 
 
 def test_cli_sigterm_writes_truth_interrupted(tmp_path):
@@ -366,11 +377,11 @@ def test_run_ends_goal_reached_and_records_truth():
         th.join(2)
     assert outcome == "goal_reached"
     truth = robot.truth()
-    assert truth["final_goal_distance"] <= cfg.planning.arrive_tolerance + 0.05
-    assert truth["path_length"] == pytest.approx(truth["final_pose"][0], abs=0.01)
-    tr = truth["trace"]
-    assert max(tr["v_cmd"]) == pytest.approx(0.4) and abs(tr["v"][-1]) < 0.02
-    assert 2.0 < truth["duration"] < 10.0
+    assert truth.final_goal_distance <= cfg.planning.arrive_tolerance + 0.05
+    assert truth.path_length == pytest.approx(truth.final_pose[0], abs=0.01)
+    tr = truth.trace
+    assert max(tr.v_cmd) == pytest.approx(0.4) and abs(tr.v[-1]) < 0.02
+    assert 2.0 < truth.duration < 10.0
 
 
 # ---- noise defaults (issue 5) --------------------------------------------------------------------------------
