@@ -14,6 +14,9 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from common.loomo.frames import FULL_HEIGHT, FULL_WIDTH
+from common.messages import MAX_BOXES
+
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent / "pillars.yaml"
 
 
@@ -47,8 +50,8 @@ class RobotConfig(_Section):
     def _caps(self):
         if self.v_max > self.v_max_physical:
             raise ValueError(f"v_max {self.v_max} exceeds the robot's physical v_max {self.v_max_physical}")
-        if 640 % self.image_downscale or 480 % self.image_downscale:
-            raise ValueError("image_downscale must divide 640 and 480")
+        if FULL_WIDTH % self.image_downscale or FULL_HEIGHT % self.image_downscale:
+            raise ValueError(f"image_downscale must divide {FULL_WIDTH} and {FULL_HEIGHT}")
         return self
 
 
@@ -65,7 +68,7 @@ class ClockConfig(_Section):
 class PerceptionConfig(_Section):
     dt: float = Field(0.2, gt=0)                                   # Δt_perc
     algo: Literal["marker", "hog", "marker+hog"] = "marker"        # Algo_perc (hog: persons, services/perception/person.py)
-    max_boxes: int = Field(5, ge=1, le=5)                          # the 8085 frame carries 5 boxes
+    max_boxes: int = Field(MAX_BOXES, ge=1, le=MAX_BOXES)          # the 8085 frame carries 5 boxes
     min_box_area_px: int = Field(12, ge=1)
     horizon_row: float = Field(0.525, gt=0, lt=1)                  # horizon row / image height (level camera: cy/480)
     hog_upscale: float = Field(1.25, gt=0, le=4)                   # image scale before HOG (64x128 window vs far persons)

@@ -7,8 +7,13 @@ import numpy as np
 
 
 def wrap(a):
-    """Wrap angle(s) to (-pi, pi]."""
-    return np.arctan2(np.sin(a), np.cos(a)) if isinstance(a, np.ndarray) else math.atan2(math.sin(a), math.cos(a))
+    """Wrap angle(s) to (-pi, pi], the range of every angle on the wire (docs/wire-format.md).  The one angle
+    wrap of the project; atan2 alone gives -pi for an odd multiple of pi, which is mapped to pi."""
+    if isinstance(a, np.ndarray):
+        r = np.arctan2(np.sin(a), np.cos(a))
+        return np.where(r <= -np.pi, np.pi, r)
+    r = math.atan2(math.sin(a), math.cos(a))
+    return math.pi if r <= -math.pi else r
 
 
 def body_to_world(pose, px, py):

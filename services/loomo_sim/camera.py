@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from common.loomo.frames import image_size
+
 # ---- Loomo colour intrinsics at 640x480 (§e.8) -------------------------------------------------------------
 LOOMO_FX, LOOMO_FY, LOOMO_CX, LOOMO_CY = 359.5382, 358.7130, 327.4261, 251.9224
 CAMERA_HEIGHT = 0.80        # [m] above the floor
@@ -71,7 +73,8 @@ class PinholeCamera:
     @classmethod
     def loomo(cls, image_downscale: int) -> "PinholeCamera":
         ds = float(image_downscale)
-        return cls(640 // image_downscale, 480 // image_downscale, LOOMO_FX / ds, LOOMO_FY / ds,
+        w, h = image_size(image_downscale)
+        return cls(w, h, LOOMO_FX / ds, LOOMO_FY / ds,
                    LOOMO_CX / ds, LOOMO_CY / ds)
 
     def project(self, x, y, z):

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize
 
+from common.geometry import wrap
+
 
 @dataclass
 class SLSQPResult:
@@ -53,7 +55,7 @@ class SLSQPMPC:
         c, s = np.cos(tr), np.sin(tr)
         ex, ey = c * dx + s * dy, -s * dx + c * dy
         d = th - tr
-        eth = np.arctan2(np.sin(d), np.cos(d))
+        eth = wrap(d)
         dV = np.diff(V, prepend=u_prev[0])
         dW = np.diff(W, prepend=u_prev[1])
         return float(self.Q[0] * ex @ ex + self.Q[1] * ey @ ey + self.Q[2] * eth @ eth
