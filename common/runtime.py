@@ -29,6 +29,7 @@ if TYPE_CHECKING:
 
 EXIT_CONFIG = 2
 EXIT_TRANSPORT = 3
+WARN_EVERY = 5.0             # seconds between two reports of one lasting condition
 STATS_PERIOD = 2.0          # wall seconds between two @stats publications of a process
 
 
@@ -55,6 +56,10 @@ class ServiceContext:
     log: logging.Logger
     args: argparse.Namespace
     extra: dict = field(default_factory=dict)
+    warn: WarnThrottle = field(init=False)     # throttled warnings, on the pipeline clock
+
+    def __post_init__(self) -> None:
+        self.warn = WarnThrottle(self.log, WARN_EVERY, self.clock.now)
 
 
 class WarnThrottle:
@@ -62,18 +67,21 @@ class WarnThrottle:
     a silent input, is reported while it lasts without flooding the log).  `now`: the time source, e.g. a
     Clock's now (pipeline seconds); default the monotonic wall clock.  Returns whether it logged."""
 
-    def __init__(self, log: logging.Logger, every: float = 5.0, now: Callable[[], float] = time.monotonic):
+    def __init__(self, log: logging.Logger, every: float = WARN_EVERY, now: Callable[[], float] = time.monotonic):
         self.log, self.every, self._now = log, float(every), now
         self._last: dict[str, float] = {}
+        self._lock = threading.Lock()          # a service's loops run on threads of their own
         self.suppressed: dict[str, int] = {}
 
     def ready(self, key: str) -> bool:
+        """True (and the key's window starts again) when `key` may be reported now."""
         t = self._now()
-        if t - self._last.get(key, -float("inf")) >= self.every:
-            self._last[key] = t
-            return True
-        self.suppressed[key] = self.suppressed.get(key, 0) + 1
-        return False
+        with self._lock:
+            if t - self._last.get(key, -float("inf")) >= self.every:
+                self._last[key] = t
+                return True
+            self.suppressed[key] = self.suppressed.get(key, 0) + 1
+            return False
 
     def warn(self, key: str, fmt: str, *args) -> bool:
         if not self.ready(key):

@@ -24,20 +24,7 @@ from common.runtime import ServiceContext, service_main
 
 from .algorithms import MAPPING_ALGOS, ROBOT_STATE_ALGOS
 
-WARN_EVERY = 5.0          # pipeline seconds between repeated warnings
 POSE_WAIT = 0.2           # how long a p_obj may wait for the x_imu that covers its stamp [s]
-
-
-class _Throttle:
-    def __init__(self, clock, every: float = WARN_EVERY):
-        self.clock, self.every, self._last = clock, every, {}
-
-    def __call__(self, key: str) -> bool:
-        now = self.clock.now()
-        if now - self._last.get(key, -float("inf")) >= self.every:
-            self._last[key] = now
-            return True
-        return False
 
 
 def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
@@ -47,7 +34,7 @@ def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
     ctx.bus.subscribe("p_obj", queue.append)
     pub = ctx.bus.publisher("map_obj")
     rate = Rate(mcfg.dt, ctx.clock, "mapping", ctx.log)
-    warn = _Throttle(ctx.clock)
+    warn = ctx.warn.ready             # throttled on the pipeline clock (common.runtime)
     ctx.log.info("mapping: algo %s, range_max %.1f m, motion_max %.2f m, forget_after %.0f s (persons %.1f s), "
                  "confirmed after %d detections within %.1f s", mcfg.algo, mcfg.range_max, mcfg.motion_max,
                  mcfg.forget_after, mcfg.forget_after_person, mcfg.min_obs, mcfg.confirm_window)
@@ -85,7 +72,7 @@ def run(ctx: ServiceContext) -> None:
     history = PoseHistory()
     lock = threading.Lock()
     newest = {"state": None}
-    warn = _Throttle(ctx.clock)
+    warn = ctx.warn.ready             # throttled on the pipeline clock (common.runtime)
 
     def on_x_imu(msg) -> None:
         with lock:

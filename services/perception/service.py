@@ -13,8 +13,6 @@ from common.runtime import ServiceContext, service_main
 from .algorithms import DETECTORS
 from .detector import decode_image
 
-STALE_WARN_EVERY = 5.0   # pipeline seconds between "no new camera frame" warnings
-
 
 def frame_key(msg) -> tuple:
     """Identity of one camera frame (a restarted publisher reuses seq numbers, stamps move on)."""
@@ -28,17 +26,14 @@ def run(ctx: ServiceContext) -> None:
     pub = ctx.bus.publisher("bboxes")
     rate = Rate(cfg.dt, ctx.clock, "perception", ctx.log)
     last_key = None
-    last_warn = ctx.clock.now()
+    ctx.warn.ready("camera")           # start-up grace: the first "no new frame" comes one period in
     n_frames, busy = 0, 0.0
     ctx.log.info("perception: algo %s, dt %.3fs, max_boxes %d", cfg.algo, cfg.dt, cfg.max_boxes)
     while rate.sleep(ctx.stop):
         msg, age = camera.get_with_age(ctx.clock.now())
         if msg is None or frame_key(msg) == last_key:
-            now = ctx.clock.now()
-            if now - last_warn > STALE_WARN_EVERY:
-                ctx.log.warning("perception: no new camera frame (newest is %s)",
-                                "missing" if msg is None else f"{age:.2f}s old")
-                last_warn = now
+            ctx.warn.warn("camera", "perception: no new camera frame (newest is %s)",
+                          "missing" if msg is None else f"{age:.2f}s old")
             continue
         last_key = frame_key(msg)
         try:

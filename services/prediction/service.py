@@ -21,7 +21,6 @@ from .algorithms import PREDICTORS
 from .linear import Observation
 from .tracker import PObjTracker
 
-WARN_EVERY = 5.0
 POSE_WAIT = 0.2           # how long a p_obj may wait for an x_v covering its stamp [s]
 
 
@@ -35,13 +34,7 @@ def run(ctx: ServiceContext) -> None:
     predictor = PREDICTORS.make(cfg.algo, cfg)
     pub = ctx.bus.publisher("t_obj")
     rate = Rate(cfg.dt, ctx.clock, "prediction", ctx.log)
-    last_warn = {}
-
-    def warn(key: str, text: str, *args) -> None:
-        now = ctx.clock.now()
-        if now - last_warn.get(key, -float("inf")) >= WARN_EVERY:
-            last_warn[key] = now
-            ctx.log.warning(text, *args)
+    warn = ctx.warn.warn              # throttled on the pipeline clock (common.runtime)
 
     if mcfg.active:
         map_obj = ctx.bus.latest("map_obj")
