@@ -67,7 +67,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
 
 def run_one(exp: Experiment, variant: Variant, i: int, seed: int, exp_dir: Path, rate: float,
             extra_overrides: dict | None = None, scenario_overrides: dict | None = None) -> dict:
-    """One seeded run through the whole pipeline; returns its runs.csv row (and leaves series.json)."""
+    """One seeded run through the whole pipeline; returns its runs.csv row (the run folder keeps run.mcap)."""
     from common.config import deep_merge
     from pillars.system.run import run_scenario
     run_dir = exp_dir / f"{variant.key}-{i:02d}"
@@ -81,8 +81,7 @@ def run_one(exp: Experiment, variant: Variant, i: int, seed: int, exp_dir: Path,
         log.error("run %s-%02d failed: %s", variant.key, i, e)
         row.update(outcome="failed", died=str(e)[:200], wall_s=time.monotonic() - t0)
         return row
-    from pillars.system.artifacts import SERIES_FILE, load_summary
-    (run_dir / SERIES_FILE).write_text(res.series.model_dump_json())
+    from pillars.system.artifacts import load_summary
     if res.truth:
         from common.config import load_config
         cfg = load_config(run_dir / "config.yaml")

@@ -2,7 +2,8 @@
 
 * truth.json: the simulator's ground truth, `services.loomo_sim.truth.Truth` (read with `load_truth`);
 * summary.json: `RunSummary` (written by pillars.system.run);
-* the captured series: `RunSeries`, the decoded Table 1 messages the figures and the experiment metrics use.
+* run.mcap (pillars.system.record; the one capture of a run): `RunSeries`, the decoded Table 1 messages the
+  figures and the experiment metrics use (`load_series`), and the processes' final loop counters.
 
 A reader that meets a missing or malformed file raises `RunFileError` naming the file.
 """
@@ -13,6 +14,7 @@ from pathlib import Path
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from common import messages as m
+from common.topics import TOPICS
 from services.loomo_sim.truth import Truth, TruthFileError, load_truth
 
 __all__ = ["LoopCounters", "RunFileError", "RunSeries", "RunSummary", "Truth", "TruthFileError", "load_series",
@@ -47,6 +49,7 @@ class RunSummary(BaseModel):
     died: list[str] = Field(default_factory=list)
     clock_rate: float = 1.0
     loops: dict[str, dict[str, LoopCounters]] = Field(default_factory=dict)   # process -> loop -> counters
+    recording: str = ""                # the run's MCAP capture, relative to the run folder if inside it
 
     def write(self, run_dir: Path) -> Path:
         path = Path(run_dir) / SUMMARY_FILE
@@ -84,15 +87,26 @@ class RunSeries(BaseModel):
     def from_messages(cls, messages: dict[str, list[m.Message]]) -> "RunSeries":
         return cls(**{k: list(messages.get(k, [])) for k in SERIES_TOPICS})
 
-
-SERIES_FILE = "series.json"
+    @classmethod
+    def from_recording(cls, rec) -> "RunSeries":
+        """Decode the series keys of a pillars.system.record.Recording (keys it lacks stay empty); a payload that
+        does not decode is left out, as a consumer on the bus would drop it."""
+        out: dict[str, list[m.Message]] = {k: [] for k in SERIES_TOPICS}
+        for r in rec.messages:
+            if r.name in out:
+                try:
+                    out[r.name].append(m.decode(r.data, TOPICS[r.name].model))
+                except m.DecodeError:
+                    pass
+        return cls(**out)
 
 
 def load_series(run_dir: str | Path) -> RunSeries:
-    path = Path(run_dir) / SERIES_FILE
-    try:
-        return RunSeries.model_validate_json(path.read_text())
-    except OSError as e:
-        raise RunFileError(f"{path}: cannot read the run's series ({e.strerror})") from None
-    except ValidationError as e:
-        raise RunFileError(f"{path}: not a valid series.json: {e}") from None
+    """The series of the run in `run_dir`, decoded from its recording (summary.json's `recording`)."""
+    run_dir = Path(run_dir)
+    rec = Path(load_summary(run_dir).recording or "run.mcap")
+    path = rec if rec.is_absolute() else run_dir / rec
+    if not path.exists():
+        raise RunFileError(f"{path}: the run's recording is missing")
+    from pillars.system.record import read_recording
+    return RunSeries.from_recording(read_recording(path))

@@ -10,6 +10,10 @@ File layout (MCAP, https://mcap.dev; Foxglove and the `mcap` tools open it):
 * metadata "pillars.config" {"yaml": the pipeline configuration}, "pillars.clock" {rate, epoch, mode},
   "pillars.recording" {namespace, keys, started (wall time)}; the configuration also as attachment
   "pillars.config.yaml", so the recording says how it was produced.
+* diagnostics: each process's Rate-loop counters (<namespace>/@stats/<process>, docs/wire-format.md), one
+  channel per process, metadata {"kind": "diagnostics"}, no schema; not Table 1, so `read_recording` keeps
+  them apart (`Recording.stats`: the newest body per process) and replay never sees them.  On stop the
+  recorder waits up to `final_wait` s for the final counters of every process it heard from;
 * Chunked (zstd) with chunks closed at least every `flush_every` seconds and written straight to the file,
   so a recorder killed with -9 loses at most its last chunk; `read_recording` reads such a file up to its
   last complete chunk (it has no summary section: it is read as a stream).
@@ -31,7 +35,7 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from common.clock import Clock, in_order
+from common.clock import STATS_KEY, Clock, in_order
 from common.schema import topic_schema
 from common.topics import TOPICS, topic
 
@@ -45,6 +49,7 @@ RECORDING_METADATA = "pillars.recording"
 CONFIG_ATTACHMENT = "pillars.config.yaml"
 DEFAULT_CHUNK_SIZE = 256 * 1024        # bytes of uncompressed messages per chunk
 DEFAULT_FLUSH_EVERY = 1.0              # wall seconds: a kill -9 loses at most this much
+DIAGNOSTICS = "diagnostics"            # channel metadata "kind" of the @stats channels
 
 
 def ns(t: float) -> int:
@@ -84,7 +89,7 @@ class Recorder:
 
     def __init__(self, session, path: str | Path, namespace: str, clock: Clock, names=None,
                  config_yaml: str = "", chunk_size: int = DEFAULT_CHUNK_SIZE,
-                 flush_every: float = DEFAULT_FLUSH_EVERY):
+                 flush_every: float = DEFAULT_FLUSH_EVERY, diagnostics: bool = True):
         self.path = Path(path)
         self.names = list(names) if names else list(TOPICS)
         for n in self.names:
@@ -120,6 +125,10 @@ class Recorder:
         # in_order: arrival times taken on Zenoh's receiving thread, in arrival order across keys
         self._subs = [session.declare_subscriber(TOPICS[n].key(namespace), in_order(self._receiver(n)))
                       for n in self.names]
+        self._stats_final: dict[str, bool] = {}          # process -> its final @stats arrived
+        self._stats_lock = threading.Lock()
+        if diagnostics:
+            self._subs.append(session.declare_subscriber(f"{namespace}/{STATS_KEY}/*", in_order(self._on_stats)))
         self._thread = threading.Thread(target=self._write_loop, name="recorder", daemon=True)
         self._thread.start()
 
@@ -128,6 +137,25 @@ class Recorder:
             t = self.clock.now()                       # first thing: the time it arrived
             self._q.put((name, t, sample.payload.to_bytes()))
         return on_sample
+
+    def _on_stats(self, sample) -> None:
+        t = self.clock.now()
+        key = str(sample.key_expr)
+        data = sample.payload.to_bytes()
+        try:
+            final = bool(msgpack.unpackb(data).get("final"))
+        except Exception:
+            final = False
+        with self._stats_lock:
+            self._stats_final[key.rsplit("/", 1)[-1]] = final
+        self._q.put((key, t, data))
+
+    def _stats_channel(self, key: str) -> int:
+        if key not in self._channels:
+            self._channels[key] = self._w.register_channel(
+                topic=key, message_encoding=MESSAGE_ENCODING, schema_id=0,
+                metadata={"kind": DIAGNOSTICS, "name": key.split("/", 1)[-1]})
+        return self._channels[key]
 
     def _write_loop(self) -> None:
         last_flush = time.monotonic()
@@ -138,10 +166,14 @@ class Recorder:
                 item = None
             if item is not None:
                 name, t, data = item
-                stamp, seq = _stamp_seq(data)
-                self._w.add_message(channel_id=self._channels[name], log_time=ns(t), data=data,
-                                    publish_time=ns(stamp if stamp is not None else t), sequence=seq)
-                self.counts[name] += 1
+                if name in self.counts:
+                    stamp, seq = _stamp_seq(data)
+                    self._w.add_message(channel_id=self._channels[name], log_time=ns(t), data=data,
+                                        publish_time=ns(stamp if stamp is not None else t), sequence=seq)
+                    self.counts[name] += 1
+                else:                                  # a diagnostics key (@stats/<process>)
+                    self._w.add_message(channel_id=self._stats_channel(name), log_time=ns(t), data=data,
+                                        publish_time=ns(t), sequence=0)
                 self.bytes += len(data)
             if time.monotonic() - last_flush >= self.flush_every:
                 self._w.flush()                        # close the chunk: on disk from now on
@@ -149,8 +181,15 @@ class Recorder:
             if item is None and self._stop.is_set():
                 return
 
-    def close(self) -> None:
-        """Stop recording, write the summary section and close the file."""
+    def close(self, final_wait: float = 0.0) -> None:
+        """Stop recording, write the summary section and close the file.  final_wait: wall seconds to wait,
+        first, for the final @stats of every process heard from (processes stopping just before)."""
+        deadline = time.monotonic() + final_wait
+        while time.monotonic() < deadline:
+            with self._stats_lock:
+                if all(self._stats_final.values()):
+                    break
+            time.sleep(0.02)
         for s in self._subs:
             try:
                 s.undeclare()
@@ -200,6 +239,7 @@ class Recording:
     schemas: dict[str, dict]                 # name -> JSON Schema
     attachments: dict[str, bytes]
     complete: bool                           # False: no footer (recorder killed); read to the last chunk
+    stats: dict[str, dict] = field(default_factory=dict)   # process -> newest @stats body (diagnostics)
 
     @property
     def config_yaml(self) -> str:
@@ -230,6 +270,7 @@ def read_recording(path: str | Path) -> Recording:
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     messages: list[Recorded] = []
+    stats: dict[str, dict] = {}
     metadata: dict[str, dict[str, str]] = {}
     attachments: dict[str, bytes] = {}
     complete = False
@@ -244,6 +285,12 @@ def read_recording(path: str | Path) -> Recording:
                 elif isinstance(rec, Message):
                     ch = channels.get(rec.channel_id)
                     if ch is None:
+                        continue
+                    if ch.metadata.get("kind") == DIAGNOSTICS:
+                        try:
+                            stats[ch.topic.rsplit("/", 1)[-1]] = msgpack.unpackb(rec.data, raw=False)
+                        except Exception:
+                            pass
                         continue
                     name = ch.metadata.get("name") or ch.topic.rsplit("/", 1)[-1]
                     messages.append(Recorded(name, ch.topic, rec.log_time / 1e9, rec.data))
@@ -260,10 +307,12 @@ def read_recording(path: str | Path) -> Recording:
             log.warning("%s: incomplete recording (%s: %s)", path, type(e).__name__, e)
     named = {}
     for ch in channels.values():
+        if ch.metadata.get("kind") == DIAGNOSTICS:
+            continue
         s = schemas.get(ch.schema_id)
         if s is not None:
             named[ch.metadata.get("name") or ch.topic.rsplit("/", 1)[-1]] = json.loads(s.data)
-    return Recording(path, messages, metadata, named, attachments, complete)
+    return Recording(path, messages, metadata, named, attachments, complete, stats)
 
 
 # ---- CLI ---------------------------------------------------------------------------------------------------
@@ -297,7 +346,7 @@ def _cmd_record(a) -> int:
                    chunk_size=a.chunk_size, flush_every=a.flush_every)
     print(f"{READY_LINE}{', '.join(rec.names)} from {endpoint} -> {a.out}; Ctrl-C stops", flush=True)
     stop.wait(a.duration if a.duration else None)
-    rec.close()
+    rec.close(final_wait=a.final_stats_wait)
     bus.close()
     print(rec.summary(), flush=True)
     return 0
@@ -315,6 +364,8 @@ def _add_arguments(p) -> None:
     p.add_argument("--chunk-size", type=int, default=DEFAULT_CHUNK_SIZE, help="bytes per MCAP chunk")
     p.add_argument("--flush-every", type=float, default=DEFAULT_FLUSH_EVERY,
                    help="close a chunk at least this often [s] (what a kill -9 can lose)")
+    p.add_argument("--final-stats-wait", type=float, default=0.0,
+                   help="on stop, wait up to this many s for the final @stats of every process (pillars run: 2)")
     p.set_defaults(fn=_cmd_record)
 
 

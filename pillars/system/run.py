@@ -11,14 +11,19 @@ from pathlib import Path
 
 from common.clock import Clock
 from common.config import PillarsConfig, dump_config, load_config
+from common.topics import TOPICS
 from pillars.system.artifacts import LoopCounters, RunSeries, RunSummary, Truth, TruthFileError, load_truth
 from pillars.system.launcher import Launcher, free_port, free_port_block, wait_port
+from pillars.system.record import read_recording
 from pillars.system.processes import enabled_processes, process
 from services.loomo_sim.scenario import load_scenario
 
 log = logging.getLogger("pillars.run")
 
 STARTUP_TIMEOUT = 20.0
+RECORDING_FILE = "run.mcap"                      # the run's one capture, in its run folder
+DEFAULT_RECORD_KEYS = [n for n in TOPICS if n != "camera"]   # camera: 230 kB a frame, 5 Hz; --record-keys adds it
+FINAL_STATS_WAIT = 2.0                           # s the recorder waits for the stopped processes' final @stats
 
 
 @dataclass
@@ -121,12 +126,14 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     kill_after: {process name: pipeline seconds} kills that process mid-run (robustness tests).
     scenario_overrides: merged into the scenario (e.g. {"duration_max": 20}); the run folder keeps the
     scenario exactly as run, so the run can be repeated.
-    record: MCAP file to record the run into (pillars.system.record; record_keys: Table 1 names, default all),
-    from before the pillars start to the end of the run."""
+    Every run is captured once, by the recorder process (pillars.system.record), from before the pillars start
+    to after they stopped: record (default RUN_DIR/run.mcap) is the MCAP file, record_keys the Table 1 names
+    (default all but camera); the processes' final @stats go into it too.  The figure, RunResult.series and
+    summary.json's loops are read from that recording."""
     import yaml
 
     from common.config import deep_merge
-    from pillars.study.figures import plot_run  # matplotlib only when needed
+    from pillars.system.figure import plot_run  # matplotlib only when needed
     from services.loomo_sim.scenario import Scenario
 
     scn = load_scenario(scenario_path)
@@ -146,31 +153,27 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     cfg_file.write_text(dump_config(cfg))
     clock = Clock.from_config(cfg.clock)
     launcher = Launcher(out_dir / "logs", echo=echo)
-    tap = None
+    rec_path = Path(record) if record else out_dir / RECORDING_FILE
     cpu: dict[str, tuple[float, float]] = {}
     died: list[str] = []
     killed: dict[str, float] = {}
-    outcome = "failed"
 
-    def open_tap():
-        nonlocal tap
-        from pillars.system.tap import BusTap
-        tap = BusTap(endpoint, cfg.namespace, clock)
-        if record:   # its own process: arrival times not delayed by this one's work
-            from pillars.system.processes import ProcessSpec
-            from pillars.system.record import READY_LINE
-            rec = launcher.start(ProcessSpec("recorder", "pillars.system.record", "tool"),
-                                 ["--config", str(cfg_file), str(record), *(record_keys or [])])
-            deadline = time.monotonic() + STARTUP_TIMEOUT
-            while not any(READY_LINE in ln for ln in rec.lines) and rec.alive() and time.monotonic() < deadline:
-                time.sleep(0.05)
-            if not any(READY_LINE in ln for ln in rec.lines):
-                raise RuntimeError("the recorder did not start:\n" + "\n".join(rec.lines[-20:]))
+    def start_recorder():   # its own process: arrival times not delayed by this one's work
+        from pillars.system.processes import ProcessSpec
+        from pillars.system.record import READY_LINE
+        rec = launcher.start(ProcessSpec("recorder", "pillars.system.record", "tool"),
+                             ["--config", str(cfg_file), "--final-stats-wait", str(FINAL_STATS_WAIT),
+                              str(rec_path), *(record_keys or DEFAULT_RECORD_KEYS)])
+        deadline = time.monotonic() + STARTUP_TIMEOUT
+        while not any(READY_LINE in ln for ln in rec.lines) and rec.alive() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if not any(READY_LINE in ln for ln in rec.lines):
+            raise RuntimeError("the recorder did not start:\n" + "\n".join(rec.lines[-20:]))
 
     try:
         _start_stack(launcher, cfg, cfg_file,
                      ["--scenario", str(scenario_file), "--config", str(cfg_file), "--out", str(out_dir)], [],
-                     on_started=open_tap)
+                     on_started=start_recorder)
         sim = launcher.children["loomo_sim"]
         t_start = clock.now()
         wall_limit = time.monotonic() + (scn.duration_max + 30.0) / rate + STARTUP_TIMEOUT
@@ -193,17 +196,18 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
             log.error("the simulated Loomo did not finish in time; stopping it")
             launcher.stop("loomo_sim")
     finally:
-        # the pillars and the gateway first: each publishes its final @stats before its session closes
+        # the pillars and the gateway first: each publishes its final @stats before its session closes; then
+        # the recorder (it waits for those, then writes the summary section and closes the file); the router last
         launcher.stop_all(order=[n for n in reversed(list(launcher.children)) if n not in ("router", "recorder")])
-        if tap:
-            tap.wait_final_stats()
-        snapshot = tap.snapshot() if tap else {}
-        loops = loops_from_stats(tap.stats) if tap else {}
-        if tap:
-            tap.close()
-        if record:
-            launcher.stop("recorder", timeout=30.0)     # SIGTERM: it closes the file (summary section)
+        launcher.stop("recorder", timeout=30.0)
         launcher.stop_all()
+    series, loops = RunSeries(), {}
+    if rec_path.exists():
+        recording = read_recording(rec_path)
+        series = RunSeries.from_recording(recording)
+        loops = loops_from_stats(recording.stats)
+    else:
+        log.error("%s: the run's recording is missing", rec_path)
     try:
         truth: Truth | None = load_truth(out_dir)
     except TruthFileError as e:
@@ -212,7 +216,6 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     outcome = truth.outcome if truth else "failed"
     # Duration counts from the first motion command: start-up of the processes is not driving time.
     duration = truth.driving_time() if truth else 0.0
-    series = RunSeries.from_messages(snapshot)
     result = RunResult(
         scenario=scn.name, outcome=outcome, goal_reached=outcome == "goal_reached",
         collisions=len(truth.collisions) if truth else 0, path_length=truth.path_length if truth else 0.0,
@@ -224,7 +227,9 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     result.summary_file = RunSummary(
         scenario=result.scenario, outcome=result.outcome, goal_reached=result.goal_reached,
         collisions=result.collisions, path_length=result.path_length, duration=result.duration,
-        cpu_share=result.cpu, died=died, clock_rate=rate, loops=loops).write(out_dir)
+        cpu_share=result.cpu, died=died, clock_rate=rate, loops=loops,
+        recording=str(rec_path.relative_to(out_dir) if rec_path.is_relative_to(out_dir) else rec_path.resolve()),
+        ).write(out_dir)
     return result
 
 

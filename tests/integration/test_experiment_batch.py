@@ -22,7 +22,10 @@ def test_forced_straight_planner_collides_and_the_report_counts_it(tmp_path):
         truth = json.loads((tmp_path / "static_objects" / r["run_dir"] / "truth.json").read_text())
         assert int(r["collisions"]) == len(truth["collisions"]) > 0
         assert json.loads(r["hits"]).get("object1", 0) >= 1          # object 1 lies on the straight line
-        assert (tmp_path / "static_objects" / r["run_dir"] / "series.json").exists()
+        run = tmp_path / "static_objects" / r["run_dir"]
+        assert (run / "run.mcap").stat().st_size > 10_000 and not (run / "series.json").exists()
+        summary = json.loads((run / "summary.json").read_text())
+        assert summary["loops"]["planning"]["planning"]["ticks"] > 10 and summary["recording"] == "run.mcap"
     text = report.read_text()
     assert "| Collisions (ours) | 2 |" in text
     assert "Table 26" in text and "(paper 2)" in text
