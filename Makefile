@@ -14,7 +14,9 @@ install: $(VENV)/.installed
 run: install
 	$(VENV)/bin/pillars run scenarios/static_objects.yaml --out runs/static_objects
 
+# The tests: ruff (lint), then the unit, contract and integration tests (the import rules among them).
 test: install
+	$(VENV)/bin/ruff check .
 	$(PY) -m pytest -q
 
 schema: install

@@ -74,8 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="run folder (default runs/<scenario>-<time>)")
     s.add_argument("--rate", type=float, default=1.0, help="simulation clock speed-up (default 1 = real time)")
     s.add_argument("-v", "--verbose", action="store_true", help="echo every process's log")
-    s.add_argument("--record", metavar="FILE", help="record the run into an MCAP file (see pillars record)")
-    s.add_argument("--record-keys", nargs="+", metavar="KEY", help="Table 1 names to record (default: all)")
+    s.add_argument("--record", metavar="FILE", help="record into FILE instead of RUN_DIR/run.mcap (see pillars record)")
+    s.add_argument("--record-keys", nargs="+", metavar="KEY",
+                   help="Table 1 names to record (default: all but camera)")
     s.set_defaults(fn=_cmd_run)
 
     s = sub.add_parser("schema", help="check (or --write) the JSON Schemas under schemas/")

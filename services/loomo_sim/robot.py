@@ -21,7 +21,7 @@ from common.geometry import world_to_body
 
 from .camera import PinholeCamera, RenderBody, SceneRenderer
 from .depth import DepthLookup
-from .truth import TruthRecorder
+from .truth import Truth, TruthRecorder
 from .world import PHYSICS_DT, GoalMonitor, World
 
 IMAGE_PERIOD_STEPS = 10      # 0.1 s of pipeline time
@@ -215,6 +215,6 @@ class SimRobot:
                 out[f"port{off}_dropped"] = srv.frames_dropped
         return out
 
-    def truth(self) -> dict:
+    def truth(self) -> Truth:
         return self.recorder.result(self.scenario, self.cfg, self.outcome or "interrupted", self.t0 or 0.0,
                                     self.stats())
