@@ -17,11 +17,12 @@ def _cmd_up(a) -> int:
 
 
 def _cmd_run(a) -> int:
-    from pillars.system.run import run_scenario
     from common.runtime import setup_logging
+    from pillars.study.figures import plot_run     # matplotlib only for this command
+    from pillars.system.run import run_scenario
     setup_logging("WARNING")
     res = run_scenario(a.scenario, Path(a.out) if a.out else None, rate=a.rate, config_path=a.config,
-                       echo=a.verbose, record=a.record, record_keys=a.record_keys or None)
+                       echo=a.verbose, record=a.record, record_keys=a.record_keys or None, figure=plot_run)
     print(res.summary())
     if res.outcome == "failed":
         return 1

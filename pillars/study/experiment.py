@@ -75,7 +75,7 @@ def run_one(exp: Experiment, variant: Variant, i: int, seed: int, exp_dir: Path,
     t0 = time.monotonic()
     row = {"variant": variant.key, "run": i, "seed": seed, "run_dir": str(run_dir.relative_to(exp_dir))}
     try:
-        res = run_scenario(exp.scenario, run_dir, rate=rate, overrides=overrides, plot=False,
+        res = run_scenario(exp.scenario, run_dir, rate=rate, overrides=overrides,
                            scenario_overrides=deep_merge({"seed": seed}, scenario_overrides or {}))
     except Exception as e:          # one broken run must not lose the batch; it shows as "failed"
         log.error("run %s-%02d failed: %s", variant.key, i, e)

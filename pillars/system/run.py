@@ -8,6 +8,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from common.clock import Clock
 from common.config import PillarsConfig, dump_config, load_config
@@ -118,7 +119,7 @@ def up(config_path: str | None = None, robot_host: str | None = None, scenario: 
 
 def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 1.0,
                  config_path: str | None = None, echo: bool = False, overrides: dict | None = None,
-                 plot: bool = True, kill_after: dict[str, float] | None = None,
+                 figure: Callable[..., Path] | None = None, kill_after: dict[str, float] | None = None,
                  scenario_overrides: dict | None = None, record: Path | str | None = None,
                  record_keys: list[str] | None = None) -> RunResult:
     """Run one scenario headless through every process and return what the ground truth says.
@@ -126,6 +127,8 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     kill_after: {process name: pipeline seconds} kills that process mid-run (robustness tests).
     scenario_overrides: merged into the scenario (e.g. {"duration_max": 20}); the run folder keeps the
     scenario exactly as run, so the run can be repeated.
+    figure: draws the run figure, figure(png, truth, series, work_area, title, duration=) -> png (`pillars run`
+    passes pillars.study.figures.plot_run; the system floor draws nothing itself); None: no figure.
     Every run is captured once, by the recorder process (pillars.system.record), from before the pillars start
     to after they stopped: record (default RUN_DIR/run.mcap) is the MCAP file, record_keys the Table 1 names
     (default all but camera); the processes' final @stats go into it too.  The figure, RunResult.series and
@@ -133,7 +136,6 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     import yaml
 
     from common.config import deep_merge
-    from pillars.system.figure import plot_run  # matplotlib only when needed
     from services.loomo_sim.scenario import Scenario
 
     scn = load_scenario(scenario_path)
@@ -221,9 +223,9 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
         collisions=len(truth.collisions) if truth else 0, path_length=truth.path_length if truth else 0.0,
         duration=duration, run_dir=out_dir, died=died, killed=killed, truth=truth, series=series,
         cpu={k: c / max(w, 1e-9) for k, (c, w) in cpu.items()})
-    if plot and truth:
-        result.png = plot_run(out_dir / "run.png", truth, series, cfg.planning.work_area, scn.name,
-                              duration=result.duration)
+    if figure and truth:
+        result.png = figure(out_dir / "run.png", truth, series, cfg.planning.work_area, scn.name,
+                            duration=result.duration)
     result.summary_file = RunSummary(
         scenario=result.scenario, outcome=result.outcome, goal_reached=result.goal_reached,
         collisions=result.collisions, path_length=result.path_length, duration=result.duration,

@@ -17,7 +17,7 @@ NO_CAMERA = [n for n in TOPICS if n != "camera"]
 def record(scenario: str, dst: Path, keys: list[str], rate: float, seconds: float | None = None) -> None:
     with tempfile.TemporaryDirectory() as d:
         full = Path(d) / "full.mcap"
-        res = run_scenario(str(REPO / "scenarios" / f"{scenario}.yaml"), Path(d) / "run", rate=rate, plot=False,
+        res = run_scenario(str(REPO / "scenarios" / f"{scenario}.yaml"), Path(d) / "run", rate=rate,
                            record=str(full), record_keys=keys)
         print(f"{scenario}: {res.outcome}, {res.path_length:.2f} m")
         n = trim(full, dst, None, seconds, keys) if seconds else trim(full, dst, None, None, keys)

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from pillars.study.figures import plot_run
 from pillars.system.run import run_scenario
 
 pytestmark = pytest.mark.integration
@@ -15,7 +16,7 @@ def _logs(res):
 
 
 def test_static_objects_reaches_goal_without_collision(tmp_path):
-    res = run_scenario("scenarios/static_objects.yaml", tmp_path / "run", rate=2.0)
+    res = run_scenario("scenarios/static_objects.yaml", tmp_path / "run", rate=2.0, figure=plot_run)
     assert res.outcome == "goal_reached", _logs(res)
     assert res.collisions == 0, res.truth.collisions
     assert res.died == [], _logs(res)
@@ -35,7 +36,7 @@ def test_static_objects_reaches_goal_without_collision(tmp_path):
 
 def test_killing_control_stops_robot_and_spares_the_others(tmp_path):
     """Kill the controller mid-run: the gateway's deadline stops the robot; no other process crashes."""
-    res = run_scenario("scenarios/no_detections.yaml", tmp_path / "run", rate=2.0, plot=False,
+    res = run_scenario("scenarios/no_detections.yaml", tmp_path / "run", rate=2.0,
                        kill_after={"control": 8.0}, scenario_overrides={"duration_max": 15.0})
     assert res.outcome == "timeout"
     assert res.died == [], _logs(res)
