@@ -29,20 +29,24 @@ FINAL_STATS_WAIT = 2.0                           # s the recorder waits for the 
 
 @dataclass
 class RunResult:
-    scenario: str
-    outcome: str                      # goal_reached | timeout | interrupted | failed
-    goal_reached: bool
-    collisions: int
-    path_length: float
-    duration: float                   # pipeline seconds from the first motion command to the end
+    """What run_scenario returns: the run's summary (written as summary.json) and what it was made from."""
+    summary_data: RunSummary          # outcome, collisions, path length, duration, CPU shares, loop counters
     run_dir: Path
     png: Path | None = None
-    cpu: dict[str, float] = field(default_factory=dict)   # process -> share of one core during the run
-    died: list[str] = field(default_factory=list)
     killed: dict[str, float] = field(default_factory=dict)   # process -> pipeline time it was killed
     truth: Truth | None = None        # truth.json (None: the simulator left none, outcome "failed")
     series: RunSeries = field(default_factory=RunSeries, repr=False)   # what the pipeline published
     summary_file: Path | None = None
+
+    # the summary's fields, read through (one statement of them: RunSummary)
+    scenario = property(lambda self: self.summary_data.scenario)
+    outcome = property(lambda self: self.summary_data.outcome)
+    goal_reached = property(lambda self: self.summary_data.goal_reached)
+    collisions = property(lambda self: self.summary_data.collisions)
+    path_length = property(lambda self: self.summary_data.path_length)
+    duration = property(lambda self: self.summary_data.duration)
+    died = property(lambda self: self.summary_data.died)
+    cpu = property(lambda self: self.summary_data.cpu_share)
 
     def summary(self) -> str:
         lines = [
@@ -218,20 +222,17 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     outcome = truth.outcome if truth else "failed"
     # Duration counts from the first motion command: start-up of the processes is not driving time.
     duration = truth.driving_time() if truth else 0.0
-    result = RunResult(
+    summary = RunSummary(
         scenario=scn.name, outcome=outcome, goal_reached=outcome == "goal_reached",
         collisions=len(truth.collisions) if truth else 0, path_length=truth.path_length if truth else 0.0,
-        duration=duration, run_dir=out_dir, died=died, killed=killed, truth=truth, series=series,
-        cpu={k: c / max(w, 1e-9) for k, (c, w) in cpu.items()})
+        duration=duration, cpu_share={k: c / max(w, 1e-9) for k, (c, w) in cpu.items()}, died=died,
+        clock_rate=rate, loops=loops,
+        recording=str(rec_path.relative_to(out_dir) if rec_path.is_relative_to(out_dir) else rec_path.resolve()))
+    result = RunResult(summary, out_dir, killed=killed, truth=truth, series=series)
     if figure and truth:
         result.png = figure(out_dir / "run.png", truth, series, cfg.planning.work_area, scn.name,
                             duration=result.duration)
-    result.summary_file = RunSummary(
-        scenario=result.scenario, outcome=result.outcome, goal_reached=result.goal_reached,
-        collisions=result.collisions, path_length=result.path_length, duration=result.duration,
-        cpu_share=result.cpu, died=died, clock_rate=rate, loops=loops,
-        recording=str(rec_path.relative_to(out_dir) if rec_path.is_relative_to(out_dir) else rec_path.resolve()),
-        ).write(out_dir)
+    result.summary_file = summary.write(out_dir)
     return result
 
 

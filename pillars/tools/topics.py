@@ -122,13 +122,23 @@ def _cmd_topics(a) -> int:
     return 0
 
 
-def _cmd_echo(a) -> int:
+def _key_session(a, command: str):
+    """(topic, session, namespace) for a command on one key, or the exit status after a clear message:
+    2 for an unknown key, 3 when the router cannot be reached."""
     try:
         t = topic(_name(a.key))
         session, ns = _session(a)
     except (KeyError, ConnectionError) as e:
-        print(f"pillars echo: {e.args[0] if isinstance(e, KeyError) else e}")
+        print(f"pillars {command}: {e.args[0] if isinstance(e, KeyError) else e}")
         return 2 if isinstance(e, KeyError) else 3
+    return t, session, ns
+
+
+def _cmd_echo(a) -> int:
+    opened = _key_session(a, "echo")
+    if isinstance(opened, int):
+        return opened
+    t, session, ns = opened
     done = threading.Event()
     lock = threading.Lock()
     count = [0]
@@ -168,12 +178,10 @@ def hz_lines(times: list[float]) -> str:
 
 
 def _cmd_hz(a) -> int:
-    try:
-        t = topic(_name(a.key))
-        session, ns = _session(a)
-    except (KeyError, ConnectionError) as e:
-        print(f"pillars hz: {e.args[0] if isinstance(e, KeyError) else e}")
-        return 2 if isinstance(e, KeyError) else 3
+    opened = _key_session(a, "hz")
+    if isinstance(opened, int):
+        return opened
+    t, session, ns = opened
     meter = RateMeter(session, ns, [t.name])
     t_end = time.monotonic() + a.duration if a.duration else math.inf
     try:
