@@ -1,23 +1,18 @@
 """State estimation: Eq. 3-5 calibration, odometry restarts, Simple Mapping, pose look-up, and the service."""
-import argparse
-import logging
 import math
-import socket
 import threading
 import time
 
 import pytest
 
 from common import messages as m
-from common.bus import Bus, open_client, open_router
-from common.clock import Clock
 from common.config import PillarsConfig, config_from_dict
 from common.geometry import compose
-from common.runtime import ServiceContext
 from services.estimation.algorithms import MAPPING_ALGOS, ROBOT_STATE_ALGOS
 from services.estimation.mapping import PersonTrack, SimpleMapping, TrackingMapping
 from common.pose_history import PoseHistory
 from services.estimation.robot_state import RobotStateEstimator
+from tests.harness import in_process_service, wait_until
 
 X0 = (2.0, -1.5, 0.6)
 
@@ -360,59 +355,25 @@ def test_pose_history_interpolates_and_refuses_far_times():
 
 
 # ---- the service over Zenoh --------------------------------------------------------------------------------
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@pytest.fixture
-def zenoh_pair():
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = open_router(endpoint)
-    sessions = [open_client(endpoint), open_client(endpoint)]
-    yield sessions
-    for s in sessions:
-        try:
-            s.close()
-        except Exception:
-            pass
-    router.close()
-
-
-def wait_for(pred, timeout=3.0):
-    t_end = time.time() + timeout
-    while time.time() < t_end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
-
-
-def test_service_publishes_x_v_and_map(zenoh_pair):
+def test_service_publishes_x_v_and_map():
     from services.estimation.service import run
-    svc_session, test_session = zenoh_pair
-    clock = Clock()
     cfg = config_from_dict({"estimation": {"state_timeout": 0.3, "mapping": {"dt": 0.05}}})
-    ctx = ServiceContext("estimation", cfg, Bus(svc_session, "loomo", "estimation", clock), clock,
-                         threading.Event(), logging.getLogger("test.estimation"), argparse.Namespace())
-    tb = Bus(test_session, "loomo", "test", clock)
     x_v, maps = [], []
-    tb.subscribe("x_v", x_v.append)
-    tb.subscribe("map_obj", maps.append)
-    pub_imu, pub_pobj = tb.publisher("x_imu"), tb.publisher("p_obj")
-    th = threading.Thread(target=run, args=(ctx,), daemon=True)
-    th.start()
-    try:
+    with in_process_service("estimation", run, cfg, join_timeout=3.0) as (tb, start):
+        clock = tb.clock
+        tb.subscribe("x_v", x_v.append)
+        tb.subscribe("map_obj", maps.append)
+        pub_imu, pub_pobj = tb.publisher("x_imu"), tb.publisher("p_obj")
+        th = start()
         time.sleep(0.3)
         assert x_v == []                                  # nothing before the first x_imu
         # X0, stamped 1 s ago (a π/2 turn within a few ms would be an odometry restart).
         pub_imu.publish(stamp=clock.now() - 1.0, x=X0[0], y=X0[1], theta=X0[2], v=0.0, w=0.0)
         # Robot turned by π/2 and moved 1 m ahead: x_v (1, 0, π/2).
-        assert wait_for(lambda: len(x_v) > 0)
+        assert wait_until(lambda: len(x_v) > 0)
         p = compose(X0, (1.0, 0.0, math.pi / 2))
         pub_imu.publish(x=p[0], y=p[1], theta=p[2], v=0.2, w=0.0)
-        assert wait_for(lambda: any(abs(s.x - 1.0) < 1e-9 for s in x_v))
+        assert wait_until(lambda: any(abs(s.x - 1.0) < 1e-9 for s in x_v))
         s = x_v[-1]
         assert (s.x, s.y, s.theta, s.v) == pytest.approx((1.0, 0.0, math.pi / 2, 0.2), abs=1e-9)
         assert s.header.valid and s.header.frame == "world"
@@ -420,45 +381,33 @@ def test_service_publishes_x_v_and_map(zenoh_pair):
         # detections confirm it, not after the first.
         pub_pobj.publish(objects=[m.ObjectPosition(x=2.0, y=0.0), m.ObjectPosition(x=0.0, y=0.0)])
         n_maps = len(maps)
-        assert wait_for(lambda: len(maps) > n_maps + 4)   # the first p_obj has been placed by now
+        assert wait_until(lambda: len(maps) > n_maps + 4)   # the first p_obj has been placed by now
         assert not any(mm.objects for mm in maps)
         for _ in range(2):
             time.sleep(0.05)
             pub_imu.publish(x=p[0], y=p[1], theta=p[2], v=0.0, w=0.0)      # a pose for the new p_obj
             pub_pobj.publish(objects=[m.ObjectPosition(x=2.0, y=0.0), m.ObjectPosition(x=0.0, y=0.0)])
-        assert wait_for(lambda: any(mm.objects for mm in maps))
+        assert wait_until(lambda: any(mm.objects for mm in maps))
         obj = next(mm for mm in maps if mm.objects).objects
         assert len(obj) == 1 and (obj[0].x, obj[0].y) == pytest.approx((1.0, 2.0), abs=1e-6)
         # No more x_imu: x_v turns invalid after state_timeout.
-        assert wait_for(lambda: not x_v[-1].header.valid, timeout=2.0)
-    finally:
-        ctx.stop.set()
-        th.join(timeout=3)
+        assert wait_until(lambda: not x_v[-1].header.valid, timeout=2.0)
     assert not th.is_alive()
 
 
-def test_service_without_mapping_publishes_no_map(zenoh_pair):
+def test_service_without_mapping_publishes_no_map():
     from services.estimation.service import run
-    svc_session, test_session = zenoh_pair
-    clock = Clock()
     cfg = config_from_dict({"estimation": {"mapping": {"active": False}}})
-    ctx = ServiceContext("estimation", cfg, Bus(svc_session, "loomo", "estimation", clock), clock,
-                         threading.Event(), logging.getLogger("test.estimation"), argparse.Namespace())
-    tb = Bus(test_session, "loomo", "test", clock)
     x_v, maps = [], []
-    tb.subscribe("x_v", x_v.append)
-    tb.subscribe("map_obj", maps.append)
-    th = threading.Thread(target=run, args=(ctx,), daemon=True)
-    th.start()
-    try:
+    with in_process_service("estimation", run, cfg, join_timeout=3.0) as (tb, start):
+        tb.subscribe("x_v", x_v.append)
+        tb.subscribe("map_obj", maps.append)
+        start()
         time.sleep(0.2)
         tb.publisher("x_imu").publish(x=1.0, y=1.0, theta=0.0, v=0.0, w=0.0)
-        assert wait_for(lambda: len(x_v) >= 3)
+        assert wait_until(lambda: len(x_v) >= 3)
         assert maps == []
         assert not any(t.name == "mapping" for t in threading.enumerate())
-    finally:
-        ctx.stop.set()
-        th.join(timeout=3)
 
 
 def test_pose_history_same_stamp_newest_wins():

@@ -174,32 +174,17 @@ def test_registry_and_config():
 
 def test_service_runs_the_ekf():
     """estimation.algo = ekf through the service over Zenoh: x_v follows a robot driving at 0.5 m/s."""
-    import argparse
-    import logging
-    import socket
-    import threading
     import time
 
-    from common.bus import Bus, open_client, open_router
-    from common.clock import Clock
-    from common.runtime import ServiceContext
     from services.estimation.service import run
+    from tests.harness import in_process_service, wait_until
 
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        endpoint = f"tcp/127.0.0.1:{sock.getsockname()[1]}"
-    router = open_router(endpoint)
-    svc, test = open_client(endpoint), open_client(endpoint)
-    clock = Clock()
     cfg = config_from_dict({"estimation": {"algo": "ekf", "mapping": {"active": False}}})
-    ctx = ServiceContext("estimation", cfg, Bus(svc, "loomo", "estimation", clock), clock, threading.Event(),
-                         logging.getLogger("test.estimation"), argparse.Namespace())
-    tb = Bus(test, "loomo", "test", clock)
     got = []
-    tb.subscribe("x_v", got.append)
-    th = threading.Thread(target=run, args=(ctx,), daemon=True)
-    th.start()
-    try:
+    with in_process_service("estimation", run, cfg, join_timeout=3.0) as (tb, start):
+        clock = tb.clock
+        tb.subscribe("x_v", got.append)
+        start()
         time.sleep(0.2)
         pub = tb.publisher("x_imu")
         t0 = clock.now()
@@ -209,15 +194,7 @@ def test_service_runs_the_ekf():
                         v=0.5, w=0.0)
             while clock.now() < t + 0.05:
                 time.sleep(0.005)
-        t_end = time.time() + 2.0
-        while time.time() < t_end and not (got and got[-1].header.stamp == pytest.approx(t, abs=1e-9)):
-            time.sleep(0.02)
-    finally:
-        ctx.stop.set()
-        th.join(timeout=3)
-        svc.close()
-        test.close()
-        router.close()
+        wait_until(lambda: got and got[-1].header.stamp == pytest.approx(t, abs=1e-9), timeout=2.0)
     last = got[-1]
     assert last.header.stamp == pytest.approx(t, abs=1e-9)          # the estimate of the last x_imu
     assert last.x == pytest.approx(0.5 * 0.05 * 19, abs=0.01) and abs(last.y) < 1e-6

@@ -204,45 +204,21 @@ def test_speed_320x240():
 
 # ---- the service over Zenoh --------------------------------------------------------------------------------
 def test_service_publishes_boxes_and_empty_lists():
-    import argparse
-    import logging
-    import socket
-    import threading
-
-    from common.bus import Bus, open_client, open_router
-    from common.clock import Clock
     from common.config import config_from_dict
-    from common.runtime import ServiceContext
     from services.perception.service import run
+    from tests.harness import in_process_service, wait_until
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
-    router = open_router(endpoint)
-    svc, cli = open_client(endpoint), open_client(endpoint)
-    clock = Clock()
     cfg = config_from_dict({"perception": {"dt": 0.05}})
-    ctx = ServiceContext("perception", cfg, Bus(svc, "loomo", "perception", clock), clock, threading.Event(),
-                         logging.getLogger("test.perception"), argparse.Namespace())
-    tb = Bus(cli, "loomo", "test", clock)
     got = []
-    tb.subscribe("bboxes", got.append)
-    cam = tb.publisher("camera")
-    th = threading.Thread(target=run, args=(ctx,), daemon=True)
-    th.start()
-
-    def wait(pred, timeout=3.0):
-        t_end = time.time() + timeout
-        while time.time() < t_end and not pred():
-            time.sleep(0.02)
-        return pred()
-
-    try:
+    with in_process_service("perception", run, cfg, join_timeout=3.0) as (tb, start):
+        tb.subscribe("bboxes", got.append)
+        cam = tb.publisher("camera")
+        th = start()
         time.sleep(0.3)
         img = scene()
         drawn = draw_marker(img, 40, 70, 20, 60)
         sent = cam.publish(width=W, height=H, encoding="rgb8", data=img[:, :, ::-1].tobytes())
-        assert wait(lambda: len(got) >= 1)
+        assert wait_until(lambda: len(got) >= 1)
         time.sleep(0.2)
         assert len(got) == 1                              # one frame -> one bboxes, not one per tick
         msg = got[0]
@@ -250,12 +226,6 @@ def test_service_publishes_boxes_and_empty_lists():
         assert len(msg.boxes) == 1 and msg.boxes[0].label == "object"
         assert_box(msg.boxes[0], drawn)
         cam.publish(width=W, height=H, encoding="bgr8", data=scene().tobytes())
-        assert wait(lambda: len(got) >= 2)
+        assert wait_until(lambda: len(got) >= 2)
         assert got[1].boxes == []                         # nothing seen is said, too
-    finally:
-        ctx.stop.set()
-        th.join(timeout=3)
-        svc.close()
-        cli.close()
-        router.close()
     assert not th.is_alive()

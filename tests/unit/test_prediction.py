@@ -1,22 +1,16 @@
 """Prediction: Eq. 8-9 with real time stamps, history handling, and the service over Zenoh."""
-import argparse
-import logging
 import math
-import socket
-import threading
 import time
 
 import numpy as np
 import pytest
 
 from common import messages as m
-from common.bus import Bus, open_client, open_router
-from common.clock import Clock
 from common.config import PredictionConfig, config_from_dict
-from common.runtime import ServiceContext
 from services.prediction.algorithms import PREDICTORS
 from services.prediction.linear import ConstantVelocityPredictor, Observation
 from services.prediction.service import PObjTracker
+from tests.harness import in_process_service, wait_until
 
 
 def predictor(**kw):
@@ -184,38 +178,16 @@ def test_pobj_tracker_gives_the_observations_of_the_mapping_based_one(seed):
 
 
 # ---- the service over Zenoh --------------------------------------------------------------------------------
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(pred, timeout=3.0):
-    t_end = time.time() + timeout
-    while time.time() < t_end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return False
-
-
 @pytest.mark.parametrize("mapping_active", [True, False])
 def test_service(mapping_active):
     from services.prediction.service import run
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router = open_router(endpoint)
-    svc_session, test_session = open_client(endpoint), open_client(endpoint)
-    clock = Clock()
     cfg = config_from_dict({"prediction": {"active": True, "dt": 0.1},
                             "estimation": {"mapping": {"active": mapping_active}}})
-    ctx = ServiceContext("prediction", cfg, Bus(svc_session, "loomo", "prediction", clock), clock,
-                         threading.Event(), logging.getLogger("test.prediction"), argparse.Namespace())
-    tb = Bus(test_session, "loomo", "test", clock)
     got = []
-    tb.subscribe("t_obj", got.append)
-    th = threading.Thread(target=run, args=(ctx,), daemon=True)
-    th.start()
-    try:
+    with in_process_service("prediction", run, cfg, join_timeout=3.0) as (tb, start):
+        clock = tb.clock
+        tb.subscribe("t_obj", got.append)
+        th = start()
         time.sleep(0.3)
         # A person walking +x at 0.5 m/s in the world; the robot sits at (1, 0) facing +y.
         pose = (1.0, 0.0, math.pi / 2)
@@ -237,7 +209,7 @@ def test_service(mapping_active):
 
         def moving():
             return any(tr.vx > 0.4 for msg in got for tr in msg.trajectories)
-        assert wait_for(moving)
+        assert wait_until(moving)
         msg = next(msg for msg in got if any(tr.vx > 0.4 for tr in msg.trajectories))
         (tr,) = msg.trajectories
         assert tr.label == "person" and (mapping_active is False or tr.id == 3)
@@ -247,13 +219,7 @@ def test_service(mapping_active):
             assert p.x == pytest.approx(truth_x, abs=0.01) and p.y == pytest.approx(2.0, abs=1e-6)
         assert msg.header.frame == "world"
         # No new observation: after the stale time the trajectory is no longer published.
-        assert wait_for(lambda: got[-1].header.stamp > last_t + 1.1 and got[-1].trajectories == [], timeout=3.0)
-    finally:
-        ctx.stop.set()
-        th.join(timeout=3)
-        svc_session.close()
-        test_session.close()
-        router.close()
+        assert wait_until(lambda: got[-1].header.stamp > last_t + 1.1 and got[-1].trajectories == [], timeout=3.0)
     assert not th.is_alive()
 
 
