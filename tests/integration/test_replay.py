@@ -4,9 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from common.bus import Bus, open_client, open_router
+from common.bus import Bus, open_client
 from common.clock import Clock
-from pillars.system.launcher import free_port
 from pillars.system.record import read_recording
 from pillars.tools.replay import replay_service, republish
 
@@ -51,9 +50,8 @@ def test_cli_exit_status(tmp_path):
     assert "RESULT: identical" in (tmp_path / "d.txt").read_text()
 
 
-def test_republish_on_the_bus():
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    router = open_router(ep)
+def test_republish_on_the_bus(router_endpoint):
+    ep = router_endpoint
     bus = Bus(open_client(ep), "loomo", "listener", Clock())
     got = []
     bus.subscribe("path", got.append)
@@ -63,7 +61,6 @@ def test_republish_on_the_bus():
         import time
         time.sleep(0.3)
         bus.close()
-        router.close()
     assert n == len(read_recording(STATIC).of("path")) == len(got)
     assert [p.header.seq for p in got] == sorted(p.header.seq for p in got)
 

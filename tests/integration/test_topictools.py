@@ -7,9 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from common.bus import Bus, open_client, open_router
+from common.bus import Bus, open_client
 from common.clock import Clock
-from pillars.system.launcher import free_port
 from pillars.tools.topics import alive, hz_lines, topics_table
 
 pytestmark = pytest.mark.integration
@@ -17,9 +16,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture()
-def live_bus():
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    router = open_router(ep)
+def live_bus(router_endpoint):
+    ep = router_endpoint
     bus = Bus(open_client(ep), "loomo", "estimation", Clock())
     pub = bus.publisher("x_v")
     stop = threading.Event()
@@ -36,7 +34,6 @@ def live_bus():
     stop.set()
     th.join(1)
     bus.close()
-    router.close()
 
 
 def test_topics_lists_rate_and_publisher(live_bus):

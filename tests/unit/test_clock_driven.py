@@ -4,21 +4,17 @@ import time
 
 import pytest
 
-from common.bus import Bus, open_client, open_router
+from common.bus import Bus, open_client
 from common.clock import Clock, DrivenClock, Rate
 from common.config import ClockConfig
-from pillars.system.launcher import free_port
 from pillars.tools.replay.driver import ClockDriver
 
 
 @pytest.fixture()
-def bus_pair():
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    router = open_router(ep)
-    driver_session = open_client(ep)
-    yield ep, driver_session
+def bus_pair(router_endpoint):
+    driver_session = open_client(router_endpoint)
+    yield router_endpoint, driver_session
     driver_session.close()
-    router.close()
 
 
 def test_wall_mode_is_the_default_clock():

@@ -8,19 +8,11 @@ from pathlib import Path
 import pytest
 
 from pillars.system import health
-from common.bus import Bus, open_client, open_router
+from common.bus import Bus, open_client
 from common.clock import Clock
 from pillars.system.launcher import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def router():
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    r = open_router(endpoint)
-    yield endpoint
-    r.close()
 
 
 def run_health(*args):
@@ -29,27 +21,27 @@ def run_health(*args):
                           cwd=ROOT, env=env, timeout=30)
 
 
-def test_process_token_alive_then_gone(router):
-    bus = Bus(open_client(router), "loomo", "planning", Clock())
+def test_process_token_alive_then_gone(router_endpoint):
+    bus = Bus(open_client(router_endpoint), "loomo", "planning", Clock())
     try:
-        ok, why = health.process_alive(router, "loomo", "planning", timeout=2.0)
+        ok, why = health.process_alive(router_endpoint, "loomo", "planning", timeout=2.0)
         assert ok, why
-        assert not health.process_alive(router, "loomo", "control", timeout=0.5)[0]
-        assert not health.process_alive(router, "other_ns", "planning", timeout=0.5)[0]
+        assert not health.process_alive(router_endpoint, "loomo", "control", timeout=0.5)[0]
+        assert not health.process_alive(router_endpoint, "other_ns", "planning", timeout=0.5)[0]
     finally:
         bus.close()
-    assert not health.process_alive(router, "loomo", "planning", timeout=0.5)[0]
+    assert not health.process_alive(router_endpoint, "loomo", "planning", timeout=0.5)[0]
 
 
-def test_cli_exit_codes(router):
-    bus = Bus(open_client(router), "loomo", "estimation", Clock())
+def test_cli_exit_codes(router_endpoint):
+    bus = Bus(open_client(router_endpoint), "loomo", "estimation", Clock())
     try:
-        assert run_health("estimation", "--connect", router, "--quiet").returncode == 0
-        r = run_health("perception", "--connect", router)
+        assert run_health("estimation", "--connect", router_endpoint, "--quiet").returncode == 0
+        r = run_health("perception", "--connect", router_endpoint)
         assert r.returncode == 1 and "UNHEALTHY" in r.stderr
     finally:
         bus.close()
-    assert run_health("--router", "--connect", router).returncode == 0
+    assert run_health("--router", "--connect", router_endpoint).returncode == 0
     dead = f"tcp/127.0.0.1:{free_port()}"
     assert run_health("--router", "--connect", dead).returncode == 1
     assert run_health("estimation", "--connect", dead).returncode == 1

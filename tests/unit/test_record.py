@@ -11,22 +11,13 @@ import msgpack
 import pytest
 from mcap.reader import make_reader
 
-from common.bus import Bus, open_client, open_router
+from common.bus import Bus, open_client
 from common.clock import Clock
-from pillars.system.launcher import free_port
 from pillars.system.record import READY_LINE, Recorder, read_recording, trim
 from pillars.tools.replay.compare import compare
 from common.schema import topic_schema
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture()
-def endpoint():
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    router = open_router(ep)
-    yield ep
-    router.close()
 
 
 def _publish_x_v(ep, n, period=0.01):
@@ -39,12 +30,12 @@ def _publish_x_v(ep, n, period=0.01):
     return bus, sent
 
 
-def test_recording_round_trip(endpoint, tmp_path):
-    s = open_client(endpoint)
+def test_recording_round_trip(router_endpoint, tmp_path):
+    s = open_client(router_endpoint)
     out = tmp_path / "r.mcap"
     rec = Recorder(s, out, "loomo", Clock(), ["x_v", "path"], "planning:\n  seed: 3\n")
     time.sleep(0.3)
-    bus, sent = _publish_x_v(endpoint, 30)
+    bus, sent = _publish_x_v(router_endpoint, 30)
     time.sleep(0.3)
     rec.close()
     bus.close()
@@ -65,17 +56,18 @@ def test_recording_round_trip(endpoint, tmp_path):
     assert n == 20 and read_recording(tmp_path / "t.mcap").counts() == {"x_v": 20}
 
 
-def test_kill_9_keeps_the_complete_chunks(endpoint, tmp_path):
+def test_kill_9_keeps_the_complete_chunks(router_endpoint, tmp_path):
     out = tmp_path / "k.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "pillars.system.record", str(out), "x_v", "--connect", endpoint,
-                             "--flush-every", "0.2"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "pillars.system.record", str(out), "x_v",
+                             "--connect", router_endpoint, "--flush-every", "0.2"],
+                            cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 20
         line = ""
         while READY_LINE not in line and time.monotonic() < deadline:
             line = proc.stdout.readline()
         assert READY_LINE in line
-        bus, sent = _publish_x_v(endpoint, 100, 0.015)       # 1.5 s
+        bus, sent = _publish_x_v(router_endpoint, 100, 0.015)       # 1.5 s
         time.sleep(0.6)                                       # > flush_every: all on disk
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(5)

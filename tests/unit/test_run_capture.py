@@ -4,28 +4,19 @@ import time
 
 import pytest
 
-from common.bus import Bus, open_client, open_router
+from common.bus import Bus, open_client
 from common.clock import Clock, Rate
 from common.runtime import StatsPublisher
 from pillars.system.artifacts import LoopCounters, RunFileError, RunSeries, RunSummary, load_series, load_summary
-from pillars.system.launcher import free_port
 from pillars.system.record import Recorder, read_recording, trim
 
 
-@pytest.fixture()
-def endpoint():
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    router = open_router(ep)
-    yield ep
-    router.close()
-
-
-def test_recorder_keeps_the_final_stats_apart_and_the_series_decodes(endpoint, tmp_path):
-    rec_session = open_client(endpoint)
+def test_recorder_keeps_the_final_stats_apart_and_the_series_decodes(router_endpoint, tmp_path):
+    rec_session = open_client(router_endpoint)
     out = tmp_path / "run" / "run.mcap"
     rec = Recorder(rec_session, out, "loomo", Clock(), ["x_v", "path"])
     clock = Clock()
-    bus = Bus(open_client(endpoint), "loomo", "estimation", clock)
+    bus = Bus(open_client(router_endpoint), "loomo", "estimation", clock)
     stats = StatsPublisher(bus.session, "loomo", "estimation", clock, period=0.1)
     rate = Rate(0.01, clock, "estimation")
     pub = bus.publisher("x_v")
