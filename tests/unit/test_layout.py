@@ -5,30 +5,33 @@ violation (a rule that cannot fail checks nothing)."""
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 import textwrap
 import tomllib
 from pathlib import Path
 
 import pytest
-from importlinter.cli import lint_imports
 
 ROOT = Path(__file__).resolve().parents[2]
 CONTRACTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
 
 
-def _lint(cwd: Path, capsys) -> tuple[int, str]:
-    old = os.getcwd()
-    os.chdir(cwd)
-    try:
-        rc = lint_imports(config_filename=str(cwd / "pyproject.toml"), no_cache=True, no_logo=True)
-    finally:
-        os.chdir(old)
-    return rc, capsys.readouterr().out
+LINT = ("from importlinter.cli import lint_imports; "
+        "raise SystemExit(lint_imports(config_filename='pyproject.toml', no_cache=True, no_logo=True))")
 
 
-def test_the_repository_keeps_every_contract(capsys):
-    rc, out = _lint(ROOT, capsys)
+def _lint(cwd: Path) -> tuple[int, str]:
+    """import-linter on the tree at `cwd`, in a process of its own (it reconfigures logging, which would
+    silence the loggers of every later test in this one)."""
+    env = dict(os.environ, PYTHONPATH=str(cwd))        # the tree at cwd shadows the installed packages
+    p = subprocess.run([sys.executable, "-c", LINT], cwd=cwd, env=env, capture_output=True, text=True,
+                       timeout=120)
+    return p.returncode, p.stdout + p.stderr
+
+
+def test_the_repository_keeps_every_contract():
+    rc, out = _lint(ROOT)
     assert rc == 0, out
 
 
@@ -39,11 +42,8 @@ def test_independence_contract_lists_every_service():
 
 
 @pytest.fixture
-def toy_tree(tmp_path, monkeypatch):
-    """A copy of the contracts over a toy tree with the same top-level names, importable from tmp_path."""
-    for mod in [m for m in sys.modules if m.split(".")[0] in ("common", "services", "pillars")]:
-        monkeypatch.delitem(sys.modules, mod)
-    monkeypatch.syspath_prepend(str(tmp_path))
+def toy_tree(tmp_path):
+    """A copy of the contracts over a toy tree with the same top-level names."""
     (tmp_path / "pyproject.toml").write_text((ROOT / "pyproject.toml").read_text())
     files = {
         "common/__init__.py": "", "common/bus.py": "",
@@ -67,10 +67,10 @@ def toy_tree(tmp_path, monkeypatch):
     ("pillars/system/run.py", "import pillars.study\n", "The tool's own floors"),
     ("common/clock.py", "import common.bus\n", "No import circle"),                # with bus -> clock below
 ])
-def test_a_violation_is_caught(toy_tree, capsys, module, source, broken):
+def test_a_violation_is_caught(toy_tree, module, source, broken):
     if module == "common/clock.py":
         (toy_tree / "common/bus.py").write_text("import common.clock\n")
     (toy_tree / module).write_text(source)
-    rc, out = _lint(toy_tree, capsys)
+    rc, out = _lint(toy_tree)
     assert rc != 0, out
     assert f"{broken}" in out.split("Broken contracts", 1)[1], out
