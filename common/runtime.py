@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import threading
@@ -30,6 +31,8 @@ if TYPE_CHECKING:
 EXIT_CONFIG = 2
 EXIT_TRANSPORT = 3
 WARN_EVERY = 5.0             # seconds between two reports of one lasting condition
+STOP_GRACE = 15.0            # wall s a process may take to shut down after SIGTERM/SIGINT (the launcher's
+                             # own SIGKILL comes after 5 s; the simulator writes truth.json meanwhile)
 STATS_PERIOD = 2.0          # wall seconds between two @stats publications of a process
 
 
@@ -38,10 +41,26 @@ def setup_logging(level: str = "INFO") -> None:
                         format="%(asctime)s %(levelname)-7s %(name)s: %(message)s", datefmt="%H:%M:%S")
 
 
-def install_stop_handlers(stop: threading.Event) -> None:
-    """SIGTERM and SIGINT set `stop`; the main loop then shuts down cleanly."""
+def install_stop_handlers(stop: threading.Event, grace: float | None = STOP_GRACE) -> None:
+    """SIGTERM and SIGINT set `stop`; the main loop then shuts down cleanly.
+
+    A shutdown that hangs (a Zenoh session that does not close while its peers go down at the same time) must
+    not leave an orphan behind when nobody is left to SIGKILL it (a launcher killed with -9 only gets its
+    children a SIGTERM, through PR_SET_PDEATHSIG): `grace` seconds after the first signal the process logs
+    that it did not stop in time and exits regardless (None: wait for ever)."""
+    def give_up(signum: int) -> None:
+        logging.getLogger("pillars.runtime").error("did not stop within %.0f s of signal %d; exiting", grace, signum)
+        logging.shutdown()
+        os._exit(128 + signum)
+
     def handler(signum, _frame):
+        if stop.is_set():
+            return
         stop.set()
+        if grace is not None:
+            t = threading.Timer(grace, give_up, args=(signum,))
+            t.daemon = True
+            t.start()
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
 

@@ -317,11 +317,10 @@ def read_recording(path: str | Path) -> Recording:
 
 # ---- CLI ---------------------------------------------------------------------------------------------------
 def _cmd_record(a) -> int:
-    import signal
 
     from common.bus import Bus, open_client
     from common.config import dump_config
-    from common.runtime import resolve_config, resolve_endpoint, setup_logging
+    from common.runtime import install_stop_handlers, resolve_config, resolve_endpoint, setup_logging
 
     setup_logging("INFO")
     cfg = resolve_config(a.config)
@@ -340,8 +339,7 @@ def _cmd_record(a) -> int:
         print(f"pillars record: {e}")
         return 3
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    install_stop_handlers(stop, grace=60.0)      # closing the file waits for the final @stats, then writes it
     rec = Recorder(bus.session, a.out, cfg.namespace, clock, names, dump_config(cfg),
                    chunk_size=a.chunk_size, flush_every=a.flush_every)
     print(f"{READY_LINE}{', '.join(rec.names)} from {endpoint} -> {a.out}; Ctrl-C stops", flush=True)

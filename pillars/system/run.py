@@ -3,7 +3,6 @@ to the end of the scenario), both from the process table in pillars.system.proce
 from __future__ import annotations
 
 import logging
-import signal
 import threading
 import time
 from dataclasses import dataclass, field
@@ -12,6 +11,7 @@ from typing import Callable
 
 from common.clock import Clock
 from common.config import PillarsConfig, dump_config, load_config
+from common.runtime import install_stop_handlers
 from common.topics import TOPICS
 from pillars.system.artifacts import LoopCounters, RunSeries, RunSummary, Truth, TruthFileError, load_truth
 from pillars.system.launcher import Launcher, free_port, free_port_block, wait_port
@@ -102,8 +102,7 @@ def up(config_path: str | None = None, robot_host: str | None = None, scenario: 
     cfg_file.write_text(dump_config(cfg))
     launcher = Launcher(log_dir / "logs")
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    install_stop_handlers(stop, grace=None)     # the launcher stops (and if need be kills) its children itself
     sim_args = None if robot_host else ["--scenario", scenario,
                                         "--config", str(cfg_file), "--out", str(log_dir), "--endless"]
     gw = ["--robot", robot_host] if robot_host else []

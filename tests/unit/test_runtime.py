@@ -30,3 +30,27 @@ def test_throttle_reports_a_lasting_condition_once_per_period(caplog):
     assert throttle.suppressed["stale"] == 36
     assert throttle.warn("other", "another condition")   # keys are independent
     assert sum("input stale" in r.message for r in caplog.records) == 4
+
+
+def test_a_hung_shutdown_still_ends_the_process(tmp_path):
+    """SIGTERM sets stop; a process whose shutdown then hangs exits by itself after the grace period, so a
+    launcher killed with -9 leaves no orphan behind."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    code = ("import threading, time\n"
+            "from common.runtime import install_stop_handlers\n"
+            "stop = threading.Event()\n"
+            "install_stop_handlers(stop, grace=0.5)\n"
+            "print('ready', flush=True)\n"
+            "stop.wait()\n"
+            "time.sleep(60)            # a shutdown that hangs\n")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "ready"
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGTERM)
+    rc = p.wait(timeout=20)
+    assert rc == 128 + signal.SIGTERM
+    assert time.monotonic() - t0 < 10
+    assert "did not stop within" in p.stderr.read()
