@@ -9,7 +9,7 @@ import pytest
 
 from common import messages as m
 from common.config import PillarsConfig, config_from_dict
-from common.geometry import compose, relative
+from common.geometry import compose, relative, wrap
 from services.estimation.ekf import EKFRobotStateEstimator, UnicycleEKF
 from services.estimation.algorithms import ROBOT_STATE_ALGOS
 from services.estimation.robot_state import RobotStateEstimator
@@ -48,7 +48,7 @@ def errors(est, data):
     got = np.array([[s.x, s.y, s.theta, s.v, s.w] for s in (est.update(d[1]) for d in data)])
     truth = np.array([[*relative(est.x0, compose(X0, tuple(s[:3]))), s[3], s[4]] for s, _ in data])
     d = got - truth
-    d[:, 2] = np.arctan2(np.sin(d[:, 2]), np.cos(d[:, 2]))
+    d[:, 2] = wrap(d[:, 2])
     d = d[20:]                                    # after the first second
     return np.array([math.sqrt(np.mean(d[:, 0] ** 2 + d[:, 1] ** 2)), *np.sqrt(np.mean(d[:, 2:] ** 2, axis=0))])
 
@@ -121,7 +121,7 @@ def test_heading_wraps_through_pi():
         assert -math.pi < out.theta <= math.pi
         truth = relative(est.x0, compose(X0, tuple(s[:3])))[2]
         if i > 20:
-            worst = max(worst, abs(math.atan2(math.sin(out.theta - truth), math.cos(out.theta - truth))))
+            worst = max(worst, abs(wrap(out.theta - truth)))
     assert worst < 0.06
 
 
