@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+import dataclasses
 from dataclasses import dataclass
 
 import msgpack
@@ -84,7 +85,7 @@ class Clock:
 @dataclass(frozen=True)
 class LoopStats:
     """The counters of one Rate loop at one moment (what `Rate.stats()` returns, what @stats carries)."""
-    name: str                  # the loop's name (common.topics' process table names each output's loop)
+    name: str                  # the loop's name (the process table, pillars.system.processes, names each output's)
     dt: float                  # period [pipeline s]
     ticks: int                 # ticks so far
     overruns: int              # ticks that started more than dt/2 late
@@ -93,8 +94,7 @@ class LoopStats:
     lag: float                 # lag of the current tick
 
     def as_dict(self) -> dict:
-        return {"name": self.name, "dt": self.dt, "ticks": self.ticks, "overruns": self.overruns,
-                "worst_lag": self.worst_lag, "window_worst_lag": self.window_worst_lag, "lag": self.lag}
+        return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> "LoopStats":
