@@ -54,6 +54,7 @@ __all__ = [
     "LOOMO_FX", "LOOMO_FY", "LOOMO_CX", "LOOMO_CY", "CAMERA_HEIGHT", "DEPTH_MAX_MM",
     "MARKER_YELLOW_BGR", "MARKER_GOGGLE_BGR", "MARKER_OVERALLS_BGR", "MARKER_YELLOW_HSV_LO", "MARKER_YELLOW_HSV_HI",
     "PERSON_SKIN_BGR", "PERSON_SHIRT_BGR", "PERSON_TROUSERS_BGR", "PinholeCamera", "SceneRenderer", "RenderBody",
+    "BodyLabel", "LABEL_OF_KIND",
 ]
 
 _SHIFT = 4                  # sub-pixel precision for OpenCV polygon filling
@@ -98,6 +99,68 @@ class RenderBody:
     phase: float = 0.0        # person gait phase [rad]
 
 
+LABEL_OF_KIND = {"object": "marker", "person": "person", "distractor": "distractor"}
+
+
+@dataclass(frozen=True)
+class BodyLabel:
+    """Exact label of one rendered body, from the drawn mask (SceneRenderer.render(..., labels=True)).
+
+    Boxes are inclusive pixel indices (x0, y0, x1, y1) = (first column, first row, last column, last row), in the
+    coordinates of PinholeCamera.project (pixel centres on integers): width = x1 - x0 + 1, centre
+    ((x0 + x1) / 2, (y0 + y1) / 2)."""
+    index: int                          # position of the body in the list given to render()
+    label: str                          # "marker" | "person" | "distractor"
+    box: tuple[int, int, int, int]      # the body's VISIBLE pixels (after occlusion by nearer bodies, clipped)
+    full_box: tuple[int, int, int, int]  # its whole silhouette, unoccluded and unclipped (may leave the image)
+    pixels: int                         # number of visible pixels
+    visible_fraction: float             # pixels / pixels of the whole silhouette (occlusion and clipping)
+    occluded_fraction: float            # share of its in-image pixels hidden by nearer bodies
+    cut: bool                           # the silhouette crosses the image border
+    range: float                        # [m] camera to the body's centre axis (horizontal)
+    bearing: float                      # [rad] of the centre axis, positive to the left
+    body: "RenderBody"                  # what was drawn
+
+    def as_dict(self) -> dict:
+        b = self.body
+        return {"index": self.index, "label": self.label, "box": list(self.box), "full_box": list(self.full_box),
+                "pixels": self.pixels, "visible_fraction": round(self.visible_fraction, 5),
+                "occluded_fraction": round(self.occluded_fraction, 5), "cut": self.cut,
+                "range": round(self.range, 5), "bearing": round(self.bearing, 6),
+                "x": b.x, "y": b.y, "radius": b.radius, "height": b.height}
+
+
+def _silhouette(parts) -> tuple[tuple[int, int, int, int], int]:
+    """(box, pixel count) of the union of drawn parts on an unbounded image (same rasterisation as drawing:
+    the parts are shifted by whole pixels onto a canvas around them)."""
+    lo = np.full(2, np.iinfo(np.int64).max)
+    hi = np.full(2, np.iinfo(np.int64).min)
+    for kind, geom, _ in parts:
+        if kind == "poly":
+            g = geom.reshape(-1, 2)
+            lo, hi = np.minimum(lo, g.min(axis=0)), np.maximum(hi, g.max(axis=0))
+        else:
+            (cu, cv), r = geom
+            lo = np.minimum(lo, [cu - r, cv - r])
+            hi = np.maximum(hi, [cu + r, cv + r])
+    o = (lo >> _SHIFT) - 2                       # canvas origin [px]
+    size = (hi >> _SHIFT) - o + 3
+    canvas = np.zeros((int(size[1]), int(size[0])), np.uint8)
+    off = (o << _SHIFT).astype(np.int64)
+    for kind, geom, _ in parts:
+        if kind == "poly":
+            cv2.fillConvexPoly(canvas, (geom.reshape(-1, 2) - off).astype(np.int32), 255, cv2.LINE_8, _SHIFT)
+        else:
+            (cu, cv), r = geom
+            cv2.circle(canvas, (int(cu - off[0]), int(cv - off[1])), r, 255, -1, cv2.LINE_8, _SHIFT)
+    rows = np.flatnonzero(canvas.any(axis=1))
+    cols = np.flatnonzero(canvas.any(axis=0))
+    if rows.size == 0:
+        return (0, 0, -1, -1), 0
+    box = (int(o[0] + cols[0]), int(o[1] + rows[0]), int(o[0] + cols[-1]), int(o[1] + rows[-1]))
+    return box, int(np.count_nonzero(canvas))
+
+
 class SceneRenderer:
     """Renders (BGR image, depth mm) from the robot's pose.  Static background and floor depth are
     precomputed; a frame costs one copy plus a few fillConvexPoly calls per body."""
@@ -124,23 +187,61 @@ class SceneRenderer:
         self._cols = np.arange(w, dtype=float)
 
     # -- public -----------------------------------------------------------------------------------------------
-    def render(self, bodies: list[RenderBody]) -> tuple[np.ndarray, np.ndarray]:
+    def render(self, bodies: list[RenderBody], labels: bool = False):
+        """(BGR image, depth mm); with labels=True (BGR image, depth mm, [BodyLabel]) — one label per body with
+        at least one visible pixel, in the order of `bodies` (BodyLabel.index is the position in `bodies`)."""
         image = self._image_bg.copy()
         depth = self._depth_bg.copy()
-        for b in sorted(bodies, key=lambda b: -(b.x * b.x + b.y * b.y)):
-            self._draw(image, depth, b)
-        return image, depth
+        ids = np.zeros(depth.shape, np.int16) if labels else None
+        drawn = []
+        order = sorted(range(len(bodies)), key=lambda i: -(bodies[i].x ** 2 + bodies[i].y ** 2))
+        for i in order:
+            d = self._draw(image, depth, bodies[i], ids, i + 1)
+            if d is not None:
+                drawn.append((i, d))
+        if not labels:
+            return image, depth
+        return image, depth, self._labels(bodies, drawn, ids)
 
     # -- internals --------------------------------------------------------------------------------------------
-    def _draw(self, image: np.ndarray, depth: np.ndarray, b: RenderBody) -> None:
+    def _labels(self, bodies, drawn, ids) -> list["BodyLabel"]:
+        out = []
+        for i, (roi, parts, in_image) in sorted(drawn):
+            u0, v0, u1, v1 = roi
+            vis = ids[v0:v1, u0:u1] == i + 1
+            n = int(np.count_nonzero(vis))
+            if n == 0:
+                continue
+            rows = np.flatnonzero(vis.any(axis=1))
+            cols = np.flatnonzero(vis.any(axis=0))
+            full_box, full_n = _silhouette(parts)
+            b = bodies[i]
+            cam = self.cam
+            cut = full_box[0] < 0 or full_box[1] < 0 or full_box[2] >= cam.width or full_box[3] >= cam.height
+            # clipped and unclipped rasterisation may differ by a pixel or two along an edge
+            full_n = in_image if not cut else max(full_n, in_image)
+            out.append(BodyLabel(
+                index=i, label=LABEL_OF_KIND.get(b.kind, b.kind),
+                box=(u0 + int(cols[0]), v0 + int(rows[0]), u0 + int(cols[-1]), v0 + int(rows[-1])),
+                full_box=full_box, pixels=n,
+                visible_fraction=n / max(full_n, 1),
+                occluded_fraction=1.0 - n / max(in_image, 1),
+                cut=cut,
+                range=math.hypot(b.x, b.y), bearing=math.atan2(b.y, b.x), body=b))
+        return out
+
+    def _draw(self, image: np.ndarray, depth: np.ndarray, b: RenderBody, ids: np.ndarray | None = None,
+              body_id: int = 0):
+        """Draw one body (image, depth and, if given, its id into `ids`); returns (roi, parts, in-image pixels)
+        or None when nothing of it is drawn."""
         rho = math.hypot(b.x, b.y)
         if rho < 1e-6:
-            return
+            return None
         dx, dy = b.x / rho, b.y / rho                 # viewing ray; the billboard is perpendicular to it
         px, py = -dy, dx                              # billboard lateral axis (to the left)
         half = b.radius if b.kind == "object" else max(b.radius, 0.3 * b.height)
         if min(b.x + half * px, b.x - half * px) < self.NEAR:
-            return
+            return None
         cam = self.cam
 
         def to_px(s, z):
@@ -169,7 +270,7 @@ class SceneRenderer:
         v0 = max(0, int(math.floor(pts[:, 1].min())) - 1)
         v1 = min(cam.height, int(math.ceil(pts[:, 1].max())) + 2)
         if u1 <= u0 or v1 <= v0:
-            return
+            return None
         # z-depth of the billboard plane n.p = rho (n = viewing ray) along each column's ray (1, -(u-cx)/fx)
         denom = dx - dy * (self._cols[u0:u1] - cam.cx) / cam.fx
         z_mm = np.where(denom > 1e-6, 1000.0 * rho / np.maximum(denom, 1e-6), np.inf)
@@ -177,6 +278,12 @@ class SceneRenderer:
         m = mask[v0:v1, u0:u1] > 0
         droi = depth[v0:v1, u0:u1]
         droi[m] = np.broadcast_to(z_mm[None, :], m.shape)[m]
+        if ids is not None:
+            ids[v0:v1, u0:u1][m] = body_id
+        n_in = int(np.count_nonzero(m))
+        if n_in == 0:
+            return None
+        return (u0, v0, u1, v1), parts, n_in
 
     @staticmethod
     def _parts_object(b: RenderBody, to_px):

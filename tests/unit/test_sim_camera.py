@@ -1,0 +1,110 @@
+"""The simulated camera's exact labels (visible boxes, occlusion, image-border cuts) and its randomised look."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from services.loomo_sim.camera import PinholeCamera, RenderBody, SceneRenderer
+
+
+@pytest.fixture(scope="module")
+def cam():
+    return PinholeCamera.loomo(2)
+
+
+def _pixels_of(renderer, body):
+    """Pixels where the body changes the empty image (drawn alone)."""
+    img, _ = renderer.render([body])
+    empty, _ = renderer.render([])
+    return (img != empty).any(axis=2)
+
+
+def test_plain_render_unchanged_by_labels(cam):
+    r = SceneRenderer(cam)
+    bodies = [RenderBody("object", 2.0, 0.3, 0.12, 0.6), RenderBody("person", 3.0, -0.5, 0.25, 1.7, 0.4)]
+    img, depth = r.render(bodies)
+    img2, depth2, labels = r.render(bodies, labels=True)
+    assert np.array_equal(img, img2) and np.array_equal(depth, depth2)
+    assert [lb.index for lb in labels] == [0, 1]
+    assert [lb.label for lb in labels] == ["marker", "person"]
+
+
+def test_lone_marker_box_is_its_pixels(cam):
+    r = SceneRenderer(cam)
+    body = RenderBody("object", 2.0, 0.2, 0.12, 0.6)
+    drawn = _pixels_of(r, body)
+    ys, xs = np.nonzero(drawn)
+    _, _, labels = r.render([body], labels=True)
+    (lb,) = labels
+    assert lb.box == (xs.min(), ys.min(), xs.max(), ys.max())
+    assert lb.full_box == lb.box
+    assert lb.pixels == drawn.sum()
+    assert lb.visible_fraction == pytest.approx(1.0)
+    assert lb.occluded_fraction == pytest.approx(0.0)
+    assert not lb.cut
+    assert lb.range == pytest.approx(math.hypot(2.0, 0.2))
+    assert lb.bearing == pytest.approx(math.atan2(0.2, 2.0))
+    # the box centre is where the camera projects the body's axis
+    u, _ = cam.project(2.0, 0.2, 0.3)
+    assert 0.5 * (lb.box[0] + lb.box[2]) == pytest.approx(float(u), abs=1.0)
+
+
+def test_lone_person_label(cam):
+    r = SceneRenderer(cam)
+    body = RenderBody("person", 3.0, -0.4, 0.25, 1.8, 1.0)
+    drawn = _pixels_of(r, body)
+    ys, xs = np.nonzero(drawn)
+    (lb,) = r.render([body], labels=True)[2]
+    assert lb.label == "person" and lb.box == (xs.min(), ys.min(), xs.max(), ys.max())
+    assert lb.pixels == drawn.sum() and not lb.cut
+
+
+def test_marker_behind_another_is_partly_occluded(cam):
+    r = SceneRenderer(cam)
+    near = RenderBody("object", 1.5, 0.0, 0.12, 1.2)       # taller in the image than the far one
+    far = RenderBody("object", 3.0, 0.15, 0.2, 0.6)        # sticks out to the left of the near one
+    _, _, labels = r.render([far, near], labels=True)
+    by = {lb.index: lb for lb in labels}
+    alone = r.render([far], labels=True)[2][0]
+    assert by[1].visible_fraction == pytest.approx(1.0) and by[1].occluded_fraction == 0.0
+    f = by[0]
+    assert 0.05 < f.visible_fraction < 0.9
+    assert f.occluded_fraction == pytest.approx(1.0 - f.pixels / alone.pixels)
+    assert f.full_box == alone.full_box and not f.cut
+    # the visible box shrinks from the right (the near marker hides the far one's right part)
+    assert f.box[0] == alone.box[0] and f.box[2] < alone.box[2]
+    assert f.box[2] < by[1].box[0]
+
+
+def test_fully_hidden_and_off_image_bodies_give_no_label(cam):
+    r = SceneRenderer(cam)
+    near = RenderBody("object", 1.0, 0.0, 0.3, 1.2)
+    hidden = RenderBody("object", 4.0, 0.0, 0.1, 0.5)
+    behind = RenderBody("object", -2.0, 0.0, 0.12, 0.6)
+    aside = RenderBody("object", 0.5, 3.0, 0.12, 0.6)
+    labels = r.render([hidden, near, behind, aside], labels=True)[2]
+    assert [lb.index for lb in labels] == [1]
+
+
+def test_marker_at_image_edge_is_cut(cam):
+    r = SceneRenderer(cam)
+    # bearing of the left image border at 2 m: u = 0 <-> y = cx * x / fx
+    y_edge = cam.cx * 2.0 / cam.fx
+    body = RenderBody("object", 2.0, y_edge, 0.12, 0.6)
+    (lb,) = r.render([body], labels=True)[2]
+    assert lb.cut and lb.box[0] == 0
+    assert lb.full_box[0] < 0 and lb.full_box[2] == lb.box[2]
+    assert 0.3 < lb.visible_fraction < 0.7
+    assert lb.occluded_fraction == 0.0
+    # a near person's feet leave the bottom of the image
+    (lp,) = r.render([RenderBody("person", 0.8, 0.0, 0.25, 1.7)], labels=True)[2]
+    assert lp.cut and lp.box[3] == cam.height - 1 and lp.full_box[3] > cam.height - 1
+
+
+def test_labels_as_dict_is_json_ready(cam):
+    import json
+    (lb,) = SceneRenderer(cam).render([RenderBody("object", 2.0, 0.0, 0.12, 0.6)], labels=True)[2]
+    d = json.loads(json.dumps(lb.as_dict()))
+    assert d["label"] == "marker" and len(d["box"]) == 4
