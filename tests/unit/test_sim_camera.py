@@ -108,3 +108,82 @@ def test_labels_as_dict_is_json_ready(cam):
     (lb,) = SceneRenderer(cam).render([RenderBody("object", 2.0, 0.0, 0.12, 0.6)], labels=True)[2]
     d = json.loads(json.dumps(lb.as_dict()))
     assert d["label"] == "marker" and len(d["box"]) == 4
+
+
+# ---- appearance randomisation -------------------------------------------------------------------------------
+from dataclasses import replace  # noqa: E402
+
+from services.loomo_sim.camera import FLOOR_KINDS, WALL_KINDS, Appearance, BodyStyle  # noqa: E402
+
+SCENE = [RenderBody("object", 2.0, 0.3, 0.12, 0.6),
+         RenderBody("person", 3.0, -0.6, 0.25, 1.75, 1.0, BodyStyle(colour=(0, 200, 250), colour2=(120, 60, 30))),
+         RenderBody("distractor", 1.5, -0.2, 0.15, 0.4, style=BodyStyle(shape="box", colour=(0, 210, 255))),
+         RenderBody("distractor", 2.5, 0.9, 0.15, 0.9,
+                    style=BodyStyle(shape="cylinder", colour=(0, 190, 240), colour2=(30, 30, 30), band_at=0.6)),
+         RenderBody("distractor", 1.8, 0.7, 0.12, 0.24, style=BodyStyle(shape="ball", colour=(200, 50, 50)))]
+
+
+def test_no_appearance_is_the_default_look(cam):
+    a = SceneRenderer(cam).render(SCENE[:2])
+    b = SceneRenderer(cam, None).render(SCENE[:2], pose=(1.0, 2.0, 0.5), motion=(0.5, 1.0))
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+
+
+@pytest.mark.parametrize("ds", [2, 4])
+def test_appearance_keeps_the_image_format_and_is_seeded(ds):
+    c = PinholeCamera.loomo(ds)
+    ap = Appearance.random(7)
+    assert ap == Appearance.random(7) and ap != Appearance.random(8)
+    img, depth = SceneRenderer(c, ap).render(SCENE, motion=(0.3, 0.4))
+    assert img.shape == (c.height, c.width, 3) and img.dtype == np.uint8 and img.shape[1] == 640 // ds
+    img2, depth2 = SceneRenderer(c, ap).render(SCENE, motion=(0.3, 0.4))
+    assert np.array_equal(img, img2)
+    assert np.array_equal(depth, SceneRenderer(c).render(SCENE)[1])       # depth never depends on the look
+    other, _ = SceneRenderer(c, Appearance.random(8)).render(SCENE)
+    assert not np.array_equal(img, other)
+
+
+def test_labels_do_not_depend_on_the_appearance(cam):
+    plain = SceneRenderer(cam).render(SCENE, labels=True)[2]
+    for seed in range(4):
+        looked = SceneRenderer(cam, Appearance.random(seed)).render(SCENE, labels=True, pose=(0.2, 0.1, 0.3))[2]
+        assert [(lb.index, lb.label, lb.box, lb.pixels) for lb in looked] == \
+            [(lb.index, lb.label, lb.box, lb.pixels) for lb in plain]
+    assert [lb.label for lb in plain] == ["marker", "person", "distractor", "distractor", "distractor"]
+
+
+@pytest.mark.parametrize("floor", FLOOR_KINDS)
+@pytest.mark.parametrize("wall", WALL_KINDS)
+def test_every_texture_renders(cam, floor, wall):
+    ap = replace(Appearance.random(3), floor=floor, wall=wall, wall_distance=6.0)
+    img, _ = SceneRenderer(cam, ap).render(SCENE)
+    assert img.shape == (cam.height, cam.width, 3)
+    assert img[int(cam.cy) + 5:].std() > 0.5 or floor in ("plain", "gradient")
+
+
+def test_floor_texture_stays_in_the_world(cam):
+    ap = replace(Appearance(), floor="checker", floor_bgr=(40, 40, 40), floor_bgr2=(200, 200, 200), floor_scale=0.5)
+    r = SceneRenderer(cam, ap)
+    a, _ = r.render([], pose=(0.0, 0.0, 0.0))
+    b, _ = r.render([], pose=(1.0, 0.0, 0.0))       # two tiles forward: the same floor
+    c, _ = r.render([], pose=(0.5, 0.0, 0.0))       # one tile: the checker flips
+    near = slice(cam.height - 40, cam.height)
+    assert np.abs(a[near].astype(int) - b[near].astype(int)).mean() < 3
+    assert np.abs(a[near].astype(int) - c[near].astype(int)).mean() > 40
+
+
+def test_motion_blur_smears_horizontally_when_turning(cam):
+    ap = replace(Appearance(), exposure=0.04)
+    r = SceneRenderer(cam, ap)
+    sharp, _ = r.render(SCENE[:1], motion=(0.0, 0.0))
+    turning, _ = r.render(SCENE[:1], motion=(0.0, 1.5))       # 1.5 rad/s x 40 ms x fx ~ 11 px
+    dx = lambda im: np.abs(np.diff(im.astype(int), axis=1)).max()      # noqa: E731
+    assert dx(turning) < 0.5 * dx(sharp)
+
+
+def test_sensor_noise_changes_per_frame_but_is_seeded(cam):
+    ap = replace(Appearance(), noise_std=5.0, seed=3)
+    r1, r2 = SceneRenderer(cam, ap), SceneRenderer(cam, ap)
+    f0, f1 = r1.render(SCENE)[0], r1.render(SCENE)[0]
+    assert not np.array_equal(f0, f1)
+    assert np.array_equal(f0, r2.render(SCENE)[0])
