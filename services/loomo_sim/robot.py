@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from dataclasses import replace
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from common import loomo as lp
 from common.clock import Clock
 from common.geometry import world_to_body
 
-from .camera import PinholeCamera, RenderBody, SceneRenderer
+from .camera import Appearance, BodyStyle, PinholeCamera, RenderBody, SceneRenderer
 from .depth import DepthLookup
 from .truth import Truth, TruthRecorder
 from .world import PHYSICS_DT, GoalMonitor, World
@@ -27,6 +28,26 @@ from .world import PHYSICS_DT, GoalMonitor, World
 IMAGE_PERIOD_STEPS = 10      # 0.1 s of pipeline time
 STATE_PERIOD_STEPS = 5       # 0.05 s
 RECORD_PERIOD_STEPS = 5      # 20 Hz truth
+
+
+def appearance_of(scenario) -> Appearance | None:
+    """The camera look of a scenario's `appearance:` section (None: the default flat look)."""
+    spec = scenario.appearance
+    if spec is None:
+        return None
+    ap = Appearance.random(scenario.seed if spec.seed is None else spec.seed, spec.strength)
+    kw = {}
+    if spec.floor is not None:
+        kw["floor"] = spec.floor
+    if spec.wall is not None:
+        kw["wall"] = spec.wall
+    if not spec.motion_blur:
+        kw["exposure"] = 0.0
+    if not spec.sensor_noise:
+        kw["noise_std"] = kw["shot_noise"] = 0.0
+    if spec.jpeg_quality is not None:
+        kw["jpeg_quality"] = spec.jpeg_quality
+    return replace(ap, **kw)
 
 
 class SimRobot:
@@ -39,7 +60,8 @@ class SimRobot:
         self.base_port = base_port or cfg.robot.base_port
         self.ds = cfg.robot.image_downscale
         self.camera = PinholeCamera.loomo(self.ds)
-        self.renderer = SceneRenderer(self.camera)
+        self.appearance = appearance_of(scenario)
+        self.renderer = SceneRenderer(self.camera, self.appearance)
         self.world = World(scenario, cfg)
         self.lookup = DepthLookup(self.camera, scenario.noise.depth_std, scenario.noise.p_miss,
                                   np.random.default_rng([scenario.seed, 1]), p_spurious=scenario.noise.p_spurious)
@@ -131,6 +153,13 @@ class SimRobot:
         for o in self.world.objects:
             bx, by = world_to_body(pose, o.x, o.y)
             bodies.append(RenderBody("object", bx, by, o.radius, o.height))
+        for d in self.world.distractors:
+            bx, by = world_to_body(pose, d.x, d.y)
+            h = 2.0 * d.radius if d.shape == "ball" else d.height
+            bodies.append(RenderBody("distractor", bx, by, d.radius, h,
+                                     style=BodyStyle(shape=d.shape, colour=tuple(d.colour),
+                                                     colour2=None if d.band is None else tuple(d.band),
+                                                     band_at=d.band_at, round=0.4 if d.shape != "box" else 0.0)))
         for i, p in enumerate(self.world.persons):
             tp = self.world.person_time(i)
             px, py = p.position(tp)
@@ -141,7 +170,8 @@ class SimRobot:
         return bodies
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.renderer.render(self.render_bodies())
+        r = self.world.robot
+        return self.renderer.render(self.render_bodies(), pose=r.pose, motion=(r.v, r.w))
 
     def _send_image(self) -> None:
         image, depth = self.render()

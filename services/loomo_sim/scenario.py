@@ -8,7 +8,7 @@ See README.md, "Scenario format".
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -70,6 +70,52 @@ class Noise(_S):
         return cls(**{**base, **kw})
 
 
+# ---- optional sections: the camera's look and distractors ---------------------------------------------------
+# appearance:                    # optional; absent (the default) = the flat look the shipped scenarios use
+#   seed: 3                      # seeds the look (textures, lighting, per-frame sensor noise); absent: the scenario's seed
+#   strength: 1.0                # 0..1 scales lighting, shadows, sensor noise, motion blur (0: textures only)
+#   floor: tiles                 # optional fixed floor: plain | tiles | checker | planks | noise | gradient
+#   wall: stripes                # optional fixed wall: plain | stripes | panels | noise | gradient
+#   motion_blur: true            # smear from the robot's (v, w) over the exposure
+#   sensor_noise: true           # Gaussian + signal-dependent noise
+#   jpeg_quality: 60             # optional fixed JPEG quality (0: none); absent: as drawn from the seed
+# distractors:                   # optional; static bodies drawn in the image that are NOT markers (no boxes expected)
+#   - {x: 1.5, y: -0.4, radius: 0.15, height: 0.5, shape: box, colour: [0, 210, 255]}
+#   - {x: 2.5, y: 0.8, radius: 0.1, height: 0.9, shape: cylinder, colour: [0, 200, 240], band: [30, 30, 30],
+#      band_at: 0.6}
+#   # shape: box | cylinder | ball (a ball's height is its diameter); colour and band are BGR 0..255
+#   # (default colour: marker yellow); band: an optional stripe around it at band_at x height.
+#   # Distractors are drawn (colour and depth image) and listed in truth.json; they are not in the collision truth.
+# Neither section changes the depth image's geometry rules or any existing truth.json field.
+FloorKind = Literal["plain", "tiles", "checker", "planks", "noise", "gradient"]
+WallKind = Literal["plain", "stripes", "panels", "noise", "gradient"]
+BGRColour = tuple[Annotated[int, Field(ge=0, le=255)], Annotated[int, Field(ge=0, le=255)],
+                  Annotated[int, Field(ge=0, le=255)]]
+
+
+class AppearanceSpec(_S):
+    """The camera's randomised look (services/loomo_sim/camera.py, Appearance.random), see the comment above."""
+    seed: int | None = None
+    strength: float = Field(1.0, ge=0, le=1)
+    floor: FloorKind | None = None
+    wall: WallKind | None = None
+    motion_blur: bool = True
+    sensor_noise: bool = True
+    jpeg_quality: int | None = Field(None, ge=0, le=100)
+
+
+class Distractor(_S):
+    """A static body drawn in the image that is not a marker (start frame)."""
+    x: float
+    y: float
+    radius: float = Field(0.15, gt=0, le=1.0)
+    height: float = Field(0.5, gt=0, le=2.5)
+    shape: Literal["box", "cylinder", "ball"] = "box"
+    colour: BGRColour = (0, 210, 255)
+    band: BGRColour | None = None
+    band_at: float = Field(0.5, ge=0, le=1)
+
+
 class Scenario(_S):
     name: str
     description: str = ""
@@ -80,6 +126,8 @@ class Scenario(_S):
     objects: list[StaticObject] = Field(default_factory=list)
     persons: list[Person] = Field(default_factory=list)
     noise: Noise = Noise()
+    appearance: AppearanceSpec | None = None       # None: the default flat look
+    distractors: list[Distractor] = Field(default_factory=list)
     config: dict[str, Any] = Field(default_factory=dict)   # overrides merged into the pipeline configuration
 
     @model_validator(mode="after")

@@ -12,7 +12,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from .scenario import Person, StaticObject
+from .scenario import AppearanceSpec, Distractor, Person, StaticObject
 from .world import World
 
 TRACE_FIELDS = ("t", "x", "y", "theta", "v_cmd", "w_cmd", "v", "w", "odom_x", "odom_y", "odom_theta")
@@ -81,6 +81,8 @@ class Truth(_T):
     objects: list[StaticObject] = Field(default_factory=list)
     persons: list[TruthPerson] = Field(default_factory=list)
     stats: dict[str, int | float] = Field(default_factory=dict)  # protocol counters of the simulated robot
+    distractors: list[Distractor] = Field(default_factory=list)   # drawn, not markers (scenario `distractors:`)
+    appearance: AppearanceSpec | None = None                      # the scenario's `appearance:` (None: flat look)
 
     def driving_time(self) -> float:
         """Pipeline seconds from the first motion command to the end of the run (start-up is not driving)."""
@@ -147,6 +149,8 @@ class TruthRecorder:
             "objects": [o.model_dump() for o in scenario.objects],
             "persons": [{**p.model_dump(), "track": track} for p, track in zip(scenario.persons, self.person_tracks)],
             "stats": stats or {},
+            "distractors": [d.model_dump() for d in scenario.distractors],
+            "appearance": None if scenario.appearance is None else scenario.appearance.model_dump(),
         })
 
 

@@ -211,6 +211,7 @@ class World:
         self.odom = WheelOdometry(scenario.robot.start_odom, noise.odom_xy_std, noise.odom_theta_std,
                                   np.random.default_rng([scenario.seed, 0]))
         self.objects = list(scenario.objects)
+        self.distractors = list(getattr(scenario, "distractors", []))   # drawn only: not in the collision truth
         self.persons = [PersonTrack(tuple(p.start), tuple(p.goal), p.speed, p.radius, p.height, p.start_time,
                                     p.continue_past_goal) for p in scenario.persons]
         self._with_robot = [p.start_with_robot for p in scenario.persons]

@@ -429,3 +429,49 @@ def test_person_starts_walking_with_the_robots_first_motion():
     for _ in range(100):                       # 1 s driving: the first has walked 0.5 m
         w.step(0.2, 0.0)
     assert w.persons_at()[0] == pytest.approx((2.0, 0.5), abs=1e-6)
+
+
+# ---- optional scenario sections: appearance and distractors -------------------------------------------------
+def test_scenario_without_appearance_renders_the_default_look():
+    sc = Scenario(name="t", objects=[StaticObject(x=2.0, y=0.2)])
+    assert sc.appearance is None and sc.distractors == []
+    robot = SimRobot(sc, _cfg(robot={"image_downscale": 2}))
+    img, depth = robot.render()
+    ref, ref_depth = SceneRenderer(PinholeCamera.loomo(2)).render([RenderBody("object", 2.0, 0.2, 0.12, 0.6)])
+    assert np.array_equal(img, ref) and np.array_equal(depth, ref_depth)
+
+
+def test_scenario_appearance_and_distractors_are_drawn_and_recorded(tmp_path):
+    from services.loomo_sim.scenario import load_scenario
+    from services.loomo_sim.truth import load_truth, write_truth
+    text = """
+name: look
+seed: 4
+objects: [{x: 2.0, y: 0.3}]
+appearance: {floor: tiles, wall: stripes, strength: 0.5, jpeg_quality: 0}
+distractors:
+  - {x: 1.6, y: -0.4, radius: 0.15, height: 0.5, shape: box}
+  - {x: 2.5, y: 0.9, radius: 0.1, height: 0.9, shape: cylinder, colour: [40, 40, 200], band: [30, 30, 30]}
+  - {x: 3.0, y: -1.0, radius: 0.12, shape: ball}
+"""
+    path = tmp_path / "look.yaml"
+    path.write_text(text)
+    sc = load_scenario(path)
+    assert sc.appearance.floor == "tiles" and len(sc.distractors) == 3
+    robot = SimRobot(sc, _cfg(robot={"image_downscale": 2}))
+    assert robot.appearance.floor == "tiles" and robot.appearance.wall == "stripes"
+    bodies = robot.render_bodies()
+    assert [b.kind for b in bodies] == ["object", "distractor", "distractor", "distractor"]
+    img, depth = robot.render()
+    assert img.shape == (240, 320, 3) and img.dtype == np.uint8
+    labels = robot.renderer.render(bodies, labels=True)[2]
+    assert [lb.label for lb in labels] == ["marker", "distractor", "distractor", "distractor"]
+    # the depth image is the flat look's: the appearance changes colours only
+    plain = SimRobot(sc.model_copy(update={"appearance": None}), _cfg(robot={"image_downscale": 2}))
+    assert np.array_equal(depth, plain.render()[1]) and not np.array_equal(img, plain.render()[0])
+    with pytest.raises(Exception):
+        Scenario(name="bad", distractors=[{"x": 1.0, "y": 0.0, "shape": "pyramid"}])
+    truth = robot.truth()
+    assert len(truth.distractors) == 3 and truth.appearance.floor == "tiles"
+    back = load_truth(write_truth(tmp_path, truth))
+    assert back.distractors == truth.distractors and back.appearance == truth.appearance
