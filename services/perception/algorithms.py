@@ -12,4 +12,5 @@ DETECTORS = Registry("perception.algo", {
     MarkerDetector.name: MarkerDetector,
     "hog": "services.perception.person:HogPersonDetector",
     "marker+hog": "services.perception.person:MarkerAndPersonDetector",
+    "ssdlite": "services.perception.ssdlite:SsdlitePersonDetector",
 })
