@@ -626,8 +626,9 @@ class SceneRenderer:
         m = mask[v0:v1, u0:u1] > 0
         st = b.style
         if st is not None and (st.light or st.round):
-            ul, ur = (to_px([-half, half], [cam.mount_height] * 2)[:, 0] / _SCALE).tolist()
-            sn = np.clip((self._cols[u0:u1] - 0.5 * (ul + ur)) / max(0.5 * (ur - ul), 1e-6), -1.0, 1.0)
+            ua, ub = (to_px([-half, half], [cam.mount_height] * 2)[:, 0] / _SCALE).tolist()
+            # sn: -1 at the body's right edge in the image, +1 at its left edge
+            sn = np.clip((0.5 * (ua + ub) - self._cols[u0:u1]) / max(0.5 * abs(ub - ua), 1e-6), -1.0, 1.0)
             f = (1.0 + 0.5 * st.light * sn) * (1.0 - 0.5 * st.round * sn * sn)
             iroi = image[v0:v1, u0:u1]
             shaded = iroi.astype(np.float32) * f[None, :, None].astype(np.float32)

@@ -187,3 +187,52 @@ def test_sensor_noise_changes_per_frame_but_is_seeded(cam):
     f0, f1 = r1.render(SCENE)[0], r1.render(SCENE)[0]
     assert not np.array_equal(f0, f1)
     assert np.array_equal(f0, r2.render(SCENE)[0])
+
+
+# ---- random labelled scenes (datasets) ----------------------------------------------------------------------
+from services.loomo_sim.scenes import SceneSettings, random_scene, render_labelled  # noqa: E402
+
+
+def test_random_scene_is_seeded():
+    a = random_scene(np.random.default_rng(11))
+    b = random_scene(np.random.default_rng(11))
+    assert a == b
+    ia, la = render_labelled(a)
+    ib, lb = render_labelled(b)
+    assert np.array_equal(ia, ib) and [x.as_dict() for x in la] == [x.as_dict() for x in lb]
+    assert random_scene(np.random.default_rng(12)) != a
+
+
+def test_random_scenes_cover_the_ranges():
+    rng = np.random.default_rng(0)
+    labels, tags, kinds = [], [], set()
+    for _ in range(120):
+        sc = random_scene(rng)
+        img, lbs = render_labelled(sc)
+        assert img.shape == (240, 320, 3) and img.dtype == np.uint8
+        labels += lbs
+        tags += sc.tags
+        kinds |= {(b.kind, (b.style.shape if b.style else "")) for b in sc.bodies}
+        for b in sc.bodies:
+            assert 0.5 - 0.45 <= math.hypot(b.x, b.y) <= 8.0 + 2.5
+            if b.kind == "person":
+                assert 1.5 <= b.height <= 1.95
+            if b.kind == "object":
+                assert 0.08 <= b.radius <= 0.4
+    assert {"marker", "person", "distractor"} <= {lb.label for lb in labels}
+    assert {("distractor", "box"), ("distractor", "cylinder"), ("distractor", "ball")} <= kinds
+    assert any(lb.cut for lb in labels) and any(lb.occluded_fraction > 0.2 for lb in labels)
+    assert "touching" in tags and "occluding" in tags
+    ranges = [lb.range for lb in labels]
+    assert min(ranges) < 1.0 and max(ranges) > 6.0
+    for lb in labels:
+        x0, y0, x1, y1 = lb.box
+        assert 0 <= x0 <= x1 < 320 and 0 <= y0 <= y1 < 240 and lb.pixels > 0
+
+
+def test_flat_look_scenes_use_the_default_renderer():
+    sc = random_scene(np.random.default_rng(3), SceneSettings(appearance=False, n_distractors=(0, 0)))
+    assert sc.appearance is None and all(b.style is None for b in sc.bodies)
+    img, labels = render_labelled(sc)
+    ref, _ = SceneRenderer(PinholeCamera.loomo(2)).render(list(sc.bodies))
+    assert np.array_equal(img, ref)
