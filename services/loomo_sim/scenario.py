@@ -85,7 +85,8 @@ class Noise(_S):
 #      band_at: 0.6}
 #   # shape: box | cylinder | ball (a ball's height is its diameter); colour and band are BGR 0..255
 #   # (default colour: marker yellow); band: an optional stripe around it at band_at x height.
-#   # Distractors are drawn (colour and depth image) and listed in truth.json; they are not in the collision truth.
+#   # Distractors are drawn (colour and depth image), listed in truth.json and in the collision truth (kind
+#   # "distractor", a circle of their radius): the robot may not drive through one because it is not a marker.
 # Neither section changes the depth image's geometry rules or any existing truth.json field.
 FloorKind = Literal["plain", "tiles", "checker", "planks", "noise", "gradient"]
 WallKind = Literal["plain", "stripes", "panels", "noise", "gradient"]

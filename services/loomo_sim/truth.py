@@ -50,7 +50,7 @@ class Trace(_T):
 
 class Collision(_T):
     """One ground-truth contact episode (services.loomo_sim.world.CollisionMonitor)."""
-    kind: Literal["object", "person"]
+    kind: Literal["object", "person", "distractor"]
     index: int                        # index in the scenario's objects / persons
     t: float                          # simulator seconds at first touch
     t_end: float | None = None        # separation (None: still touching at the end)

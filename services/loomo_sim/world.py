@@ -211,7 +211,8 @@ class World:
         self.odom = WheelOdometry(scenario.robot.start_odom, noise.odom_xy_std, noise.odom_theta_std,
                                   np.random.default_rng([scenario.seed, 0]))
         self.objects = list(scenario.objects)
-        self.distractors = list(getattr(scenario, "distractors", []))   # drawn only: not in the collision truth
+        # not markers, but things a robot can hit all the same: in the collision truth (a circle of their radius)
+        self.distractors = list(getattr(scenario, "distractors", []))
         self.persons = [PersonTrack(tuple(p.start), tuple(p.goal), p.speed, p.radius, p.height, p.start_time,
                                     p.continue_past_goal) for p in scenario.persons]
         self._with_robot = [p.start_with_robot for p in scenario.persons]
@@ -243,6 +244,7 @@ class World:
         self.path_length += math.hypot(x1 - x0, y1 - y0)
         bodies = [("object", i, o.x, o.y, o.radius) for i, o in enumerate(self.objects)]
         bodies += [("person", i, *p.position(self.person_time(i)), p.radius) for i, p in enumerate(self.persons)]
+        bodies += [("distractor", i, d.x, d.y, d.radius) for i, d in enumerate(self.distractors)]
         self.collisions.update(self.t, (x1, y1), bodies)
 
     def odom_expected(self) -> tuple[float, float, float]:

@@ -145,6 +145,16 @@ def test_world_counts_collision_with_object_and_person():
     assert kinds == ["object", "person"]             # robot and person both at (3, 0) at t = 3 s
 
 
+def test_world_counts_collision_with_a_distractor():
+    """A yellow box that is not a marker is still a box: driving into it is a collision."""
+    sc = Scenario.model_validate({"name": "t", "noise": Noise.none().model_dump(),
+                                  "distractors": [{"x": 1.0, "y": 0.0, "radius": 0.15, "height": 0.5}]})
+    w = World(sc, _cfg())
+    for _ in range(200):
+        w.step(1.0, 0.0)
+    assert [(e["kind"], e["index"]) for e in w.collisions.events] == [("distractor", 0)]
+
+
 def test_goal_monitor_needs_one_second_still():
     g = GoalMonitor((3.0, 1.0), 0.2)
     assert not g.update(0.0, (3.05, 1.0), 0.0)
