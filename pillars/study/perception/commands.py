@@ -1,0 +1,65 @@
+"""`pillars train perception` and `pillars eval perception`: the argument parsers (no heavy imports here: torch,
+the renderer and the detectors load when the command runs).
+
+    add_train_parser(train_subparsers)   # under a `train` command
+    add_eval_parser(eval_subparsers)     # under an `eval` command
+"""
+from __future__ import annotations
+
+import argparse
+
+DETECTOR_NAMES = ("marker", "hog", "marker+hog", "cnn")
+
+
+def _run_train(a) -> int:
+    from pillars.study.perception.train import run_train
+    return run_train(a)
+
+
+def _run_eval(a) -> int:
+    from pillars.study.perception.evaluate import run_eval
+    return run_eval(a)
+
+
+def add_train_parser(train_subparsers) -> argparse.ArgumentParser:
+    p = train_subparsers.add_parser("perception", help="train the CNN detector on simulator frames (CPU)")
+    p.add_argument("--out", help="weights file (default services/perception/weights/cnn_detector.pt; "
+                                 "the provenance goes beside it as .json)")
+    p.add_argument("--frames", type=int, default=6000, help="training frames (default 6000)")
+    p.add_argument("--val-frames", type=int, default=400, help="validation frames (default 400)")
+    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--lr", type=float, default=3e-3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    p.add_argument("--jobs", type=int, default=2, help="processes rendering the frames (default 2)")
+    p.add_argument("--max-steps", type=int, help="stop after this many steps (smoke runs)")
+    p.set_defaults(fn=_run_train)
+    return p
+
+
+def add_eval_parser(eval_subparsers) -> argparse.ArgumentParser:
+    p = eval_subparsers.add_parser("perception", help="detectors side by side on the held-out simulator frames")
+    p.add_argument("--frames", type=int, default=500, help="held-out frames (default 500)")
+    p.add_argument("--offset", type=int, default=0, help="first held-out frame")
+    p.add_argument("--detectors", nargs="+", default=list(DETECTOR_NAMES), choices=DETECTOR_NAMES)
+    p.add_argument("--weights", help="CNN weights (default services/perception/weights/cnn_detector.pt)")
+    p.add_argument("--jobs", type=int, default=2, help="processes rendering the frames (default 2)")
+    p.add_argument("--out", help="also write the markdown table to this file")
+    p.set_defaults(fn=_run_eval)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone `python -m pillars.study.perception.commands train|eval perception ...` (until pillars/cli.py
+    wires the two parsers in)."""
+    p = argparse.ArgumentParser(prog="pillars")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    add_train_parser(sub.add_parser("train", help="train a learned model").add_subparsers(dest="what", required=True))
+    add_eval_parser(sub.add_parser("eval", help="evaluate a learned model").add_subparsers(dest="what", required=True))
+    a = p.parse_args(argv)
+    return a.fn(a)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
