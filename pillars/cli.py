@@ -7,6 +7,7 @@ from pathlib import Path
 
 from common.config import ConfigError
 from pillars.study import bench, experiment
+from pillars.study.perception import commands as perception_commands
 from pillars.system import record
 from pillars.tools import replay, topics
 
@@ -96,6 +97,11 @@ def build_parser() -> argparse.ArgumentParser:
     # a broken or missing module is an error here, never a command that silently vanishes.
     for module in (bench, record, replay, topics, experiment):
         module.register(sub)
+    # learned models: `pillars train NAME`, `pillars eval NAME` (perception now; prediction joins later)
+    s = sub.add_parser("train", help="train a learned model reproducibly (weights + provenance)")
+    perception_commands.add_train_parser(s.add_subparsers(dest="train", required=True))
+    s = sub.add_parser("eval", help="evaluate a learned model against the classical methods")
+    perception_commands.add_eval_parser(s.add_subparsers(dest="eval", required=True))
     return p
 
 

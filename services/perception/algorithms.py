@@ -13,4 +13,5 @@ DETECTORS = Registry("perception.algo", {
     "hog": "services.perception.person:HogPersonDetector",
     "marker+hog": "services.perception.person:MarkerAndPersonDetector",
     "ssdlite": "services.perception.ssdlite:SsdlitePersonDetector",
+    "cnn": "services.perception.cnn:CnnDetector",
 })

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-DETECTOR_NAMES = ("marker", "hog", "marker+hog", "cnn")
+DETECTOR_NAMES = ("marker", "hog", "marker+hog", "ssdlite", "cnn")
 
 
 def _run_train(a) -> int:
@@ -48,18 +48,3 @@ def add_eval_parser(eval_subparsers) -> argparse.ArgumentParser:
     p.add_argument("--out", help="also write the markdown table to this file")
     p.set_defaults(fn=_run_eval)
     return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone `python -m pillars.study.perception.commands train|eval perception ...` (until pillars/cli.py
-    wires the two parsers in)."""
-    p = argparse.ArgumentParser(prog="pillars")
-    sub = p.add_subparsers(dest="cmd", required=True)
-    add_train_parser(sub.add_parser("train", help="train a learned model").add_subparsers(dest="what", required=True))
-    add_eval_parser(sub.add_parser("eval", help="evaluate a learned model").add_subparsers(dest="what", required=True))
-    a = p.parse_args(argv)
-    return a.fn(a)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -134,6 +134,9 @@ def make_detectors(names: list[str], weights: str | None = None) -> dict:
     if any(n in names for n in ("hog", "marker+hog")):
         from services.perception.person import HogPersonDetector
         out["hog"] = HogPersonDetector.from_config(cfg)
+    if "ssdlite" in names:                      # the pretrained real-image person detector
+        from services.perception.ssdlite import SsdlitePersonDetector
+        out["ssdlite"] = SsdlitePersonDetector(cfg.max_boxes, num_threads=1)
     if "cnn" in names:
         from services.perception.cnn import CnnDetector
         out["cnn"] = CnnDetector(cfg.max_boxes, weights, threads=1)
@@ -182,7 +185,7 @@ def _fmt(v, n=None, digits=3) -> str:
 
 
 def classes_of(name: str) -> tuple[str, ...]:
-    return {"marker": ("object",), "hog": ("person",)}.get(name, ("object", "person"))
+    return {"marker": ("object",), "hog": ("person",), "ssdlite": ("person",)}.get(name, ("object", "person"))
 
 
 def table(tallies: dict[str, Tally], n_frames: int) -> str:
@@ -264,14 +267,3 @@ def run_eval(a) -> int:
         Path(a.out).write_text(f"# Perception on the held-out simulator frames\n\n{text}")
         print(f"wrote {a.out}")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    import sys
-
-    from pillars.study.perception.commands import main as cmd_main
-    return cmd_main(["eval", "perception", *(argv or sys.argv[1:])])
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

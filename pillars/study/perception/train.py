@@ -216,12 +216,3 @@ def run_train(a) -> int:
     train(out, a.frames, a.val_frames, a.epochs, a.batch, a.lr, a.seed, a.threads, a.jobs, a.max_steps,
           command=cmd)
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    from pillars.study.perception.commands import main as cmd_main
-    return cmd_main(["train", "perception", *(argv or sys.argv[1:])])
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
