@@ -49,6 +49,10 @@ class Experiment:
 PERSON_VARIANTS = (Variant("prrt", "PRRT* (Prediction on)", {"prediction": {"active": True}}),
                    Variant("rrt", "RRT* (Prediction off)", {"prediction": {"active": False}}))
 
+# Issue 10's closed loop: the same world with the classical person detector and with the learned one.
+DETECTOR_VARIANTS = (Variant("hog", "colour markers + HOG persons", {"perception": {"algo": "marker+hog"}}),
+                     Variant("cnn", "CNN (markers and persons)", {"perception": {"algo": "cnn"}}))
+
 EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     Experiment("no_detections", "no_detections",
                (Variant("v025", "v = 0.25 m/s", {"planning": {"speed": 0.25}}),
@@ -62,6 +66,12 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
                description="Crossing person (2.8, -0.2) -> (0.2, 1.3) at 0.25 m/s, diagonally across the path from the front right."),
     Experiment("person_head_on", "person_head_on", PERSON_VARIANTS, rate=1.0,
                description="Head-on person (3.63, 1.21) -> (0, 0) through the goal at 0.25 m/s (the original code's notes)."),
+    *(Experiment(f"detectors_{name}", name, DETECTOR_VARIANTS, rate=1.0, description=text) for name, text in (
+        ("static_objects", "Paper 4.2.2's markers, colour detector vs CNN."),
+        ("person_cross_left", "A person crossing at right angles from the left (enters the view at its edge)."),
+        ("person_cross_right", "A person crossing at right angles from the right (enters the view at its edge)."),
+        ("person_ahead", "A person walking ahead of the robot, slower than it (near, cut by the image edges)."),
+        ("person_at_edge", "A person standing at the edge of the camera's view beside the path."))),
 )}
 
 

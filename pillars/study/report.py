@@ -343,10 +343,29 @@ def build_report(root: Path) -> str:
         if not paper:
             L += t26(rows_of("static_objects", "rrt"), rows_of(exp, "prrt"), rows_of(exp, "rrt"), False, exp)
 
+    for exp in [e for e in exps if e.startswith("detectors_")]:
+        L += [f"## Detectors in the closed loop: `{exp}`", "", exps_desc(meta.get(exp, {})), ""]
+        L += table_variants(exps[exp])
+
     if "person" in exps or "static_objects" in exps:
         L += t26(rows_of("static_objects", "rrt"), rows_of("person", "prrt"), rows_of("person", "rrt"), True,
                  "person")
     return "\n".join(L) + "\n"
+
+
+def table_variants(rows: list[dict]) -> list[str]:
+    """Per variant: runs, reached the goal, runs with a collision (per body kind), path length, clearance."""
+    out = ["| variant | runs | reached the goal | runs with a collision | path length [m] | closest clearance [m] |",
+           "|---|---|---|---|---|---|"]
+    for v in dict.fromkeys(r["variant"] for r in rows):
+        vr = [r for r in rows if r["variant"] == v]
+        hit = sum(1 for r in vr if r["collisions"] > 0)
+        kinds = sorted({k.rstrip("0123456789") for r in vr for k in r["hits"]})
+        clear = [min(r["min_clearance"].values()) for r in vr if r["min_clearance"]]
+        out.append(f"| {v} | {len(vr)} | {sum(r['goal_reached'] for r in vr)} | {hit}"
+                   + (f" ({', '.join(kinds)})" if kinds else "") + f" | {_ms([r['path_length'] for r in completed(vr)], 2)}"
+                   f" | {_ms(clear, 2)} |")
+    return out + [""]
 
 
 def exps_desc(m: dict) -> str:

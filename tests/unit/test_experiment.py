@@ -113,6 +113,22 @@ def test_report_tables_come_from_the_csv(tmp_path):
     assert [r["collisions"] for r in back] == [r["collisions"] for r in prrt + rrt]
 
 
+def test_detector_experiments_get_a_table_per_variant(tmp_path):
+    hog = _rows("hog", [3.1, 3.1, 3.2], 2, "person1")
+    cnn = _rows("cnn", [3.4, 3.6, 3.5], 0, "person1")
+    for r in hog + cnn:
+        r["min_clearance"] = {"person1": -0.1 if r["collisions"] else 0.3}
+    d = tmp_path / "detectors_person_ahead"
+    d.mkdir()
+    er.write_csv(d / "runs.csv", [{**r, "hits": json.dumps(r["hits"]), "min_clearance": json.dumps(r["min_clearance"])}
+                                  for r in hog + cnn])
+    (d / "experiment.json").write_text(json.dumps({"rate": 1.0, "jobs": 2, "wall_s": 10, "description": "ahead"}))
+    text = er.build_report(tmp_path)
+    assert "## Detectors in the closed loop: `detectors_person_ahead`" in text
+    assert "| hog | 3 | 3 | 2 (person) | 3.13 ± 0.06 | 0.03 ± 0.23 |" in text
+    assert "| cnn | 3 | 3 | 0 | 3.50 ± 0.10 | 0.30 ± 0.00 |" in text
+
+
 def test_overruns_come_from_the_loop_counters_of_summary_json():
     loops = {"planning": {"planning": LoopCounters(dt=0.9, ticks=20, overruns=3, worst_lag=0.5)},
              "control": {"control": LoopCounters(dt=0.1, ticks=180, overruns=1, worst_lag=0.06)}}
