@@ -9,7 +9,10 @@ CenterNet-style (Zhou et al., "Objects as Points", 2019), shrunk for one CPU thr
 - head at stride 8 (a 40x30 grid): per class a centre heatmap (sigmoid), per cell the box size as
   log(w / 8), log(h / 8) and the sub-cell offset of the centre.
 Decoding: peaks of the heatmap (3x3 max), score >= score_threshold, centre = (cell + offset) x 8, then greedy
-same-class suppression of boxes overlapping a better one by IoU > nms_iou, best max_boxes first.  Boxes are the
+same-class suppression of boxes overlapping a better one by IoU > nms_iou or lying with their centre inside it and
+mostly (nms_inside) within it (a second peak on one body), best max_boxes first.  Per-class score thresholds,
+chosen on the validation frames when training, are folded into the heatmap bias, so one score_threshold (0.35)
+serves both classes.  Boxes are the
 box of the body's VISIBLE pixels (what the simulator's labels give), in the pixel-edge convention of
 detector.Detection; class "marker" is reported with the label "object" like MarkerDetector's boxes.
 
@@ -37,7 +40,8 @@ WEIGHTS = Path(__file__).resolve().parent / "weights" / "cnn_detector.pt"
 INPUT_W, INPUT_H = 320, 240
 STRIDE = 8
 CLASSES = ("object", "person")             # heatmap channel -> Detection.label (the simulator's "marker" = object)
-DEFAULT_CHANNELS = (8, 16, 32, 64, 64)     # strides 2, 4, 8, 16, 32
+DEFAULT_CHANNELS = (8, 16, 32, 64, 64)     # strides 2, 4, 8, 16, 32 (the shipped weights name their own)
+DEFAULT_SCORE_THRESHOLD = 0.35             # training folds per-class thresholds into the heatmap bias to this
 
 
 class WeightsError(RuntimeError):
@@ -102,10 +106,32 @@ def _iou(a: Detection, b: Detection) -> float:
     return inter / (a.area + b.area - inter)
 
 
-def decode(out: torch.Tensor, max_boxes: int = MAX_BOXES, score_threshold: float = 0.35, nms_iou: float = 0.5,
-           image_size: tuple[int, int] = (INPUT_W, INPUT_H), n_classes: int = len(CLASSES)) -> list[list[Detection]]:
+def _inside_share(a: Detection, b: Detection) -> float:
+    """Share of the smaller box's area inside the other box."""
+    iw = min(a.cx + a.w / 2, b.cx + b.w / 2) - max(a.cx - a.w / 2, b.cx - b.w / 2)
+    ih = min(a.cy + a.h / 2, b.cy + b.h / 2) - max(a.cy - a.h / 2, b.cy - b.h / 2)
+    if iw <= 0 or ih <= 0:
+        return 0.0
+    return iw * ih / min(a.area, b.area)
+
+
+def _duplicate(better: Detection, d: Detection, nms_iou: float, nms_inside: float) -> bool:
+    """d repeats `better` (same class): IoU above nms_iou, or d's centre inside `better` with more than nms_inside
+    of the smaller box inside the other (a second peak on one body: its legs, its head)."""
+    if better.label != d.label:
+        return False
+    if _iou(better, d) > nms_iou:
+        return True
+    inside = abs(d.cx - better.cx) <= better.w / 2 and abs(d.cy - better.cy) <= better.h / 2
+    return inside and _inside_share(better, d) > nms_inside
+
+
+def decode(out: torch.Tensor, max_boxes: int = MAX_BOXES, score_threshold: float = DEFAULT_SCORE_THRESHOLD,
+           nms_iou: float = 0.5, image_size: tuple[int, int] = (INPUT_W, INPUT_H), n_classes: int = len(CLASSES),
+           nms_inside: float = 0.8) -> list[list[Detection]]:
     """Network output (N, C + 4, h, w) -> per image at most max_boxes detections, best first, in pixels of an
-    image of `image_size` (W, H)."""
+    image of `image_size` (W, H).  Same-class duplicates (_duplicate) of a better box are dropped;
+    nms_inside >= 1 turns the containment rule off."""
     W, H = image_size
     sx, sy = W / (out.shape[-1] * STRIDE), H / (out.shape[-2] * STRIDE)
     heat = torch.sigmoid(out[:, :n_classes])
@@ -126,7 +152,7 @@ def decode(out: torch.Tensor, max_boxes: int = MAX_BOXES, score_threshold: float
             if x1 <= x0 or y1 <= y0:
                 continue
             d = Detection(0.5 * (x0 + x1), 0.5 * (y0 + y1), x1 - x0, y1 - y0, float(scores[k]), CLASSES[c])
-            if any(o.label == d.label and _iou(o, d) > nms_iou for o in dets):
+            if any(_duplicate(o, d, nms_iou, nms_inside) for o in dets):
                 continue
             dets.append(d)
             if len(dets) >= max_boxes:

@@ -25,15 +25,23 @@ def add_train_parser(train_subparsers) -> argparse.ArgumentParser:
     p = train_subparsers.add_parser("perception", help="train the CNN detector on simulator frames (CPU)")
     p.add_argument("--out", help="weights file (default services/perception/weights/cnn_detector.pt; "
                                  "the provenance goes beside it as .json)")
-    p.add_argument("--frames", type=int, default=6000, help="training frames (default 6000)")
-    p.add_argument("--val-frames", type=int, default=400, help="validation frames (default 400)")
-    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--frames", type=int, default=9000, help="training frames (default 9000)")
+    p.add_argument("--val-frames", type=int, default=600, help="validation frames (default 600)")
+    p.add_argument("--epochs", type=int, default=9)
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--lr", type=float, default=3e-3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     p.add_argument("--jobs", type=int, default=2, help="processes rendering the frames (default 2)")
     p.add_argument("--max-steps", type=int, help="stop after this many steps (smoke runs)")
+    p.add_argument("--channels", type=int, nargs=5, default=[8, 16, 48, 96, 96],
+                   help="channel widths at strides 2, 4, 8, 16, 32 (default 8 16 48 96 96)")
+    p.add_argument("--hard-share", type=float, default=0.35,
+                   help="share of train and validation frames drawn with the hard settings (default 0.35)")
+    p.add_argument("--distractor-weight", type=float, default=2.0,
+                   help="heatmap loss weight inside distractors' boxes (hard negatives; default 2)")
+    p.add_argument("--no-calibrate", dest="calibrate", action="store_false",
+                   help="keep the 0.35 threshold instead of per-class thresholds chosen on the validation frames")
     p.set_defaults(fn=_run_train)
     return p
 

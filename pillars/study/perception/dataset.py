@@ -61,6 +61,29 @@ HELD_OUT = DataSettings(name="held_out", salt=1,
                         floors=("planks", "gradient"), walls=("noise", "gradient"))
 SETTINGS = {"train": TRAIN, "validation": VALIDATION, "held_out": HELD_OUT}
 
+# Hard-example emphasis for training (pillars train perception --hard-share): the training texture families, but
+# more distractors (most of them yellow, many with a goggle-like band), more yellow shirts, more touching and
+# occluding pairs and the whole appearance-strength range.  Drawn from the upper half of the train and validation
+# seed ranges (HARD_OFFSET) with their own salt, so they never repeat a plain train or validation frame and never
+# touch the held-out seeds or texture families.
+HARD_OFFSET = SPLIT_SIZE // 2
+TRAIN_HARD = DataSettings(name="train_hard", salt=2,
+                          scene=SceneSettings(strength=(0.0, 1.0), n_distractors=(1, 5), p_yellow_distractor=0.8,
+                                              p_band=0.5, p_yellow_shirt=0.3, p_touching=0.5, p_occluding=0.5))
+VALIDATION_HARD = replace(TRAIN_HARD, name="validation_hard")
+
+
+def mixed(name: str, n: int, hard_share: float, jobs: int = 1) -> list[Frame]:
+    """n frames of split "train" or "validation": round(n * hard_share) of them drawn with the hard settings
+    (TRAIN_HARD / VALIDATION_HARD, seeds from the split's first seed + HARD_OFFSET), the rest the plain split."""
+    if name not in ("train", "validation"):
+        raise ValueError(f"mixed() draws train or validation frames, not {name!r}")
+    n_hard = int(round(n * hard_share))
+    if n - n_hard > HARD_OFFSET:
+        raise ValueError(f"at most {HARD_OFFSET} plain frames")
+    hard = TRAIN_HARD if name == "train" else VALIDATION_HARD
+    return split(name, n - n_hard, jobs=jobs) + labelled_frames(SPLITS[name] + HARD_OFFSET, n_hard, hard, jobs)
+
 
 # Labels the detectors are asked for (simulator label -> Detection.label); distractors are negatives.
 DETECTION_LABEL = {"marker": "object", "person": "person"}

@@ -43,8 +43,10 @@ def _radius(w: float, h: float) -> float:
     return max(0.5, r / 3.0 + 0.3)
 
 
-def targets(frames: list[ds.Frame], flips: np.ndarray | None = None):
-    """(heat, heat_weight, reg, reg_mask) arrays for a batch; flips[i] mirrors frame i left-right."""
+def targets(frames: list[ds.Frame], flips: np.ndarray | None = None, distractor_weight: float = 1.0):
+    """(heat, heat_weight, reg, reg_mask) arrays for a batch; flips[i] mirrors frame i left-right.
+    `distractor_weight` multiplies the heatmap loss inside distractors' visible boxes (hard negatives: yellow
+    boxes, cylinders and balls that are not markers), except at real centres."""
     n = len(frames)
     heat = np.zeros((n, N_CLASSES, GRID_H, GRID_W), np.float32)
     weight = np.ones((n, N_CLASSES, GRID_H, GRID_W), np.float32)
@@ -56,6 +58,14 @@ def targets(frames: list[ds.Frame], flips: np.ndarray | None = None):
         flip = bool(flips[i]) if flips is not None else False
         # far first: a nearer body's centre target overwrites a farther one in the same cell
         for lb in sorted(f.labels, key=lambda lb: -lb.range):
+            if lb.label == "distractor" and distractor_weight != 1.0:
+                x0, y0, x1, y1 = ds.edge_box(lb)
+                if flip:
+                    x0, x1 = W - x1, W - x0
+                gx0, gx1 = int(x0 // cnn.STRIDE), int(math.ceil(x1 / cnn.STRIDE))
+                gy0, gy1 = int(y0 // cnn.STRIDE), int(math.ceil(y1 / cnn.STRIDE))
+                weight[i, :, gy0:gy1, gx0:gx1] *= distractor_weight
+                continue
             if lb.label not in CLASS_INDEX:
                 continue
             c = CLASS_INDEX[lb.label]
@@ -97,11 +107,11 @@ def loss_fn(out: torch.Tensor, heat, weight, reg, mask) -> tuple[torch.Tensor, d
     return total, {"heat": l_heat.item(), "size": l_size.item(), "offset": l_off.item()}
 
 
-def _batch(frames: list[ds.Frame], idx: np.ndarray, flips: np.ndarray):
+def _batch(frames: list[ds.Frame], idx: np.ndarray, flips: np.ndarray, distractor_weight: float = 1.0):
     imgs = np.stack([frames[i].image for i in idx])
     imgs = np.where(flips[:, None, None, None], imgs[:, :, ::-1], imgs)
     x = cnn.to_input(np.ascontiguousarray(imgs))
-    t = [torch.from_numpy(a) for a in targets([frames[i] for i in idx], flips)]
+    t = [torch.from_numpy(a) for a in targets([frames[i] for i in idx], flips, distractor_weight)]
     return x, t
 
 
@@ -124,17 +134,65 @@ def score_frame_safe(tally: ev.Tally, dets, frame: ds.Frame) -> None:
     ev.score_frame(tally, dets, frame.labels, frame.image.shape[1])
 
 
+THRESHOLD_GRID = tuple(round(0.2 + 0.025 * k, 3) for k in range(29))      # 0.2 .. 0.9
+FP_COST = 2.0                   # a false positive costs as much as two missed labels (the FP target is the tightest)
+
+
+def choose_thresholds(net, frames: list[ds.Frame]) -> dict:
+    """Per class the heatmap score threshold on the VALIDATION frames that minimises missed labels (0.8-6 m, not
+    don't care) + FP_COST x false positives of that class; returns {class: {threshold, recall, fp, ...}}."""
+    net.eval()
+    with torch.inference_mode():
+        raw = [cnn.decode(net(cnn.to_input([f.image for f in frames[i:i + 32]])), score_threshold=THRESHOLD_GRID[0])
+               for i in range(0, len(frames), 32)]
+    dets = [d for chunk in raw for d in chunk]
+    net.train()
+    lo, hi = ev.TARGET_RANGE
+    out = {}
+    for cls in cnn.CLASSES:
+        best = None
+        for t in THRESHOLD_GRID:
+            tally = ev.Tally()
+            for f, d in zip(frames, dets):
+                score_frame_safe(tally, [x for x in d if x.label != cls or x.score >= t], f)
+            r, n = tally.recall(cls, lambda r: lo <= r.range <= hi)
+            missed = round((1 - (r or 0.0)) * n)
+            cost = missed + FP_COST * tally.fp[cls]
+            if best is None or cost < best["cost"]:
+                best = {"threshold": t, "cost": cost, "recall_0.8-6m": round(r or 0.0, 4), "labels": n,
+                        "missed": missed, "fp": tally.fp[cls], "frames": len(frames)}
+        out[cls] = best
+    return out
+
+
+def fold_thresholds(net, thresholds: dict[str, float], operating: float = cnn.DEFAULT_SCORE_THRESHOLD) -> dict:
+    """Shift each class's heatmap logit bias so that score >= thresholds[cls] becomes score >= `operating` (the
+    detector's one threshold): peaks and their order are unchanged (the sigmoid is monotonic).  Returns the shifts."""
+    def logit(p):
+        return math.log(p / (1 - p))
+    shifts = {}
+    with torch.no_grad():
+        for c, cls in enumerate(cnn.CLASSES):
+            shift = logit(operating) - logit(thresholds[cls])
+            net.out.bias[c] += shift
+            shifts[cls] = round(shift, 4)
+    return shifts
+
+
 def train(out: Path, n_train: int = 8000, n_val: int = 400, epochs: int = 10, batch: int = 32, lr: float = 3e-3,
           seed: int = 0, threads: int = 2, jobs: int = 2, max_steps: int | None = None,
-          channels: tuple[int, ...] = cnn.DEFAULT_CHANNELS, command: str | None = None, log=functools.partial(print, flush=True)) -> dict:
+          channels: tuple[int, ...] = cnn.DEFAULT_CHANNELS, command: str | None = None,
+          hard_share: float = 0.0, distractor_weight: float = 1.0, calibrate: bool = True,
+          log=functools.partial(print, flush=True)) -> dict:
     """Train, validate, write `out` (weights) and `out` with .json (provenance); returns the provenance."""
     t_start = time.perf_counter()
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    log(f"rendering {n_train} train + {n_val} validation frames ({ds.DATASET_VERSION}), {jobs} processes")
-    train_frames = ds.split("train", n_train, jobs=jobs)
-    val_frames = ds.split("validation", n_val, jobs=jobs)
+    log(f"rendering {n_train} train + {n_val} validation frames ({ds.DATASET_VERSION}, hard share {hard_share}), "
+        f"{jobs} processes")
+    train_frames = ds.mixed("train", n_train, hard_share, jobs=jobs)
+    val_frames = ds.mixed("validation", n_val, hard_share, jobs=jobs)
     t_data = time.perf_counter() - t_start
     data_hash = ds.frames_hash(train_frames)
     log(f"  {t_data:.1f} s; train data sha256 {data_hash[:16]}…")
@@ -154,7 +212,7 @@ def train(out: Path, n_train: int = 8000, n_val: int = 400, epochs: int = 10, ba
             idx = order[b * batch:(b + 1) * batch]
             if len(idx) == 0:
                 break
-            x, (heat, weight, reg, mask) = _batch(train_frames, idx, flips[idx])
+            x, (heat, weight, reg, mask) = _batch(train_frames, idx, flips[idx], distractor_weight)
             loss, parts = loss_fn(net(x), heat, weight, reg, mask)
             opt.zero_grad()
             loss.backward()
@@ -177,14 +235,24 @@ def train(out: Path, n_train: int = 8000, n_val: int = 400, epochs: int = 10, ba
             break
     train_s = time.perf_counter() - t_train
     metrics = history[-1] if history else {}
+    calibration, shifts = None, None
+    if calibrate and val_frames:
+        calibration = choose_thresholds(net, val_frames)
+        shifts = fold_thresholds(net, {c: v["threshold"] for c, v in calibration.items()})
+        metrics = {"after_threshold_calibration": True, **ev.summary(validate(net, val_frames))}
+        log("  per-class thresholds on validation: " + ", ".join(f"{c} {v['threshold']}" for c, v in calibration.items())
+            + "; after folding them into the heatmap bias: " + ", ".join(f"{k} {v}" for k, v in metrics.items()))
     prov = {
         "what": "CNN detector weights (services/perception/cnn.py), trained by pillars train perception",
         "format": cnn.FORMAT,
         "data_generator": ds.DATASET_VERSION,
-        "train_seeds": [ds.SPLITS["train"], ds.SPLITS["train"] + n_train - 1],
-        "validation_seeds": [ds.SPLITS["validation"], ds.SPLITS["validation"] + n_val - 1] if n_val else None,
+        "train_seeds": _seed_ranges("train", n_train, hard_share),
+        "validation_seeds": _seed_ranges("validation", n_val, hard_share) if n_val else None,
+        "hard_share": hard_share, "distractor_weight": distractor_weight,
         "train_settings": ds.TRAIN.as_dict(),
+        "train_hard_settings": ds.TRAIN_HARD.as_dict() if hard_share else None,
         "validation_settings": ds.VALIDATION.as_dict(),
+        "validation_hard_settings": ds.VALIDATION_HARD.as_dict() if hard_share else None,
         "train_data_sha256": data_hash,
         "seed": seed, "epochs": epochs, "batch": batch, "lr": lr, "steps": step, "channels": list(channels),
         "threads": threads,
@@ -193,17 +261,28 @@ def train(out: Path, n_train: int = 8000, n_val: int = 400, epochs: int = 10, ba
         "machine": platform.machine(),
         "final_loss": float(np.mean(losses[-20:])) if losses else None,
         "validation_metrics": metrics,
+        "score_thresholds": {c: v["threshold"] for c, v in calibration.items()} if calibration else None,
+        "threshold_calibration": calibration, "heatmap_bias_shift": shifts,
         "validation_history": history,
         "data_seconds": round(t_data, 1), "train_seconds": round(train_s, 1),
         "total_seconds": round(time.perf_counter() - t_start, 1),
     }
     out = Path(out)
-    cnn.save_weights(net, out, data_generator=ds.DATASET_VERSION, train_data_sha256=data_hash, seed=seed)
+    cnn.save_weights(net, out, data_generator=ds.DATASET_VERSION, train_data_sha256=data_hash, seed=seed,
+                     score_thresholds_folded=prov["score_thresholds"])
     prov["weights_bytes"] = out.stat().st_size
     out.with_suffix(".json").write_text(json.dumps(prov, indent=1) + "\n")
     log(f"wrote {out} ({out.stat().st_size / 1e3:.0f} kB) and {out.with_suffix('.json')} "
         f"in {prov['total_seconds']:.0f} s")
     return prov
+
+
+def _seed_ranges(name: str, n: int, hard_share: float) -> list:
+    """[first, last] seed of the plain frames, then [first, last] of the hard ones if any (ds.mixed)."""
+    n_hard = int(round(n * hard_share))
+    first = ds.SPLITS[name]
+    plain = [first, first + n - n_hard - 1]
+    return plain if not n_hard else [plain, [first + ds.HARD_OFFSET, first + ds.HARD_OFFSET + n_hard - 1]]
 
 
 # ---- command line (the parser: pillars/study/perception/commands.py) ------------------------------------------
@@ -212,7 +291,10 @@ def run_train(a) -> int:
     shown = out.relative_to(Path.cwd()) if out.is_relative_to(Path.cwd()) else out
     cmd = (f"pillars train perception --out {shown} --frames {a.frames} --val-frames {a.val_frames} "
            f"--epochs {a.epochs} --batch {a.batch} --lr {a.lr} --seed {a.seed} --threads {a.threads} --jobs {a.jobs}"
-           + (f" --max-steps {a.max_steps}" if a.max_steps else ""))
+           + f" --channels {' '.join(str(c) for c in a.channels)} --hard-share {a.hard_share}"
+           f" --distractor-weight {a.distractor_weight}"
+           + (f" --max-steps {a.max_steps}" if a.max_steps else "") + ("" if a.calibrate else " --no-calibrate"))
     train(out, a.frames, a.val_frames, a.epochs, a.batch, a.lr, a.seed, a.threads, a.jobs, a.max_steps,
-          command=cmd)
+          channels=tuple(a.channels), command=cmd, hard_share=a.hard_share, distractor_weight=a.distractor_weight,
+          calibrate=a.calibrate)
     return 0
