@@ -1,16 +1,15 @@
 name: person_crossing
-description: "Crossing variant of paper 4.2.3: one person walks diagonally across the straight path, from (2.8, -0.2) in front of the robot to the right towards (0.2, 1.3) behind it on the left, at 0.25 m/s, and meets the robot about 6 s after it starts if nobody gives way; the camera sees him for about 4 s before. A planner that only knows where the person is now (RRT*) steers into where he will be; PRRT* (Prediction on) plans against the predicted track. Mapping on (person tracker), HOG detector. (A person crossing at right angles from the side is not seen: HOG finds whole persons only within about 25 degrees of the image centre, and he would be outside that until he is beside the robot.)"
+description: "Crossing variant of paper 4.2.3: one person walks diagonally across the straight path, from (2.8, -0.2) in front of the robot to the right towards (0.2, 1.3) behind it on the left, at 0.25 m/s, and meets the robot about 6 s after it starts if nobody gives way; the camera sees him for about 4 s before. A planner that only knows where the person is now (RRT*) steers into where he will be; PRRT* (Prediction on) plans against the predicted track. Mapping on (person tracker), CNN detector. (Crossings at right angles from either side are the layouts person_cross_left / person_cross_right.)"
 duration_max: 90.0
 goal: [3.0, 1.0]
 persons:
   - {start: [2.8, -0.2], goal: [0.2, 1.3], speed: 0.25, continue_past_goal: true}
 config:
-  # HOG loses a person nearer than ~1.7 m in a 320x240 frame: the padded near pass finds him down to 1.3 m
-  # (1.3x CPU), and predictions outlive the short detection gaps (stale_after 3 s, as forget_after_person).
-  # The velocity is fitted over the last 5 map positions (the tracker's filtered ones) and predicted 4 s ahead,
-  # and the planner reads 4 s of it: the robot would meet the person a few seconds after it last sees him (he
-  # walks out of the camera's view beside the robot), so the prediction's growing σ matters.
-  perception: {algo: hog, dt: 0.25, hog_pad_frac: 0.3}
+  # Predictions outlive short detection gaps (stale_after 3 s, as forget_after_person). The velocity is fitted
+  # over the last 5 map positions (the tracker's filtered ones) and predicted 4 s ahead, and the planner reads
+  # 4 s of it: the robot would meet the person a few seconds after it last sees him (he walks out of the
+  # camera's view beside the robot), so the prediction's growing σ matters.
+  perception: {algo: cnn, dt: 0.25}
   estimation: {mapping: {active: true, algo: tracking}}
   prediction: {active: true, stale_after: 3.0, n_past: 5, horizon: 4.0, n_pred: 4}
   planning: {horizon: 4.0}

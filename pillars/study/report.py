@@ -324,7 +324,7 @@ def build_report(root: Path) -> str:
             continue
         paper = exp == "person"
         L += [f"## {title}", "", exps_desc(meta.get(exp, {})), "",
-              "Tables 20 / 23: Mapping on, detector HOG (the paper's OpenPifPaf cannot run here); Prediction on "
+              "Tables 20 / 23: Mapping on, detector: the project's CNN (the paper's OpenPifPaf cannot run here); Prediction on "
               "(PRRT*) / off (RRT*).", ""]
         L += table_collisions("Table 21: person collisions, with Prediction (PRRT*)", rows_of(exp, "prrt"),
                               ["person1"], [PAPER["t21"]] if paper else None)
@@ -337,7 +337,7 @@ def build_report(root: Path) -> str:
         cl = {v: [r["min_clearance"].get("person1", float("nan")) for r in rows_of(exp, v)] for v in ("prrt", "rrt")}
         seen = {v: [float(r.get("n_person_pobj", 0)) for r in rows_of(exp, v)] for v in ("prrt", "rrt")}
         L += [f"Closest ground-truth clearance robot-person (footprint to body) [m]: PRRT* {_ms(cl['prrt'], 2)}, "
-              f"RRT* {_ms(cl['rrt'], 2)}. p_obj messages with the person per run (HOG saw him): PRRT* "
+              f"RRT* {_ms(cl['rrt'], 2)}. p_obj messages with the person per run (the detector saw him): PRRT* "
               f"{_ms(seen['prrt'], 1)}, RRT* {_ms(seen['rrt'], 1)}.", "",
               f"Figures: `{exp}/fig_prrt.png`, `{exp}/fig_rrt.png` (Figure 10), `{exp}/traces_*.png`.", ""]
         if not paper:
