@@ -22,6 +22,9 @@ clock:
 perception:
   dt: 0.2
   algo: marker
+  cnn_weights: ''
+  cnn_score_threshold: 0.35
+  cnn_threads: 1
   max_boxes: 5
   min_box_area_px: 12
   horizon_row: 0.525
