@@ -115,7 +115,7 @@ def _inside_share(a: Detection, b: Detection) -> float:
     return iw * ih / min(a.area, b.area)
 
 
-def _duplicate(better: Detection, d: Detection, nms_iou: float, nms_inside: float) -> bool:
+def _duplicate(better: Detection, d: Detection, nms_iou: float, nms_inside: float, image_h: float = INPUT_H) -> bool:
     """d repeats `better` (same class): IoU above nms_iou, or d's centre inside `better` with more than nms_inside
     of the smaller box inside the other (a second peak on one body: its legs, its head)."""
     if better.label != d.label:
@@ -123,7 +123,25 @@ def _duplicate(better: Detection, d: Detection, nms_iou: float, nms_inside: floa
     if _iou(better, d) > nms_iou:
         return True
     inside = abs(d.cx - better.cx) <= better.w / 2 and abs(d.cy - better.cy) <= better.h / 2
-    return inside and _inside_share(better, d) > nms_inside
+    return (inside and _inside_share(better, d) > nms_inside) or _stacked(better, d, image_h)
+
+
+STACKED_OVERLAP = 0.8       # share of the narrower box's width that must lie within the other's columns
+
+
+def _stacked(better: Detection, d: Detection, image_h: float) -> bool:
+    """d is the upper part of a near body cut by the image's bottom edge: `better` reaches that edge, d lies
+    above it within its columns (more than STACKED_OVERLAP of the narrower width) and the two boxes touch or
+    overlap.  Such a marker gave a second box on its upper half, and the robot's depth lookup made one position
+    of each: two map entries 1 cm apart for one marker.  (Without the edge condition the rule also dropped a
+    marker standing behind another: 2 % less marker recall on the held-out set.)"""
+    if better.cy + better.h / 2 < image_h - 1 or d.cy >= better.cy:
+        return False
+    left, right = max(better.cx - better.w / 2, d.cx - d.w / 2), min(better.cx + better.w / 2, d.cx + d.w / 2)
+    if right - left < STACKED_OVERLAP * min(better.w, d.w):
+        return False
+    top, bottom = max(better.cy - better.h / 2, d.cy - d.h / 2), min(better.cy + better.h / 2, d.cy + d.h / 2)
+    return bottom >= top
 
 
 def decode(out: torch.Tensor, max_boxes: int = MAX_BOXES, score_threshold: float = DEFAULT_SCORE_THRESHOLD,
@@ -152,7 +170,7 @@ def decode(out: torch.Tensor, max_boxes: int = MAX_BOXES, score_threshold: float
             if x1 <= x0 or y1 <= y0:
                 continue
             d = Detection(0.5 * (x0 + x1), 0.5 * (y0 + y1), x1 - x0, y1 - y0, float(scores[k]), CLASSES[c])
-            if any(_duplicate(o, d, nms_iou, nms_inside) for o in dets):
+            if any(_duplicate(o, d, nms_iou, nms_inside, H) for o in dets):
                 continue
             dets.append(d)
             if len(dets) >= max_boxes:

@@ -100,3 +100,15 @@ def test_detector_max_boxes(tmp_path):
     assert len(det.update(image)) == 1
     with pytest.raises(ValueError):
         CnnDetector(max_boxes=0)
+
+
+def test_a_near_marker_cut_by_the_bottom_edge_gives_one_box():
+    """A second peak on the upper half of a near marker reaching the image's bottom edge is the same body (it made
+    two map entries 1 cm apart); a marker standing above-behind another in open view is kept."""
+    from services.perception.detector import Detection
+    near = Detection(107.0, 202.0, 50.0, 76.0, 0.76, "object")       # reaches y = 240, the bottom edge
+    upper = Detection(108.0, 179.0, 38.0, 58.0, 0.41, "object")
+    assert cnn._duplicate(near, upper, 0.5, 0.8, image_h=240)
+    lifted = Detection(107.0, 150.0, 50.0, 76.0, 0.76, "object")     # the same pair 52 px higher: two markers
+    assert not cnn._duplicate(lifted, Detection(108.0, 127.0, 38.0, 58.0, 0.41, "object"), 0.5, 0.8, image_h=240)
+    assert not cnn._duplicate(near, Detection(108.0, 179.0, 38.0, 58.0, 0.41, "person"), 0.5, 0.8, image_h=240)
