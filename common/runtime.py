@@ -127,6 +127,16 @@ def resolve_config(config: str | None = None, overrides: dict | None = None) -> 
     return load_config(resolve_config_path(config), overrides)
 
 
+def resolve_config_or_report(prog: str, config: str | None = None) -> PillarsConfig | None:
+    """resolve_config for a process's main(): on a bad configuration it prints "prog: <reason>" to stderr and
+    returns None, and the caller exits with EXIT_CONFIG."""
+    try:
+        return resolve_config(config)
+    except ConfigError as e:
+        print(f"{prog}: {e}", file=sys.stderr)
+        return None
+
+
 def resolve_endpoint(connect: str | None, cfg: PillarsConfig) -> str:
     """The Zenoh router endpoint: `connect` (its --connect), else $PILLARS_ROUTER, else transport.connect."""
     return connect or env("PILLARS_ROUTER") or cfg.transport.connect
@@ -191,10 +201,8 @@ def service_main(name: str, run: Callable[[ServiceContext], None], argv: list[st
     args = parser.parse_args(argv)
     setup_logging(args.log_level)
     log = logging.getLogger(name)
-    try:
-        cfg = resolve_config(args.config)
-    except ConfigError as e:
-        print(f"{name}: {e}", file=sys.stderr)
+    cfg = resolve_config_or_report(name, args.config)
+    if cfg is None:
         return EXIT_CONFIG
     from common.bus import Bus, open_client
     endpoint = resolve_endpoint(args.connect, cfg)

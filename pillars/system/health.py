@@ -16,8 +16,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from common.config import ConfigError
-from common.runtime import add_deployment_arguments, resolve_config, resolve_endpoint
+from common.runtime import add_deployment_arguments, resolve_config_or_report, resolve_endpoint
 
 EXIT_OK, EXIT_UNHEALTHY, EXIT_CONFIG = 0, 1, 2
 TCP_LISTEN = "0A"    # the kernel's st value for LISTEN in /proc/net/tcp
@@ -81,10 +80,8 @@ def main(argv: list[str] | None = None) -> int:
         ok = args.listening in listening_ports()
         why = f"port {args.listening} {'is' if ok else 'is not'} listening"
     else:
-        try:
-            cfg = resolve_config(args.config)
-        except ConfigError as e:
-            print(f"health: {e}", file=sys.stderr)
+        cfg = resolve_config_or_report("health", args.config)
+        if cfg is None:
             return EXIT_CONFIG
         endpoint = resolve_endpoint(args.connect, cfg)
         if args.router:

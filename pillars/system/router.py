@@ -7,8 +7,7 @@ import sys
 import threading
 
 from common.bus import open_router
-from common.config import ConfigError
-from common.runtime import install_stop_handlers, resolve_config, setup_logging
+from common.runtime import EXIT_CONFIG, install_stop_handlers, resolve_config_or_report, setup_logging
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -18,11 +17,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     setup_logging()
     log = logging.getLogger("router")
-    try:
-        cfg = resolve_config(args.config)
-    except ConfigError as e:
-        print(f"router: {e}", file=sys.stderr)
-        return 2
+    cfg = resolve_config_or_report("router", args.config)
+    if cfg is None:
+        return EXIT_CONFIG
     listen = args.listen or cfg.transport.router_listen
     stop = threading.Event()
     install_stop_handlers(stop)
