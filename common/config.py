@@ -158,8 +158,13 @@ class PlanningConfig(_Section):
     rewire_max: float = Field(0.4, gt=0)
     goal_tolerance: float = Field(0.2, gt=0)                       # goal region radius for the tree
     arrive_tolerance: float = Field(0.15, gt=0)                    # robot this close to the goal -> goal_reached
-    safety_radius_object: float = Field(0.50, gt=0)                # object + robot footprint + margin [m]
-    safety_radius_person: float = Field(0.60, gt=0)
+    safety_radius_object: float = Field(0.50, gt=0)                # object + robot footprint + margin [m], at least
+    safety_radius_person: float = Field(0.60, gt=0)                # ... (the radius for an object of unknown extent)
+    # An object of estimated radius r (p_obj / map_obj / t_obj `radius`) gets r + robot.footprint_radius + margin
+    # when that is larger than the safety radius above; the fallback never shrinks a circle below
+    # r + robot.footprint_radius (contact).
+    margin_object: float = Field(0.13, ge=0)                        # 0.12 marker + 0.25 footprint + 0.13 = 0.50
+    margin_person: float = Field(0.10, ge=0)                        # 0.25 person + 0.25 footprint + 0.10 = 0.60
     sigma_scale: float = Field(1.0, ge=0)                          # a predicted person's circle grows by this × its σ (t_obj)
     person_radius_max: float = Field(1.2, gt=0)                    # ... up to this radius [m]
     time_budget: float = Field(0.5, gt=0)                          # anytime limit per plan [s]

@@ -99,6 +99,9 @@ class ObjectPosition(_Model):
     x: Finite                     # base_link frame [m]: x forward, y left (Eq. 1)
     y: Finite
     label: str = Field("object", max_length=MAX_LABEL_LEN)
+    # Estimated radius [m]: half the object's width seen by the camera (box width x depth / focal length).
+    # (x, y) is then the object's centre, `radius` behind the surface the depth came from.  0: not estimated.
+    radius: NonNeg = 0.0
 
 
 class PObj(Message):
@@ -132,6 +135,7 @@ class MappedObject(_Model):
     first_seen: NonNeg
     last_seen: NonNeg
     n_obs: int = Field(ge=1)
+    radius: NonNeg = 0.0          # estimated radius [m], fused from p_obj's (0: not estimated)
 
 
 class MapObj(Message):
@@ -151,6 +155,7 @@ class Trajectory(_Model):
     label: str = Field("object", max_length=MAX_LABEL_LEN)
     vx: Finite = 0.0              # estimated velocity [m/s], world frame
     vy: Finite = 0.0
+    radius: NonNeg = 0.0          # the object's estimated radius [m] (map_obj's; 0: not estimated)
     points: list[TrajPoint] = Field(min_length=1, max_length=MAX_TRAJ_POINTS)
 
 

@@ -103,6 +103,8 @@ planning:
   arrive_tolerance: 0.15
   safety_radius_object: 0.5
   safety_radius_person: 0.6
+  margin_object: 0.13
+  margin_person: 0.1
   sigma_scale: 1.0
   person_radius_max: 1.2
   time_budget: 0.5

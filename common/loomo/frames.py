@@ -96,6 +96,17 @@ def image_size(image_downscale: int) -> tuple[int, int]:
     return FULL_WIDTH // image_downscale, FULL_HEIGHT // image_downscale
 
 
+# The Loomo colour camera's intrinsics at 640x480 (original-system.md §e.8); the streamed image of
+# IMG_DOWNSCALE = ds has them divided by ds.  The robot's depth lookup is co-registered with this image.
+LOOMO_FX, LOOMO_FY, LOOMO_CX, LOOMO_CY = 359.5382, 358.7130, 327.4261, 251.9224
+
+
+def focal_length_px(image_downscale: int) -> float:
+    """Horizontal focal length [px] of the streamed image for IMG_DOWNSCALE = ds."""
+    image_size(image_downscale)          # validates ds
+    return LOOMO_FX / image_downscale
+
+
 # ---- payload types -------------------------------------------------------------------------------------------
 class OdomState(NamedTuple):
     x: float        # odom frame [m]

@@ -15,6 +15,8 @@ For each p_obj message (every slot is read, unlike the original's 4 of 5, bug §
    variance falls to α/(2−α) = 1/3 of one detection's, and a walker seen every Δt lags by
    v·Δt·(1−α)/α (5 cm at the paper's 0.25 m/s and 5 Hz), a constant lag that leaves his velocity unbiased.
    Unmatched detections become new *tentative* entries.
+3a. Extent: a detection's radius (p_obj's, from the box width and depth) is folded into the entry's the same
+   way (running mean, then EMA); detections without one (radius 0) leave it as it is.
 3b. Confirmation: one detection is no evidence (the depth image has spurious returns, and a phantom near
    the goal blocks the planner for good).  A tentative entry is confirmed once it has been detected
    min_obs times within confirm_window seconds of its first detection, and dropped if it is not confirmed
@@ -63,10 +65,18 @@ class _Entry:
     last_seen: float
     n_obs: int
     unseen: float = 0.0        # seconds it was in view without being detected
+    radius: float = 0.0        # estimated radius [m] (0: no detection carried one)
+    n_radius: int = 0          # detections that carried a radius
 
     def message(self) -> MappedObject:
         return MappedObject(id=self.id, x=self.x, y=self.y, label=self.label, first_seen=self.first_seen,
-                            last_seen=self.last_seen, n_obs=self.n_obs)
+                            last_seen=self.last_seen, n_obs=self.n_obs, radius=self.radius)
+
+    def absorb_radius(self, r: float, alpha: float) -> None:
+        """Fold one detection's radius estimate in, as the position (running mean, then EMA with alpha)."""
+        if r > 0.0:
+            self.n_radius += 1
+            self.radius += max(alpha, 1.0 / self.n_radius) * (r - self.radius)
 
 
 class SimpleMapping:
@@ -131,7 +141,7 @@ class SimpleMapping:
         self._last_stamp = stamp if self._last_stamp is None else max(self._last_stamp, stamp)
 
         # 1-2: range gate, then world frame.
-        dets = []
+        dets, radii = [], []
         for d in detections:
             x, y = float(d.x), float(d.y)
             if x == 0.0 and y == 0.0:
@@ -140,6 +150,8 @@ class SimpleMapping:
                 continue
             wx, wy = body_to_world(pose, x, y)
             dets.append((wx, wy, getattr(d, "label", "object")))
+            r = float(getattr(d, "radius", 0.0) or 0.0)
+            radii.append(r if math.isfinite(r) and r > 0.0 else 0.0)
 
         # 4 (done first, so an object that expired by now is not revived by this detection): forget
         # objects that should have been seen in the time since the previous update but were not.
@@ -167,6 +179,7 @@ class SimpleMapping:
             e = entries[c]
             e.n_obs += 1
             self._absorb(e, dets[r][0], dets[r][1], stamp)
+            e.absorb_radius(radii[r], self.alpha)
             e.last_seen = max(e.last_seen, stamp)
             e.unseen = 0.0
             matched_dets.add(r)
@@ -175,6 +188,7 @@ class SimpleMapping:
         for r, (wx, wy, lab) in enumerate(dets):
             if r not in matched_dets:
                 e = self._new_entry(wx, wy, lab, stamp)
+                e.absorb_radius(radii[r], self.alpha)
                 self._objects[e.key] = e
                 self._next_key += 1
                 self._confirm(e)

@@ -14,6 +14,7 @@ pose of up to 0.3 s later, about 10 cm off at 2 m range while the robot turns at
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from collections import deque
 
@@ -31,13 +32,41 @@ def bboxes_to_boxes(msg: m.BBoxes, width: int, height: int) -> list[lp.Box]:
     return [lp.Box(b.cx * sx, b.cy * sy, b.w * sx, b.h * sy, 1.0) for b in msg.boxes[:lp.N_SLOTS]]
 
 
-def positions_to_objects(slots: list[tuple[float, float] | None],
-                         labels: list[str] | None = None) -> list[m.ObjectPosition]:
+MAX_EXTENT_RADIUS = 3.0     # [m] a wider estimate is a box/depth mismatch (a box across the room), not an object
+
+
+def object_extent(x: float, y: float, box_w_px: float, fx_px: float) -> tuple[float, float, float]:
+    """One answered slot -> (x, y, radius): the object's centre and radius in the robot frame.
+
+    The robot's depth lookup gives the surface facing the camera (the median depth inside the box) at (x, y)
+    on the box's bearing; the object's centre lies r further along that ray, at z-depth z_c = x (1 + r / d),
+    and an upright object of radius r there spans 2 r fx / z_c pixels.  So with k = box_w / (2 fx):
+    r = k z_c, i.e. r = k x / (1 - k x / d).  A box cut by the image border gives too small a radius (the
+    planner then uses its per-class default, the larger of the two)."""
+    d = math.hypot(x, y)
+    if not (box_w_px > 0 and fx_px > 0 and x > 0 and d > 0):
+        return x, y, 0.0
+    k = 0.5 * box_w_px / fx_px
+    denom = 1.0 - k * x / d
+    r = MAX_EXTENT_RADIUS if denom <= 0 else min(MAX_EXTENT_RADIUS, k * x / denom)
+    k = (d + r) / d
+    return x * k, y * k, r
+
+
+def positions_to_objects(slots: list[tuple[float, float] | None], labels: list[str] | None = None,
+                         widths_px: list[float] | None = None, fx_px: float = 0.0) -> list[m.ObjectPosition]:
     """Answered slots -> p_obj objects.  The robot protocol has no class (only a 0/1 valid flag), so the label of
-    slot i is that of box i of the box frame the positions answer (`labels`), "object" when unknown."""
-    labels = labels or []
-    return [m.ObjectPosition(x=p[0], y=p[1], label=labels[i] if i < len(labels) else "object")
-            for i, p in enumerate(slots) if p is not None]
+    slot i is that of box i of the box frame the positions answer (`labels`), "object" when unknown; with that
+    box's width (`widths_px`, pixels of the robot's image, focal length fx_px) the object's extent is estimated
+    (object_extent), else radius 0 (unknown) and the position as the robot gave it."""
+    labels, widths_px = labels or [], widths_px or []
+    out = []
+    for i, p in enumerate(slots):
+        if p is None:
+            continue
+        x, y, r = object_extent(p[0], p[1], widths_px[i], fx_px) if i < len(widths_px) else (p[0], p[1], 0.0)
+        out.append(m.ObjectPosition(x=x, y=y, radius=r, label=labels[i] if i < len(labels) else "object"))
+    return out
 
 
 class LoomoGateway:
@@ -46,6 +75,7 @@ class LoomoGateway:
         self.log = log or logging.getLogger("loomo_gateway")
         self.ds = cfg.robot.image_downscale
         self.width, self.height = lp.image_size(self.ds)
+        self.fx = lp.focal_length_px(self.ds)
         # physical limits: v_max, and w_max of a differential drive whose wheels both reach v_max
         self.gate = CommandGate(cfg.gateway.command_deadline, self.log, v_limit=cfg.robot.v_max_physical,
                                 w_limit=2.0 * cfg.robot.v_max_physical / cfg.robot.wheelbase)
@@ -56,9 +86,10 @@ class LoomoGateway:
         self._positions = lp.FrameValidator("positions (+3)", lp.decode_positions, self.log)
         self._positions_pred = lp.FrameValidator("positions (+4)", lp.decode_positions, self.log)
         self.counts = {"camera": 0, "x_imu": 0, "p_obj": 0, "bboxes_sent": 0, "cmds_sent": 0, "bboxes_refused": 0}
-        # (image stamp, box labels by slot) of box frames sent and not yet answered (FIFO; cleared when either
-        # port reconnects): the answer's positions get the stamp and the labels of the boxes they come from
-        self._box_stamps: deque[tuple[float, list[str]]] = deque(maxlen=8)
+        # (image stamp, box labels, box widths [robot px] by slot) of box frames sent and not yet answered (FIFO;
+        # cleared when either port reconnects): the answer's positions get the stamp, the labels and the
+        # extents of the boxes they come from
+        self._box_stamps: deque[tuple[float, list[str], list[float]]] = deque(maxlen=8)
         self._box_lock = threading.Lock()
         g = cfg.gateway
         handlers = {lp.PORT_IMAGE: self._on_image, lp.PORT_STATE: self._on_state,
@@ -127,7 +158,8 @@ class LoomoGateway:
                 self.log.warning("bboxes with header.valid False not forwarded")
             return
         try:
-            frame = lp.encode_boxes(bboxes_to_boxes(msg, self.width, self.height))
+            boxes = bboxes_to_boxes(msg, self.width, self.height)
+            frame = lp.encode_boxes(boxes)
         except lp.ProtocolError as e:
             self.counts["bboxes_refused"] += 1
             self.log.error("bboxes not forwarded: %s", e)
@@ -135,7 +167,8 @@ class LoomoGateway:
         with self._box_lock:
             if self.clients[lp.PORT_BOXES].send(frame):
                 self.counts["bboxes_sent"] += 1
-                self._box_stamps.append((msg.image_stamp, [b.label for b in msg.boxes[:lp.N_SLOTS]]))
+                self._box_stamps.append((msg.image_stamp, [b.label for b in msg.boxes[:lp.N_SLOTS]],
+                                         [b.w for b in boxes]))
 
     # -- robot -> pipeline ------------------------------------------------------------------------------------
     def _on_image(self, frame: bytes) -> None:
@@ -155,6 +188,6 @@ class LoomoGateway:
         if slots is None:
             return
         with self._box_lock:
-            stamp, labels = self._box_stamps.popleft() if self._box_stamps else (self.clock.now(), [])
-        self._pub_p_obj.publish(stamp=stamp, objects=positions_to_objects(slots, labels))
+            stamp, labels, widths = self._box_stamps.popleft() if self._box_stamps else (self.clock.now(), [], [])
+        self._pub_p_obj.publish(stamp=stamp, objects=positions_to_objects(slots, labels, widths, self.fx))
         self.counts["p_obj"] += 1

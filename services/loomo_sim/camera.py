@@ -32,10 +32,8 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from common.loomo.frames import image_size
+from common.loomo.frames import LOOMO_CX, LOOMO_CY, LOOMO_FX, LOOMO_FY, image_size
 
-# ---- Loomo colour intrinsics at 640x480 (§e.8) -------------------------------------------------------------
-LOOMO_FX, LOOMO_FY, LOOMO_CX, LOOMO_CY = 359.5382, 358.7130, 327.4261, 251.9224
 CAMERA_HEIGHT = 0.80        # [m] above the floor
 DEPTH_MAX_MM = 6000         # beyond this the depth camera gives no return (0)
 

@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from common.config import RobotConfig
 from common.geometry import body_to_world
 
 log = logging.getLogger("planning.obstacles")
@@ -30,6 +31,8 @@ class Obstacle:
     y: np.ndarray
     label: str = "object"
     spread: np.ndarray | None = None    # added to the radius at each point [m] (None: 0)
+    contact_radius: float = 0.0         # object + robot footprint [m]: inside it the two touch; no fallback
+    #                                     may shrink the safety radius below it
 
     def __post_init__(self):
         self.t = np.atleast_1d(np.asarray(self.t, dtype=float))
@@ -49,8 +52,13 @@ class Obstacle:
             raise ValueError(f"obstacle {self.id}: bad radius {self.radius}")
 
     @classmethod
-    def static(cls, id: int, x: float, y: float, radius: float, label: str = "object") -> "Obstacle":
-        return cls(id=id, radius=radius, t=[0.0], x=[x], y=[y], label=label)
+    def static(cls, id: int, x: float, y: float, radius: float, label: str = "object",
+               contact_radius: float = 0.0) -> "Obstacle":
+        return cls(id=id, radius=radius, t=[0.0], x=[x], y=[y], label=label, contact_radius=contact_radius)
+
+    def scaled(self, scale: float) -> "Obstacle":
+        """The planner's fallback: safety radius (and spread) × scale, but never below the contact radius."""
+        return replace(self, radius=max(self.contact_radius, self.radius * scale), spread=self.spread * scale)
 
     @property
     def is_static(self) -> bool:
@@ -68,8 +76,23 @@ class Obstacle:
         return self.radius + np.interp(np.asarray(t, dtype=float), self.t, self.spread)
 
 
-def safety_radius(planning_cfg, label: str) -> float:
-    return planning_cfg.safety_radius_person if label == "person" else planning_cfg.safety_radius_object
+def safety_radius(planning_cfg, label: str, extent: float = 0.0, footprint: float | None = None
+                  ) -> tuple[float, float]:
+    """(safety radius, contact radius) [m] of an object of class `label` and estimated radius `extent`
+    (0: unknown) for a robot of footprint radius `footprint` (None: the RobotConfig default).
+
+    Unknown extent: the configured safety_radius_<label>, which assumes the paper's objects (a 0.12 m marker,
+    a 0.25 m person); its contact radius is what that assumption leaves after the margin.  Known extent:
+    extent + footprint + margin_<label> where that is larger, so an object wider than the configured circle
+    minus the footprint is never entered, and a small or partly seen one never gets less than the default."""
+    if footprint is None:
+        footprint = RobotConfig().footprint_radius
+    person = label == "person"
+    base = planning_cfg.safety_radius_person if person else planning_cfg.safety_radius_object
+    margin = planning_cfg.margin_person if person else planning_cfg.margin_object
+    extent = extent if (extent > 0.0 and math.isfinite(extent)) else 0.0
+    contact = max(extent + footprint, base - margin)
+    return max(base, extent + footprint + margin), contact
 
 
 def positions_at(obstacles: list[Obstacle], t: float) -> np.ndarray:
@@ -211,15 +234,17 @@ def path_collides(xy, t, obstacles, escape_from=None) -> bool:
 
 
 # ---- building the obstacle list from messages --------------------------------------------------------------
-def obstacles_from_map_obj(msg, planning_cfg) -> list[Obstacle]:
-    """Map_obj (world frame, static estimates): one point per object, valid at all times."""
+def obstacles_from_map_obj(msg, planning_cfg, footprint: float | None = None) -> list[Obstacle]:
+    """Map_obj (world frame, static estimates): one point per object, valid at all times, its circle sized
+    by its estimated radius (safety_radius)."""
     out = []
     for o in msg.objects:
-        out.append(Obstacle.static(o.id, o.x, o.y, safety_radius(planning_cfg, o.label), o.label))
+        r, contact = safety_radius(planning_cfg, o.label, o.radius, footprint)
+        out.append(Obstacle.static(o.id, o.x, o.y, r, o.label, contact))
     return out
 
 
-def obstacles_from_t_obj(msg, planning_cfg, now: float) -> list[Obstacle]:
+def obstacles_from_t_obj(msg, planning_cfg, now: float, footprint: float | None = None) -> list[Obstacle]:
     """T_obj (world frame): point times are relative to the message stamp; shift them to "seconds from now",
     replace the part already in the past by the interpolated position at t = 0, and drop points beyond the
     planning horizon (predictions that far ahead are not trusted, Table 9 T_h_path).  A person's safety
@@ -232,7 +257,7 @@ def obstacles_from_t_obj(msg, planning_cfg, now: float) -> list[Obstacle]:
         t = np.array([p.t for p in pts]) - age
         x = np.array([p.x for p in pts])
         y = np.array([p.y for p in pts])
-        radius = safety_radius(planning_cfg, tr.label)
+        radius, contact = safety_radius(planning_cfg, tr.label, tr.radius, footprint)
         # a person's circle grows with the prediction's uncertainty, up to person_radius_max
         k = planning_cfg.sigma_scale if tr.label == "person" else 0.0
         sig = np.array([p.sigma for p in pts])
@@ -248,18 +273,21 @@ def obstacles_from_t_obj(msg, planning_cfg, now: float) -> list[Obstacle]:
             spread = np.concatenate([[s0], spread[future]])
         else:
             t = np.zeros(1)
-        out.append(Obstacle(id=tr.id, radius=radius, t=t, x=x, y=y, label=tr.label, spread=spread))
+        out.append(Obstacle(id=tr.id, radius=radius, t=t, x=x, y=y, label=tr.label, spread=spread,
+                            contact_radius=contact))
     return out
 
 
-def obstacles_from_p_obj(msg, x_v, planning_cfg, first_id: int = 1) -> list[Obstacle]:
+def obstacles_from_p_obj(msg, x_v, planning_cfg, first_id: int = 1, footprint: float | None = None
+                         ) -> list[Obstacle]:
     """P_obj (base_link frame) with the robot state current when it arrived -> static world obstacles.
     Used when Mapping is off; the detections carry no ids, so they get consecutive ones."""
     pose = (x_v.x, x_v.y, x_v.theta) if hasattr(x_v, "x") else tuple(x_v)
     out = []
     for k, o in enumerate(msg.objects):
         wx, wy = body_to_world(pose, o.x, o.y)
-        out.append(Obstacle.static(first_id + k, wx, wy, safety_radius(planning_cfg, o.label), o.label))
+        r, contact = safety_radius(planning_cfg, o.label, o.radius, footprint)
+        out.append(Obstacle.static(first_id + k, wx, wy, r, o.label, contact))
     return out
 
 

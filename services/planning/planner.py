@@ -9,7 +9,8 @@
    plan is not at least `improvement` (10 %) faster, so the robot does not switch sides every cycle;
 4. no new path: keep the previous one while it is still free ("hold");
 5. still nothing: steps 2-4 once more in the same cycle with the safety radii scaled by
-   planning.fallback_radius_scale and no search margin (a narrow corridor, e.g. between markers whose
+   planning.fallback_radius_scale (never below an object's contact radius: its extent plus the robot's
+   footprint) and no search margin (a narrow corridor, e.g. between markers whose
    estimates are a little off, must not stop the robot for good: with no_path control stops, the camera
    sees the same scene and nothing changes); such a plan is published as usual with a warning;
 5b. still nothing: PRRT* once more with the full radii and the root's edges free in every direction, the
@@ -24,7 +25,6 @@ A path that enters a safety circle (of the radii of the attempt that made it) is
 from __future__ import annotations
 
 import logging
-import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -261,8 +261,7 @@ class Planner:
         scale = self.pcfg.fallback_radius_scale
         attempts = [(obstacles, self.search_margin, False, False)]
         if scale < 1.0:
-            attempts.append(([dataclasses.replace(ob, radius=ob.radius * scale, spread=ob.spread * scale)
-                             for ob in obstacles], 0.0, True, False))
+            attempts.append(([ob.scaled(scale) for ob in obstacles], 0.0, True, False))
         if self.pcfg.algo == "prrt_star" and not any(ob.label == "person" for ob in obstacles):
             # only among static objects: a person blocking the way moves on, so waiting is better there
             attempts.append((obstacles, self.search_margin, False, True))

@@ -41,7 +41,7 @@ class ObstacleInputs:
         if x_v is None:
             self.log.warning("planning: p_obj before any x_v; cannot place it in the world frame, dropped")
             return
-        obs = obstacles_from_p_obj(msg, x_v, self.cfg.planning)
+        obs = obstacles_from_p_obj(msg, x_v, self.cfg.planning, footprint=self.cfg.robot.footprint_radius)
         with self._lock:
             self.p_obj_obstacles, self.p_obj_stamp = obs, msg.header.stamp
 
@@ -49,13 +49,14 @@ class ObstacleInputs:
         pc = self.cfg.planning
         with self._lock:
             map_obj, t_obj, p_obs = self.map_obj, self.t_obj, list(self.p_obj_obstacles)
-        static = obstacles_from_map_obj(map_obj, pc) if map_obj is not None else []
+        fp = self.cfg.robot.footprint_radius
+        static = obstacles_from_map_obj(map_obj, pc, fp) if map_obj is not None else []
         if not self.cfg.estimation.mapping.active:
             static = p_obs
         moving = []
         # predictions older than the horizon say nothing about now: fall back to the static estimates
         if t_obj is not None and now - t_obj.header.stamp <= pc.horizon + pc.dt:
-            moving = obstacles_from_t_obj(t_obj, pc, now)
+            moving = obstacles_from_t_obj(t_obj, pc, now, fp)
             if not self.cfg.estimation.mapping.active and moving:
                 static = []                # the same detections, predicted (ids are not comparable)
         return merge_obstacles(static, moving)

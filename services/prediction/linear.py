@@ -38,6 +38,7 @@ class Observation:
     x: float           # world frame [m]
     y: float
     label: str = "object"
+    radius: float = 0.0   # estimated object radius [m] (0: not estimated), passed on to t_obj
 
 
 def ls_velocity(t: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -78,6 +79,7 @@ class ConstantVelocityPredictor:
         self.sigma_p, self.sigma_v_min = float(sigma_p), float(sigma_v_min)
         self._hist: dict[int, deque] = {}
         self._label: dict[int, str] = {}
+        self._radius: dict[int, float] = {}
 
     @classmethod
     def from_config(cls, prediction_cfg) -> "ConstantVelocityPredictor":
@@ -101,6 +103,8 @@ class ConstantVelocityPredictor:
                 continue                       # not newer than what we have
             h.append((float(o.t), float(o.x), float(o.y)))
             self._label[o.id] = o.label
+            if o.radius > 0:
+                self._radius[o.id] = float(o.radius)
 
     def predict(self, now: float) -> list[Trajectory]:
         taus = np.linspace(0.0, self.horizon, self.n_pred + 1)
@@ -111,6 +115,7 @@ class ConstantVelocityPredictor:
             if now - t_k > self.stale_after:
                 del self._hist[id_]
                 self._label.pop(id_, None)
+                self._radius.pop(id_, None)
                 continue
             arr = np.asarray(h)
             v, v_err = ls_velocity_with_error(arr[:, 0], arr[:, 1:3])
@@ -121,7 +126,8 @@ class ConstantVelocityPredictor:
             pts = [TrajPoint(x=float(x_k + v[0] * a), y=float(y_k + v[1] * a), t=float(tau),
                              sigma=float(math.hypot(self.sigma_p, sigma_v * a)))
                    for a, tau in zip(ahead, taus)]
-            out.append(Trajectory(id=id_, label=self._label.get(id_, "object"), vx=float(v[0]), vy=float(v[1]),
+            out.append(Trajectory(id=id_, label=self._label.get(id_, "object"), radius=self._radius.get(id_, 0.0),
+                                  vx=float(v[0]), vy=float(v[1]),
                                   points=pts))
         return out
 

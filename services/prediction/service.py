@@ -25,7 +25,7 @@ POSE_WAIT = 0.2           # how long a p_obj may wait for an x_v covering its st
 
 
 def map_observations(map_msg) -> list[Observation]:
-    return [Observation(o.id, o.last_seen, o.x, o.y, o.label) for o in map_msg.objects]
+    return [Observation(o.id, o.last_seen, o.x, o.y, o.label, o.radius) for o in map_msg.objects]
 
 
 def run(ctx: ServiceContext) -> None:

@@ -29,6 +29,7 @@ class _Track:
     y: float
     label: str
     last_seen: float
+    radius: float = 0.0
 
 
 class PObjTracker:
@@ -44,13 +45,14 @@ class PObjTracker:
 
     def update(self, detections, pose, stamp: float) -> list[Observation]:
         stamp = float(stamp)
-        dets = []
+        dets, radii = [], []
         for d in detections:
             x, y = float(d.x), float(d.y)
             if (x == 0.0 and y == 0.0) or math.hypot(x, y) > self.range_max:
                 continue
             wx, wy = body_to_world(pose, x, y)
             dets.append((wx, wy, getattr(d, "label", "object")))
+            radii.append(float(getattr(d, "radius", 0.0) or 0.0))
 
         # forgotten before the association, so an expired track is not revived by this detection
         for id_ in [i for i, tr in self._tracks.items() if stamp - tr.last_seen > self.memory]:
@@ -61,12 +63,13 @@ class PObjTracker:
         for r, c in associate(dets, [(tr.x, tr.y, tr.label) for tr in self._tracks.values()], self.motion_max):
             tr = self._tracks[ids[c]]
             tr.x, tr.y = dets[r][0], dets[r][1]
+            tr.radius = radii[r] or tr.radius
             # a detection older than the track's newest keeps last_seen (stamps may come out of order)
             tr.last_seen = max(tr.last_seen, stamp)
             matched.add(r)
         for r, (wx, wy, label) in enumerate(dets):
             if r not in matched:
-                self._tracks[self._next_id] = _Track(wx, wy, label, stamp)
+                self._tracks[self._next_id] = _Track(wx, wy, label, stamp, radii[r])
                 self._next_id += 1
-        return [Observation(id_, tr.last_seen, tr.x, tr.y, tr.label)
+        return [Observation(id_, tr.last_seen, tr.x, tr.y, tr.label, tr.radius)
                 for id_, tr in sorted(self._tracks.items()) if tr.last_seen == stamp]

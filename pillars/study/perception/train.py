@@ -30,6 +30,9 @@ from pillars.study.perception import dataset as ds
 from pillars.study.perception import evaluate as ev
 from services.perception import cnn
 
+# Training precision: "bf16" runs the forward and backward passes under torch.autocast(bfloat16) with the
+# master weights, optimiser and loss in fp32 (mixed precision); "fp32" everything in fp32.  Inference is fp32.
+PRECISIONS = ("bf16", "fp32")
 GRID_W, GRID_H = cnn.INPUT_W // cnn.STRIDE, cnn.INPUT_H // cnn.STRIDE
 N_CLASSES = len(cnn.CLASSES)
 CLASS_INDEX = {lab: cnn.CLASSES.index(det) for lab, det in ds.DETECTION_LABEL.items()}
@@ -183,7 +186,7 @@ def train(out: Path, n_train: int = 8000, n_val: int = 400, epochs: int = 10, ba
           seed: int = 0, threads: int = 2, jobs: int = 2, max_steps: int | None = None,
           channels: tuple[int, ...] = cnn.DEFAULT_CHANNELS, command: str | None = None,
           hard_share: float = 0.0, distractor_weight: float = 1.0, calibrate: bool = True,
-          log=functools.partial(print, flush=True)) -> dict:
+          precision: str = "bf16", log=functools.partial(print, flush=True)) -> dict:
     """Train, validate, write `out` (weights) and `out` with .json (provenance); returns the provenance."""
     t_start = time.perf_counter()
     torch.set_num_threads(threads)
@@ -196,7 +199,12 @@ def train(out: Path, n_train: int = 8000, n_val: int = 400, epochs: int = 10, ba
     t_data = time.perf_counter() - t_start
     data_hash = ds.frames_hash(train_frames)
     log(f"  {t_data:.1f} s; train data sha256 {data_hash[:16]}…")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, not {precision!r}")
+    bf16 = precision == "bf16"
     net = cnn.CenterNetSmall(channels)
+    if bf16:     # oneDNN's bf16 convolutions want NHWC; 2.3x faster per step on this machine's AMX cores
+        net = net.to(memory_format=torch.channels_last)
     net.train()
     steps_per_epoch = max(1, n_train // batch)
     total_steps = steps_per_epoch * epochs if max_steps is None else max_steps
@@ -213,7 +221,11 @@ def train(out: Path, n_train: int = 8000, n_val: int = 400, epochs: int = 10, ba
             if len(idx) == 0:
                 break
             x, (heat, weight, reg, mask) = _batch(train_frames, idx, flips[idx], distractor_weight)
-            loss, parts = loss_fn(net(x), heat, weight, reg, mask)
+            if bf16:
+                x = x.contiguous(memory_format=torch.channels_last)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                y = net(x)
+            loss, parts = loss_fn(y.float(), heat, weight, reg, mask)     # the loss in fp32 either way
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -234,6 +246,7 @@ def train(out: Path, n_train: int = 8000, n_val: int = 400, epochs: int = 10, ba
         if done:
             break
     train_s = time.perf_counter() - t_train
+    net = net.to(memory_format=torch.contiguous_format)     # the weights file holds plain fp32 NCHW tensors
     metrics = history[-1] if history else {}
     calibration, shifts = None, None
     if calibrate and val_frames:
@@ -255,7 +268,7 @@ def train(out: Path, n_train: int = 8000, n_val: int = 400, epochs: int = 10, ba
         "validation_hard_settings": ds.VALIDATION_HARD.as_dict() if hard_share else None,
         "train_data_sha256": data_hash,
         "seed": seed, "epochs": epochs, "batch": batch, "lr": lr, "steps": step, "channels": list(channels),
-        "threads": threads,
+        "threads": threads, "precision": precision,
         "command": command or " ".join(sys.argv),
         "torch": torch.__version__, "numpy": np.__version__, "python": platform.python_version(),
         "machine": platform.machine(),
@@ -293,8 +306,9 @@ def run_train(a) -> int:
            f"--epochs {a.epochs} --batch {a.batch} --lr {a.lr} --seed {a.seed} --threads {a.threads} --jobs {a.jobs}"
            + f" --channels {' '.join(str(c) for c in a.channels)} --hard-share {a.hard_share}"
            f" --distractor-weight {a.distractor_weight}"
-           + (f" --max-steps {a.max_steps}" if a.max_steps else "") + ("" if a.calibrate else " --no-calibrate"))
+           + f" --precision {a.precision}" + (f" --max-steps {a.max_steps}" if a.max_steps else "")
+           + ("" if a.calibrate else " --no-calibrate"))
     train(out, a.frames, a.val_frames, a.epochs, a.batch, a.lr, a.seed, a.threads, a.jobs, a.max_steps,
           channels=tuple(a.channels), command=cmd, hard_share=a.hard_share, distractor_weight=a.distractor_weight,
-          calibrate=a.calibrate)
+          calibrate=a.calibrate, precision=a.precision)
     return 0
