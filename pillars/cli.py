@@ -17,6 +17,12 @@ def _cmd_up(a) -> int:
     return up(a.config, robot_host=a.robot, scenario=a.scenario)
 
 
+# `pillars run` exit codes by outcome (pillars.system.artifacts.RunSummary); 2 is a bad configuration or scenario
+RUN_EXIT = {"goal_reached": 0, "failed": 1, "blocked": 3, "timeout": 4, "interrupted": 4}
+RUN_EXIT_HELP = ("exit codes: 0 goal reached without collision; 1 failed (any collision, or the run broke); "
+                 "2 bad configuration or scenario; 3 blocked (no path, robot stopped); 4 timeout or interrupted")
+
+
 def _cmd_run(a) -> int:
     from common.runtime import setup_logging
     from pillars.study.figures import plot_run     # matplotlib only for this command
@@ -25,9 +31,7 @@ def _cmd_run(a) -> int:
     res = run_scenario(a.scenario, Path(a.out) if a.out else None, rate=a.rate, config_path=a.config,
                        echo=a.verbose, record=a.record, record_keys=a.record_keys or None, figure=plot_run)
     print(res.summary())
-    if res.outcome == "failed":
-        return 1
-    return 0 if res.goal_reached and res.collisions == 0 else 4
+    return RUN_EXIT[res.outcome]
 
 
 def _cmd_schema(a) -> int:
@@ -70,7 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scenario", default="static_objects", help="world of the simulated Loomo")
     s.set_defaults(fn=_cmd_up)
 
-    s = sub.add_parser("run", help="run one scenario headless to its end and report the outcome")
+    s = sub.add_parser("run", help="run one scenario headless to its end and report the outcome",
+                       epilog=RUN_EXIT_HELP)
     s.add_argument("scenario", help="scenario file (or the name of one in scenarios/)")
     s.add_argument("--config", help="base configuration file")
     s.add_argument("--out", help="run folder (default runs/<scenario>-<time>)")

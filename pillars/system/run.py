@@ -13,7 +13,9 @@ from common.clock import Clock
 from common.config import PillarsConfig, dump_config, load_config
 from common.runtime import install_stop_handlers
 from common.topics import TOPICS
-from pillars.system.artifacts import LoopCounters, RunSeries, RunSummary, Truth, TruthFileError, load_truth
+from common import messages as m
+from pillars.system.artifacts import (BLOCKED_WINDOW, PATH_GAP_MAX, V_STILL, W_STILL, LoopCounters, RunSeries,
+                                      RunSummary, Truth, TruthFileError, load_truth, run_outcome)
 from pillars.system.launcher import Launcher, free_port, free_port_block, wait_port
 from pillars.system.record import read_recording
 from pillars.system.processes import enabled_processes, process
@@ -25,6 +27,73 @@ STARTUP_TIMEOUT = 20.0
 RECORDING_FILE = "run.mcap"                      # the run's one capture, in its run folder
 DEFAULT_RECORD_KEYS = [n for n in TOPICS if n != "camera"]   # camera: 230 kB a frame, 5 Hz; --record-keys adds it
 FINAL_STATS_WAIT = 2.0                           # s the recorder waits for the stopped processes' final @stats
+# A run blocked this long (planner no_path and robot still, as seen live on the bus) is ended rather than left
+# to duration_max: twice the BLOCKED_WINDOW the outcome needs, so the recording holds the whole window even if
+# the live view and the recording differ by a message or two.
+EARLY_STOP_AFTER = 2 * BLOCKED_WINDOW            # pipeline s
+assert EARLY_STOP_AFTER > BLOCKED_WINDOW
+
+
+class BlockedWatch:
+    """Live view of the blocked condition from the bus (`path` and `x_v`), for ending a blocked run early.
+
+    blocked_for(now): pipeline seconds for which the planner has reported no_path without a break (messages at
+    most PATH_GAP_MAX apart, the newest at most PATH_GAP_MAX old) while the estimated state said the robot
+    stands still (|v| < V_STILL, |w| < W_STILL); 0 when not blocked.  Only a hint to stop: the outcome is
+    decided afterwards from the recording and truth.json (pillars.system.artifacts.run_outcome)."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._no_path_since: float | None = None     # stamp of the first no_path of the current unbroken run
+        self._last_path: float | None = None         # stamp of the newest path message
+        self._still_since: float | None = None       # stamp from which every x_v said "still"
+        self._last_xv: float | None = None
+
+    def on_path(self, msg: m.Path) -> None:
+        t = msg.header.stamp
+        with self._lock:
+            if self._last_path is not None and t < self._last_path:
+                return                               # out of order: the newer one decided already
+            if msg.status != "no_path":
+                self._no_path_since = None
+            elif self._no_path_since is None or t - self._last_path > PATH_GAP_MAX:
+                self._no_path_since = t
+            self._last_path = t
+
+    def on_x_v(self, msg: m.XV) -> None:
+        t = msg.header.stamp
+        with self._lock:
+            if self._last_xv is not None and t < self._last_xv:
+                return
+            still = msg.header.valid and abs(msg.v) < V_STILL and abs(msg.w) < W_STILL
+            if not still:
+                self._still_since = None
+            elif self._still_since is None:
+                self._still_since = t
+            self._last_xv = t
+
+    def blocked_for(self, now: float) -> float:
+        with self._lock:
+            if self._no_path_since is None or self._still_since is None:
+                return 0.0
+            if now - self._last_path > PATH_GAP_MAX or now - self._last_xv > PATH_GAP_MAX:
+                return 0.0                           # a silent planner or estimator is not "blocked"
+            return max(0.0, now - max(self._no_path_since, self._still_since))
+
+
+def _open_watch(cfg: PillarsConfig, clock: Clock, endpoint: str):
+    """(bus, BlockedWatch) subscribed to path and x_v; (None, None) if the bus cannot be opened (then the run
+    ends by the goal or duration_max, as without the watch)."""
+    from common.bus import Bus, open_client
+    watch = BlockedWatch()
+    try:
+        bus = Bus(open_client(endpoint), cfg.namespace, "pillars_run", clock)
+        bus.subscribe("path", watch.on_path)
+        bus.subscribe("x_v", watch.on_x_v)
+    except Exception as e:          # the watch is an optimisation: the run goes on without it
+        log.warning("no blocked watch (%s): a blocked run ends by duration_max", e)
+        return None, None
+    return bus, watch
 
 
 @dataclass
@@ -45,6 +114,10 @@ class RunResult:
     collisions = property(lambda self: self.summary_data.collisions)
     path_length = property(lambda self: self.summary_data.path_length)
     duration = property(lambda self: self.summary_data.duration)
+    min_clearance = property(lambda self: self.summary_data.min_clearance)
+    final_goal_distance = property(lambda self: self.summary_data.final_goal_distance)
+    no_path_for = property(lambda self: self.summary_data.no_path_for)
+    stopped_early = property(lambda self: self.summary_data.stopped_early)
     died = property(lambda self: self.summary_data.died)
     cpu = property(lambda self: self.summary_data.cpu_share)
 
@@ -54,9 +127,14 @@ class RunResult:
             f"outcome        {self.outcome}",
             f"goal reached   {'yes' if self.goal_reached else 'no'}",
             f"collisions     {self.collisions}",
+            f"min clearance  {'–' if self.min_clearance is None else f'{self.min_clearance:.2f} m'}",
+            f"goal distance  {'–' if self.final_goal_distance is None else f'{self.final_goal_distance:.2f} m'}",
             f"path length    {self.path_length:.2f} m",
             f"duration       {self.duration:.1f} s",
         ]
+        if self.no_path_for > 0:
+            lines.append(f"no path for    {self.no_path_for:.1f} s at the end"
+                         + (" (run ended early: blocked)" if self.stopped_early else ""))
         if self.cpu:
             lines.append("cpu share      " + ", ".join(f"{k} {v * 100:.0f}%" for k, v in self.cpu.items()))
         if self.died:
@@ -124,8 +202,9 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
                  config_path: str | None = None, echo: bool = False, overrides: dict | None = None,
                  figure: Callable[..., Path] | None = None, kill_after: dict[str, float] | None = None,
                  scenario_overrides: dict | None = None, record: Path | str | None = None,
-                 record_keys: list[str] | None = None) -> RunResult:
-    """Run one scenario headless through every process and return what the ground truth says.
+                 record_keys: list[str] | None = None, stop_when_blocked: bool = True) -> RunResult:
+    """Run one scenario headless through every process and return its outcome (RunSummary: from truth.json and
+    the recording, pillars.system.artifacts.run_outcome).
 
     kill_after: {process name: pipeline seconds} kills that process mid-run (robustness tests).
     scenario_overrides: merged into the scenario (e.g. {"duration_max": 20}); the run folder keeps the
@@ -135,7 +214,10 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     Every run is captured once, by the recorder process (pillars.system.record), from before the pillars start
     to after they stopped: record (default RUN_DIR/run.mcap) is the MCAP file, record_keys the Table 1 names
     (default all but camera); the processes' final @stats go into it too.  The figure, RunResult.series and
-    summary.json's loops are read from that recording."""
+    summary.json's loops are read from that recording.
+    stop_when_blocked: end the run once the planner has said no_path with the robot still for EARLY_STOP_AFTER s
+    (seen live on the bus, BlockedWatch) by stopping the simulator (its truth.json then says "interrupted");
+    the run still ends by duration_max if the watch cannot be opened."""
     import yaml
 
     from common.config import deep_merge
@@ -162,6 +244,7 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     cpu: dict[str, tuple[float, float]] = {}
     died: list[str] = []
     killed: dict[str, float] = {}
+    watch_bus, watch, stopped_early = None, None, False
 
     def start_recorder():   # its own process: arrival times not delayed by this one's work
         from pillars.system.processes import ProcessSpec
@@ -182,10 +265,16 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
         sim = launcher.children["loomo_sim"]
         t_start = clock.now()
         wall_limit = time.monotonic() + (scn.duration_max + 30.0) / rate + STARTUP_TIMEOUT
-        killed: dict[str, float] = {}
+        if stop_when_blocked:
+            watch_bus, watch = _open_watch(cfg, clock, endpoint)
         while sim.alive() and time.monotonic() < wall_limit:
             time.sleep(0.25)
             cpu.update(launcher.cpu_report())
+            if watch is not None and watch.blocked_for(clock.now()) >= EARLY_STOP_AFTER:
+                log.warning("blocked for %.0f s (no path, robot still): ending the run", EARLY_STOP_AFTER)
+                stopped_early = True
+                launcher.stop("loomo_sim")      # SIGTERM: the simulator writes truth.json and exits
+                break
             for name, after in (kill_after or {}).items():
                 if name not in killed and clock.now() - t_start >= after:
                     killed[name] = clock.now()
@@ -201,6 +290,11 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
             log.error("the simulated Loomo did not finish in time; stopping it")
             launcher.stop("loomo_sim")
     finally:
+        if watch_bus is not None:
+            try:
+                watch_bus.close()
+            except Exception as e:
+                log.warning("closing the blocked watch's session: %s", e)
         # the pillars and the gateway first: each publishes its final @stats before its session closes; then
         # the recorder (it waits for those, then writes the summary section and closes the file); the router last
         launcher.stop_all(order=[n for n in reversed(list(launcher.children)) if n not in ("router", "recorder")])
@@ -218,13 +312,14 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     except TruthFileError as e:
         log.error("%s", e)
         truth = None
-    outcome = truth.outcome if truth else "failed"
+    facts = run_outcome(truth, series)
     # Duration counts from the first motion command: start-up of the processes is not driving time.
     duration = truth.driving_time() if truth else 0.0
     summary = RunSummary(
-        scenario=scn.name, outcome=outcome, goal_reached=outcome == "goal_reached",
-        collisions=len(truth.collisions) if truth else 0, path_length=truth.path_length if truth else 0.0,
-        duration=duration, cpu_share={k: c / max(w, 1e-9) for k, (c, w) in cpu.items()}, died=died,
+        scenario=scn.name, outcome=facts.outcome, goal_reached=facts.goal_reached, collisions=facts.collisions,
+        path_length=truth.path_length if truth else 0.0, duration=duration, min_clearance=facts.min_clearance,
+        final_goal_distance=facts.final_goal_distance, no_path_for=facts.no_path_for, stopped_early=stopped_early,
+        cpu_share={k: c / max(w, 1e-9) for k, (c, w) in cpu.items()}, died=died,
         clock_rate=rate, loops=loops,
         recording=str(rec_path.relative_to(out_dir) if rec_path.is_relative_to(out_dir) else rec_path.resolve()))
     result = RunResult(summary, out_dir, killed=killed, truth=truth, series=series)
