@@ -14,6 +14,10 @@ runs.csv has the share per run and the report prints the median and worst, so a 
 Output (--out, default experiments/): OUT/NAME/runs.csv (one row per run), OUT/NAME/experiment.json, OUT/NAME/
 <variant>-<i>/ (run folders), OUT/NAME/fig_*.png and traces_*.png, and OUT/report.md with the tables of every
 experiment found under OUT beside the paper's.
+
+`pillars experiment suite` runs every layout of scenarios/suite/ (one world each, no `config:`: the one default
+configuration) as a variant of its own, N seeds each, and checks each against its expected outcome
+(SUITE_EXPECTED: reached or blocked); it exits 1 if any layout has a run with a collision or another outcome.
 """
 from __future__ import annotations
 
@@ -24,8 +28,12 @@ import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
+from common.config import ConfigError
 from pillars.study import report as er
+from services.loomo_sim.scenario import SCENARIO_DIR
+
 log = logging.getLogger("pillars.experiment")
 
 
@@ -34,6 +42,7 @@ class Variant:
     key: str                       # run folder prefix and CSV "variant"
     label: str
     overrides: dict = field(default_factory=dict)   # pipeline configuration overrides
+    scenario: str = ""             # the variant's own world (scenario file); "" = the experiment's scenario
 
 
 @dataclass(frozen=True)
@@ -52,6 +61,58 @@ PERSON_VARIANTS = (Variant("prrt", "PRRT* (Prediction on)", {"prediction": {"act
 # Issue 10's closed loop: the same world with the classical person detector and with the learned one.
 DETECTOR_VARIANTS = (Variant("hog", "colour markers + HOG persons", {"perception": {"algo": "marker+hog"}}),
                      Variant("cnn", "CNN (markers and persons)", {"perception": {"algo": "cnn"}}))
+
+# Issue 11's scenario suite: worlds only (no `config:`), each with the outcome it must end with: "reached" (the
+# goal, no collision) or "blocked" (no way to the goal exists inside the work area: the robot stops, no collision).
+# Each layout's description says the same in words; a test keeps this table and the folder in step.
+SUITE_DIR = SCENARIO_DIR / "suite"
+SUITE_LAYOUTS = sorted(SUITE_DIR.glob("*.yaml"))
+Expectation = Literal["reached", "blocked"]
+SUITE_EXPECTED: dict[str, Expectation] = {
+    "small_markers": "reached",
+    "large_objects": "reached",
+    "mixed_sizes": "reached",
+    "cluster_pair": "reached",
+    "cluster_row": "reached",
+    "wall_gap": "reached",
+    "wall_closed": "blocked",
+    "goal_enclosed": "blocked",
+    "narrow_passage": "reached",
+    "goal_behind": "reached",
+    "goal_by_obstacle": "reached",
+    "cross_left": "reached",
+    "cross_right": "reached",
+    "cross_right_fast": "reached",
+    "front_diagonal": "reached",
+    "ahead_slow": "reached",
+    "towards": "reached",
+    "towards_fast": "reached",
+    "two_persons": "reached",
+}
+
+
+def suite_expected(layouts: list[str] | None = None) -> dict[str, Expectation]:
+    """The expectation of every layout of scenarios/suite/ (or of `layouts`), after checking that each layout
+    file loads, has no `config:` section and has an expectation, and that every expectation has its file;
+    ConfigError names what is wrong."""
+    import yaml
+
+    from services.loomo_sim.scenario import load_scenario
+    files = {p.stem: p for p in SUITE_LAYOUTS}
+    problems = [f"{SUITE_DIR / (n + '.yaml')}: listed in SUITE_EXPECTED but missing" for n in SUITE_EXPECTED
+                if n not in files and (not layouts or n in layouts)]
+    for name, path in files.items():
+        if layouts and name not in layouts:
+            continue
+        load_scenario(path)                      # ConfigError names the file and the field
+        if "config" in (yaml.safe_load(path.read_text()) or {}):
+            problems.append(f"{path}: has a config: section (a suite layout describes the world only)")
+        if name not in SUITE_EXPECTED:
+            problems.append(f"{path}: no expected outcome in pillars/study/experiment.py SUITE_EXPECTED")
+    if problems:
+        raise ConfigError("scenario suite:\n  " + "\n  ".join(problems))
+    return {n: SUITE_EXPECTED[n] for n in files if not layouts or n in layouts}
+
 
 EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     Experiment("no_detections", "no_detections",
@@ -72,6 +133,10 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
         ("person_cross_right", "A person crossing at right angles from the right (enters the view at its edge)."),
         ("person_ahead", "A person walking ahead of the robot, slower than it (near, cut by the image edges)."),
         ("person_at_edge", "A person standing at the edge of the camera's view beside the path."))),
+    Experiment("suite", "", tuple(Variant(p.stem, p.stem, scenario=str(p)) for p in SUITE_LAYOUTS), rate=1.0,
+               description="Issue 11's scenario suite (scenarios/suite/): sized objects, clusters, walls with and "
+                           "without a gap, a narrow passage, goals behind the robot and beside an obstacle, persons "
+                           "from every side at 0.2-1.0 m/s; one default configuration, each layout its own world."),
 )}
 
 
@@ -85,7 +150,7 @@ def run_one(exp: Experiment, variant: Variant, i: int, seed: int, exp_dir: Path,
     t0 = time.monotonic()
     row = {"variant": variant.key, "run": i, "seed": seed, "run_dir": str(run_dir.relative_to(exp_dir))}
     try:
-        res = run_scenario(exp.scenario, run_dir, rate=rate, overrides=overrides,
+        res = run_scenario(variant.scenario or exp.scenario, run_dir, rate=rate, overrides=overrides,
                            scenario_overrides=deep_merge({"seed": seed}, scenario_overrides or {}))
     except Exception as e:          # one broken run must not lose the batch; it shows as "failed"
         log.error("run %s-%02d failed: %s", variant.key, i, e)
@@ -96,8 +161,8 @@ def run_one(exp: Experiment, variant: Variant, i: int, seed: int, exp_dir: Path,
         from common.config import load_config
         cfg = load_config(run_dir / "config.yaml")
         row.update(er.run_metrics(res.truth, res.series, cfg.control.path_timeout))
-    else:
-        row.update(outcome="failed")
+    # the run's outcome, not the simulator's: a collision makes it failed, no path at the end blocked
+    row.update(outcome=res.outcome, no_path_for=res.no_path_for)
     share, worst = er.overruns(load_summary(run_dir).loops)
     row.update(overrun_share=round(share, 4), worst_overrun=worst, died=" ".join(res.died),
                wall_s=round(time.monotonic() - t0, 1))
@@ -112,10 +177,14 @@ def run_experiment(name: str, runs: int = 20, out: Path | str = "experiments", r
     exp = EXPERIMENTS[name]
     rate = rate or exp.rate
     jobs = max(1, jobs or exp.jobs)
+    chosen = [v for v in exp.variants if not variants or v.key in variants]
+    if not chosen:
+        raise ConfigError(f"experiment {name}: no variant to run (variants: {', '.join(v.key for v in exp.variants)}"
+                          f"{'; scenarios/suite/ has no layouts' if name == er.SUITE and not exp.variants else ''})")
+    expected = suite_expected([v.key for v in chosen]) if name == er.SUITE else None
     out = Path(out)
     exp_dir = out / name
     exp_dir.mkdir(parents=True, exist_ok=True)
-    chosen = [v for v in exp.variants if not variants or v.key in variants]
     tasks = [(v, i, seed0 + i) for v in chosen for i in range(runs)]
     rows: list[dict] = []
     t_start = time.monotonic()
@@ -143,7 +212,8 @@ def run_experiment(name: str, runs: int = 20, out: Path | str = "experiments", r
     (exp_dir / "experiment.json").write_text(json.dumps({
         "name": name, "scenario": exp.scenario, "description": exp.description, "runs": runs, "rate": rate,
         "jobs": jobs, "seed0": seed0, "variants": [v.key for v in chosen], "wall_s": round(wall, 1),
-        "overrides": overrides or {}, "scenario_overrides": scenario_overrides or {}}, indent=2))
+        "overrides": overrides or {}, "scenario_overrides": scenario_overrides or {},
+        **({"expected": expected} if expected is not None else {})}, indent=2))
     if figures:
         write_figures(exp, exp_dir, chosen, rows)
     report = out / "report.md"
@@ -199,15 +269,27 @@ def _cmd(a) -> int:
         print(p)
         return 0
     names = list(EXPERIMENTS) if a.name == "all" else [a.name]
+    failed = False
     for n in names:
         report = run_experiment(n, a.runs, a.out, a.rate, a.jobs, a.seed, a.variant or None, _parse_set(a.set),
                                 _parse_set(a.scenario_set) or None)
         print(f"{n}: {Path(a.out) / n / 'runs.csv'}; report {report}")
-    return 0
+        if n == er.SUITE:
+            failed |= not print_suite(Path(a.out) / n)
+    return 1 if failed else 0
+
+
+def print_suite(exp_dir: Path) -> bool:
+    """Print the suite's table from its runs.csv; True if every layout passed."""
+    rows = er.read_csv(exp_dir / "runs.csv")
+    expected = json.loads((exp_dir / "experiment.json").read_text()).get("expected", {})
+    print("\n".join(er.table_suite(rows, expected)))
+    return all(er.suite_verdicts(rows, expected).values())
 
 
 def register(sub) -> None:
-    p = sub.add_parser("experiment", help="repeat a paper §4.2 experiment with seeds and report Tables 15-26")
+    p = sub.add_parser("experiment", help="repeat a paper §4.2 experiment with seeds and report Tables 15-26; "
+                                          "`suite`: every layout of scenarios/suite/ (exit 1 if one fails)")
     p.add_argument("name", choices=[*EXPERIMENTS, "all"])
     p.add_argument("--runs", type=int, default=20, help="runs per variant (paper: 20)")
     p.add_argument("--out", default="experiments", help="report folder (default experiments/)")

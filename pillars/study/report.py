@@ -29,7 +29,7 @@ import numpy as np
 
 from common import messages as cm
 from common.geometry import wrap
-from pillars.system.artifacts import LoopCounters, RunSeries, Truth
+from pillars.system.artifacts import LoopCounters, RunSeries, Truth, body_clearances, closest_approach, truth_bodies
 
 # ---- the paper's numbers (paper.md §4.2) -------------------------------------------------------------------
 PAPER = {
@@ -45,8 +45,9 @@ PAPER = {
 SPEED_VARIANT = {"0.25": "v025", "0.5": "v050"}     # Table 15/16 column -> no_detections variant
 
 CSV_FIELDS = ("variant", "run", "seed", "outcome", "goal_reached", "duration", "path_length", "collisions",
-              "hits", "min_clearance", "side", "mse_x", "mse_y", "mse_theta", "du_v", "du_w", "n_plans",
-              "n_rrt_plans", "n_person_pobj", "overrun_share", "worst_overrun", "died", "wall_s", "run_dir")
+              "hits", "min_clearance", "side", "final_goal_distance", "no_path_for", "mse_x", "mse_y", "mse_theta",
+              "du_v", "du_w", "n_plans", "n_rrt_plans", "n_person_pobj", "overrun_share", "worst_overrun", "died",
+              "wall_s", "run_dir")
 
 
 # ---- per-run metrics ------------------------------------------------------------------------------------------
@@ -94,48 +95,30 @@ def control_rates(series: RunSeries) -> tuple[float, float]:
     return float(np.mean(np.abs(np.diff(v)))), float(np.mean(np.abs(np.diff(w))))
 
 
-def _closest(truth: Truth, bx, by) -> tuple[float, str]:
-    """Smallest centre distance robot-body over the run and the side the robot passed on."""
+def _side(truth: Truth, bx, by) -> str:
+    """The side the robot passed body (bx, by) on, at its closest approach (see the module docstring)."""
+    _, i = closest_approach(truth, bx, by)
+    if i < 0:
+        return ""
     tr = truth.trace
-    x, y, th = (np.asarray(v, dtype=float) for v in (tr.x, tr.y, tr.theta))
-    bx = np.broadcast_to(np.asarray(bx, dtype=float), x.shape)
-    by = np.broadcast_to(np.asarray(by, dtype=float), x.shape)
-    d = np.hypot(bx - x, by - y)
-    i = int(np.argmin(d))
-    cross = math.cos(th[i]) * (by[i] - y[i]) - math.sin(th[i]) * (bx[i] - x[i])
-    return float(d[i]), ("Right" if cross > 0 else "Left")
-
-
-def bodies(truth: Truth) -> list[tuple[str, int, object, object, float]]:
-    """(kind, index, x, y, radius) of every object (scalars) and person (trace-aligned tracks)."""
-    out = []
-    for i, o in enumerate(truth.objects):
-        out.append(("object", i, o.x, o.y, o.radius))
-    n = len(truth.trace.x)
-    for i, p in enumerate(truth.persons):
-        px, py = np.asarray(p.track.x, float), np.asarray(p.track.y, float)
-        if len(px) == n:
-            out.append(("person", i, px, py, p.radius))
-    return out
+    px, py = (float(np.asarray(c, float)[i]) if np.ndim(c) else float(c) for c in (bx, by))
+    cross = math.cos(tr.theta[i]) * (py - tr.y[i]) - math.sin(tr.theta[i]) * (px - tr.x[i])
+    return "Right" if cross > 0 else "Left"
 
 
 def run_metrics(truth: Truth, series: RunSeries, path_timeout: float = 3.0) -> dict:
-    """One row of runs.csv from a run's truth and series."""
+    """One row of runs.csv from a run's truth and series.  outcome / goal_reached here are the simulator's;
+    pillars.study.experiment.run_one replaces outcome with the run's (summary.json: collisions -> failed,
+    blocked)."""
     hits: dict[str, int] = {}
     for c in truth.collisions:
         key = f"{c.kind}{c.index + 1}"
         hits[key] = hits.get(key, 0) + 1
-    fp = truth.footprint_radius
-    clear, side = {}, ""
-    bl = bodies(truth)
+    bl = truth_bodies(truth)
     # object 1 = the first object in x (paper Table 18), else the first person
     objs = sorted([b for b in bl if b[0] == "object"], key=lambda b: b[2])
     first = objs[0] if objs else next((b for b in bl if b[0] == "person"), None)
-    for kind, i, bx, by, r in bl:
-        d, s = _closest(truth, bx, by)
-        clear[f"{kind}{i + 1}"] = round(d - r - fp, 4)
-        if first is not None and (kind, i) == first[:2]:
-            side = s
+    side = _side(truth, first[2], first[3]) if first is not None else ""
     e = planned_vs_estimated(series, path_timeout)
     du_v, du_w = control_rates(series)
     plans = series.path
@@ -143,7 +126,8 @@ def run_metrics(truth: Truth, series: RunSeries, path_timeout: float = 3.0) -> d
         "seed": truth.seed, "outcome": truth.outcome, "goal_reached": truth.outcome == "goal_reached",
         "duration": truth.driving_time(), "path_length": truth.path_length,
         "collisions": len(truth.collisions), "hits": json.dumps(hits, sort_keys=True),
-        "min_clearance": json.dumps(clear, sort_keys=True), "side": side,
+        "min_clearance": json.dumps(body_clearances(truth), sort_keys=True), "side": side,
+        "final_goal_distance": truth.final_goal_distance,
         "mse_x": e["mse_x"], "mse_y": e["mse_y"], "mse_theta": e["mse_theta"], "du_v": du_v, "du_w": du_w,
         "n_plans": sum(1 for p in plans if p.status in ("straight", "rrt")),
         "n_rrt_plans": sum(1 for p in plans if p.status == "rrt"),
@@ -177,8 +161,8 @@ def read_csv(path: Path) -> list[dict]:
     rows = []
     with open(path, newline="") as f:
         for r in csv.DictReader(f):
-            for k in ("duration", "path_length", "mse_x", "mse_y", "mse_theta", "du_v", "du_w", "overrun_share",
-                      "wall_s"):
+            for k in ("duration", "path_length", "final_goal_distance", "no_path_for", "mse_x", "mse_y", "mse_theta",
+                      "du_v", "du_w", "overrun_share", "wall_s"):
                 r[k] = float(r[k]) if r.get(k) not in (None, "") else float("nan")
             for k in ("run", "seed", "collisions", "n_plans", "n_rrt_plans", "n_person_pobj"):
                 r[k] = int(r[k]) if r.get(k) not in (None, "") else 0
@@ -343,6 +327,12 @@ def build_report(root: Path) -> str:
         if not paper:
             L += t26(rows_of("static_objects", "rrt"), rows_of(exp, "prrt"), rows_of(exp, "rrt"), False, exp)
 
+    if SUITE in exps:
+        L += ["## Scenario suite", "", exps_desc(meta.get(SUITE, {})), "",
+              "One default configuration for every layout; outcomes as in summary.json (RunSummary: any collision "
+              "-> failed; blocked = no path and standing still at the end).", ""]
+        L += table_suite(exps[SUITE], meta.get(SUITE, {}).get("expected", {}))
+
     for exp in [e for e in exps if e.startswith("detectors_")]:
         L += [f"## Detectors in the closed loop: `{exp}`", "", exps_desc(meta.get(exp, {})), ""]
         L += table_variants(exps[exp])
@@ -366,6 +356,45 @@ def table_variants(rows: list[dict]) -> list[str]:
                    + (f" ({', '.join(kinds)})" if kinds else "") + f" | {_ms([r['path_length'] for r in completed(vr)], 2)}"
                    f" | {_ms(clear, 2)} |")
     return out + [""]
+
+
+# ---- the scenario suite (pillars experiment suite) ----------------------------------------------------------
+SUITE = "suite"
+EXPECTED_OUTCOME = {"reached": "goal_reached", "blocked": "blocked"}    # a layout's expectation -> the outcome
+
+
+def run_passed(row: dict, expected: str) -> bool:
+    """A suite run passes: no collision, and the outcome the layout expects (goal_reached or blocked)."""
+    return row["collisions"] == 0 and row["outcome"] == EXPECTED_OUTCOME[expected]
+
+
+def suite_verdicts(rows: list[dict], expected: dict[str, str]) -> dict[str, bool]:
+    """Layout -> passed: it has runs and every one of them passed (run_passed).  A layout of `expected` without
+    runs fails; so does a run of a layout without an expectation."""
+    out = {}
+    for layout in dict.fromkeys([*expected, *(r["variant"] for r in rows)]):
+        lr = [r for r in rows if r["variant"] == layout]
+        out[layout] = bool(lr) and layout in expected and all(run_passed(r, expected[layout]) for r in lr)
+    return out
+
+
+def table_suite(rows: list[dict], expected: dict[str, str]) -> list[str]:
+    """Per layout: expected outcome, runs, reached the goal, blocked, runs with a collision, closest clearance
+    (worst run), distance driven and final distance to the goal (mean ± σ over all runs), passed."""
+    verdict = suite_verdicts(rows, expected)
+    out = ["| layout | expected | runs | reached | blocked | runs with a collision | min clearance [m] | "
+           "path length [m] | goal distance at the end [m] | passed |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for layout, ok in verdict.items():
+        lr = [r for r in rows if r["variant"] == layout]
+        clear = [min(r["min_clearance"].values()) for r in lr if r["min_clearance"]]
+        hit = sum(1 for r in lr if r["collisions"] > 0)
+        kinds = sorted({k.rstrip("0123456789") for r in lr for k in r["hits"]})
+        out.append(f"| {layout} | {expected.get(layout, '?')} | {len(lr)} | {sum(r['goal_reached'] for r in lr)} | "
+                   f"{sum(r['outcome'] == 'blocked' for r in lr)} | {hit}" + (f" ({', '.join(kinds)})" if kinds else "")
+                   + f" | {_f(min(clear) if clear else None, 2)} | {_ms([r['path_length'] for r in lr], 2)} | "
+                   f"{_ms([r['final_goal_distance'] for r in lr], 2)} | {'yes' if ok else '**no**'} |")
+    n_ok = sum(verdict.values())
+    return out + ["", f"{n_ok}/{len(verdict)} layouts passed (every run: 0 collisions and the expected outcome).", ""]
 
 
 def exps_desc(m: dict) -> str:
