@@ -136,7 +136,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     Experiment("suite", "", tuple(Variant(p.stem, p.stem, scenario=str(p)) for p in SUITE_LAYOUTS), rate=1.0,
                description="Issue 11's scenario suite (scenarios/suite/): sized objects, clusters, walls with and "
                            "without a gap, a narrow passage, goals behind the robot and beside an obstacle, persons "
-                           "from every side at 0.2-1.0 m/s; one default configuration, each layout its own world."),
+                           "from every side at 0.15-1.0 m/s; one default configuration, each layout its own world."),
 )}
 
 
