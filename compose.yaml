@@ -148,8 +148,6 @@ services:
     depends_on:
       router:
         condition: service_healthy
-    profiles:
-    - prediction
     healthcheck:
       test:
       - CMD

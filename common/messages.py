@@ -36,6 +36,7 @@ MAX_TRAJ_POINTS = 200            # prediction.n_pred + 1 points, n_pred at most 
 MAX_PATH_POINTS = 2000           # points control.dt apart: 500 s of driving at the default 0.25 s
 MAX_OBSTACLES = 2000             # the planner's safety circles, one per obstacle and predicted time
 MAX_PREDICTED_STATES = 200       # the MPC's N + 1 predicted states (N = 6 by default)
+MAX_REASON_LEN = 160              # a safety decision's reason, one log line
 MAX_LABEL_LEN = 32               # class names ("object", "person") are short
 MAX_SOURCE_LEN = 64              # a publisher's name (a service name, with a host or an instance suffix)
 MAX_SOLVER_STATUS_LEN = 64       # a solver's return status, or a short error text
@@ -211,6 +212,24 @@ class ControlCmds(Message):
     solve_time: NonNeg = 0.0      # wall seconds
     path_seq: int = Field(-1, ge=-1)
     predicted: list[PredictedState] = Field(default_factory=list, max_length=MAX_PREDICTED_STATES)
+
+
+# ---- 10. safety (added by issue 11: not in the paper's Table 1) -------------------------------------------
+SafetyAction = Literal["pass", "limit_unseen", "slow", "stop", "no_state", "no_map"]
+
+
+class SafetyDecision(Message):
+    """What the gateway's safety supervisor did with one command before it went to the robot."""
+    action: SafetyAction
+    v: Finite                     # sent to the robot [m/s]
+    w: Finite                     # [rad/s]
+    cmd_v: Finite                 # what control_cmds asked for
+    cmd_w: Finite
+    clearance: Finite | None = None   # smallest footprint-to-object distance along the sent command's stop [m]
+    #                                   (None: no object known)
+    object_id: int = 0            # the object that limited the command (map id; negative: a p_obj slot; 0: none)
+    stop_distance: NonNeg = 0.0   # [m] the robot travels before standing still with the sent command
+    reason: str = Field("", max_length=MAX_REASON_LEN)
 
 
 # ---- wire format -------------------------------------------------------------------------------------------

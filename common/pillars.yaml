@@ -20,8 +20,8 @@ clock:
   epoch: 0.0
   mode: wall
 perception:
-  dt: 0.2
-  algo: marker
+  dt: 0.1
+  algo: cnn
   cnn_weights: ''
   cnn_score_threshold: 0.35
   cnn_threads: 1
@@ -70,13 +70,13 @@ estimation:
     person_speed0_std: 0.7
     person_speed_max: 2.0
 prediction:
-  active: false
+  active: true
   dt: 0.2
   algo: linear
-  horizon: 2.0
-  n_pred: 2
-  n_past: 2
-  stale_after: 1.0
+  horizon: 4.0
+  n_pred: 4
+  n_past: 5
+  stale_after: 3.0
   sigma_p: 0.05
   sigma_v_min: 0.1
   track_memory: 1.0
@@ -87,7 +87,7 @@ planning:
   goal:
   - 3.0
   - 1.0
-  horizon: 2.0
+  horizon: 4.0
   work_area:
   - 0.0
   - 3.0
@@ -148,3 +148,13 @@ gateway:
   command_deadline: 0.6
   reconnect_min: 0.2
   reconnect_max: 5.0
+safety:
+  active: true
+  decel: 1.0
+  latency: 0.25
+  margin: 0.05
+  v_unseen: 0.15
+  seen_time: 0.6
+  see_range: 6.0
+  state_timeout: 0.5
+  obstacle_timeout: 1.0

@@ -1,4 +1,5 @@
-"""The topic table: the single source of truth for every Table 1 connection.
+"""The topic table: the single source of truth for every Table 1 connection (and the one topic added since,
+`safety`: the gateway's supervisor decisions, issue 11).
 
 Table 1 name -> key expression (under the robot namespace), message model, nominal rate, publisher,
 subscribers.  Services, the CLI, the recorder, replay and the tests all read it.  This is the one statement
@@ -32,20 +33,23 @@ class Topic:
 
 TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic("camera", 1, "Raw image", m.Camera, "camera", "", 10.0, "loomo_gateway", ("perception",)),
-    Topic("bboxes", 2, "Boxes with detections", m.BBoxes, "camera", "perception.dt", 5.0, "perception",
+    Topic("bboxes", 2, "Boxes with detections", m.BBoxes, "camera", "perception.dt", 10.0, "perception",
           ("loomo_gateway",)),
-    Topic("p_obj", 3, "Detection's position", m.PObj, "base_link", "", 5.0, "loomo_gateway",
-          ("estimation", "prediction", "planning")),
+    Topic("p_obj", 3, "Detection's position", m.PObj, "base_link", "", 10.0, "loomo_gateway",
+          ("estimation", "prediction", "planning", "loomo_gateway")),
     Topic("x_imu", 4, "State given by IMU", m.XImu, "odom", "", 20.0, "loomo_gateway", ("estimation",)),
     Topic("x_v", 5, "Robot's estimated state", m.XV, "world", "estimation.dt", 20.0, "estimation",
-          ("prediction", "planning", "control")),
+          ("prediction", "planning", "control", "loomo_gateway")),
     Topic("map_obj", 6, "Map of all detections", m.MapObj, "world", "estimation.mapping.dt", 20.0, "estimation",
-          ("prediction", "planning")),
+          ("prediction", "planning", "loomo_gateway")),
     Topic("t_obj", 7, "Predicted trajectories", m.TObj, "world", "prediction.dt", 5.0, "prediction",
-          ("planning",)),
+          ("planning", "loomo_gateway")),
     Topic("path", 8, "Robot's planned path", m.Path, "world", "planning.dt", 1.0 / 0.9, "planning", ("control",)),
     Topic("control_cmds", 9, "Optimal Control commands", m.ControlCmds, "world", "control.dt", 4.0, "control",
           ("loomo_gateway",)),
+    # added by issue 11 (not in the paper): the gateway's safety supervisor, one decision per command sent
+    Topic("safety", 10, "Safety supervisor decisions", m.SafetyDecision, "world", "gateway.command_period", 20.0,
+          "loomo_gateway", ()),
 )}
 
 

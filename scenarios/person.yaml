@@ -5,8 +5,4 @@ goal: [3.0, 1.0]
 persons:
   - {start: [1.0, 0.2], goal: [5.0, 1.0], speed: 0.25, continue_past_goal: true}
 config:
-  # The robot follows this walker about 1 m behind him, where he is never whole in the image (head and feet out
-  # of view); the CNN finds persons cut by the image edge (HOG needed part-person windows here).
-  perception: {algo: cnn, dt: 0.25}
-  estimation: {mapping: {active: true}}
-  prediction: {active: true}
+  prediction: {active: true}      # the paper's variable (PRRT* on); everything else is the default

@@ -5,11 +5,4 @@ goal: [3.0, 1.0]
 persons:
   - {start: [2.8, -0.2], goal: [0.2, 1.3], speed: 0.25, continue_past_goal: true}
 config:
-  # Predictions outlive short detection gaps (stale_after 3 s, as forget_after_person). The velocity is fitted
-  # over the last 5 map positions (the tracker's filtered ones) and predicted 4 s ahead, and the planner reads
-  # 4 s of it: the robot would meet the person a few seconds after it last sees him (he walks out of the
-  # camera's view beside the robot), so the prediction's growing σ matters.
-  perception: {algo: cnn, dt: 0.25}
-  estimation: {mapping: {active: true, algo: tracking}}
-  prediction: {active: true, stale_after: 3.0, n_past: 5, horizon: 4.0, n_pred: 4}
-  planning: {horizon: 4.0}
+  prediction: {active: true}      # the paper's variable (PRRT* on); everything else is the default

@@ -5,9 +5,4 @@ goal: [3.0, 1.0]
 persons:
   - {start: [3.63, 1.21], goal: [0.0, 0.0], speed: 0.25, continue_past_goal: true}
 config:
-  # As person_crossing: the robot swerves and he leaves the view beside it, so predictions outlive the gap
-  # (stale_after 3 s) and are read 4 s ahead.
-  perception: {algo: cnn, dt: 0.25}
-  estimation: {mapping: {active: true, algo: tracking}}
-  prediction: {active: true, stale_after: 3.0, n_past: 5, horizon: 4.0, n_pred: 4}
-  planning: {horizon: 4.0}
+  prediction: {active: true}      # the paper's variable (PRRT* on); everything else is the default

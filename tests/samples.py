@@ -34,4 +34,7 @@ def sample(name: str) -> m.Message:
     if name == "control_cmds":
         return m.ControlCmds(header=h, v=0.2, w=-0.1, status="ok", solver_status="Solve_Succeeded",
                              solve_time=0.0004, path_seq=7, predicted=[m.PredictedState(x=0, y=0, theta=0)])
+    if name == "safety":
+        return m.SafetyDecision(header=h, action="slow", v=0.25, w=0.05, cmd_v=0.5, cmd_w=0.1, clearance=0.07,
+                                object_id=3, stop_distance=0.31, reason="object 3: 0.02 m from the footprint")
     raise KeyError(name)

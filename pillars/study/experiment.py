@@ -119,7 +119,8 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
                (Variant("v025", "v = 0.25 m/s", {"planning": {"speed": 0.25}}),
                 Variant("v050", "v = 0.5 m/s", {"planning": {"speed": 0.5}})), rate=2.0,
                description="Paper §4.2.1, Tables 14-16: no obstacles, goal (3, 1) needs a heading change."),
-    Experiment("static_objects", "static_objects", (Variant("rrt", "RRT* (Object)"),), rate=2.0,
+    Experiment("static_objects", "static_objects",
+               (Variant("rrt", "RRT* (Object)", {"prediction": {"active": False}}),), rate=2.0,     # as the paper
                description="Paper §4.2.2, Tables 17-19: three markers on the straight path (Figure 8)."),
     Experiment("person", "person", PERSON_VARIANTS, rate=1.5,
                description="Paper §4.2.3, Tables 20-25: one person from (1.0, 0.2) towards (5.0, 1.0) at 0.25 m/s."),

@@ -5,7 +5,8 @@ robot -> pipeline:  +1 image -> camera (bgr8), +2 odometry -> x_imu (odom frame)
 it); it is connected so the robot sees the same clients as in the original set-up, checked and counted, and
 not published twice.
 pipeline -> robot:  bboxes -> +5 (rescaled to the robot's image size, at most five), control_cmds -> +0 through
-the CommandGate, sent every gateway.command_period.
+the CommandGate and then the safety supervisor (supervisor.py: it reads x_v, map_obj or p_obj, and t_obj, and
+publishes each decision on `safety`), sent every gateway.command_period.
 Stamps are the pipeline time of receipt, except p_obj: the robot answers every box frame with one position
 frame, computed from the image the boxes were found in (to within one camera period), so p_obj carries the
 image_stamp of the bboxes it answers.  Stamping it on receipt instead would place objects with the robot
@@ -24,6 +25,10 @@ from common.clock import Clock
 from common.geometry import wrap
 
 from .command_gate import CommandGate
+from .supervisor import (SafetySupervisor, SupervisorParams, merge_objects, objects_from_map_obj, objects_from_p_obj,
+                         objects_from_t_obj)
+
+LOG_EVERY = 1.0     # [s] pipeline time between two log lines of the same supervisor action
 
 
 def bboxes_to_boxes(msg: m.BBoxes, width: int, height: int) -> list[lp.Box]:
@@ -51,6 +56,16 @@ def object_extent(x: float, y: float, box_w_px: float, fx_px: float) -> tuple[fl
     r = MAX_EXTENT_RADIUS if denom <= 0 else min(MAX_EXTENT_RADIUS, k * x / denom)
     k = (d + r) / d
     return x * k, y * k, r
+
+
+BORDER_PX = 1.5    # a box this close to the image's left or right edge is cut by it: its width says nothing
+
+
+def extent_width(box: lp.Box, image_w: float) -> float:
+    """The box's width [px] for the extent estimate, 0 (unknown) when the image's side border cuts it."""
+    if box.cx - 0.5 * box.w <= BORDER_PX or box.cx + 0.5 * box.w >= image_w - BORDER_PX:
+        return 0.0
+    return box.w
 
 
 def positions_to_objects(slots: list[tuple[float, float] | None], labels: list[str] | None = None,
@@ -82,6 +97,11 @@ class LoomoGateway:
         self._pub_camera = bus.publisher("camera")
         self._pub_x_imu = bus.publisher("x_imu")
         self._pub_p_obj = bus.publisher("p_obj")
+        self.supervisor = SafetySupervisor(SupervisorParams.from_config(cfg)) if cfg.safety.active else None
+        self._pub_safety = bus.publisher("safety") if self.supervisor else None
+        self.safety_counts: dict[str, int] = {}
+        self._safety_last: tuple[str, float] = ("pass", -1e9)     # (action, pipeline time logged)
+        self._latest: dict = {}
         self._state = lp.FrameValidator("state (+2)", lp.decode_state, self.log)
         self._positions = lp.FrameValidator("positions (+3)", lp.decode_positions, self.log)
         self._positions_pred = lp.FrameValidator("positions (+4)", lp.decode_positions, self.log)
@@ -114,6 +134,14 @@ class LoomoGateway:
     def start(self) -> None:
         self.bus.subscribe("control_cmds", self.on_control_cmds)
         self.bus.subscribe("bboxes", self.on_bboxes)
+        if self.supervisor:
+            self._latest["x_v"] = self.bus.latest("x_v")
+            if self.cfg.estimation.mapping.active:
+                self._latest["map_obj"] = self.bus.latest("map_obj")
+            else:
+                self._latest["p_obj"] = self.bus.latest("p_obj")
+            if self.cfg.prediction.active:
+                self._latest["t_obj"] = self.bus.latest("t_obj")
         for c in self.clients.values():
             c.start()
         self.log.info("connecting to the robot at %s:%d..%d (image %dx%d)", self.host, self.cfg.robot.base_port,
@@ -130,17 +158,57 @@ class LoomoGateway:
         for off, c in self.clients.items():
             if off != lp.PORT_CMD:
                 c.close()
-        self.log.info("gateway counts: %s; rejected frames: state %d, positions %d/%d; commands refused %d",
-                      self.counts, self._state.rejected, self._positions.rejected, self._positions_pred.rejected,
-                      self.gate.rejected)
+        self.log.info("gateway counts: %s; rejected frames: state %d, positions %d/%d; commands refused %d; "
+                      "safety decisions %s", self.counts, self._state.rejected, self._positions.rejected,
+                      self._positions_pred.rejected, self.gate.rejected, self.safety_counts or "(supervisor off)")
 
     # -- pipeline -> robot ------------------------------------------------------------------------------------
     def on_control_cmds(self, msg: m.ControlCmds) -> None:
         self.gate.accept(msg, self.clock.now())
 
+    def supervise(self, v: float, w: float, now: float):
+        """The safety supervisor's decision on (v, w) from the newest inputs; published on `safety`."""
+        p = self.supervisor.p
+        x_v, age = self._latest["x_v"].get_with_age(now) if "x_v" in self._latest else (None, math.inf)
+        state = None if x_v is None or not x_v.header.valid else (x_v.x, x_v.y, x_v.theta, x_v.v, x_v.w, age)
+        lists = []
+        # the static source (map_obj, or p_obj with Mapping off) decides staleness: it comes at a steady rate,
+        # while t_obj may pause when nothing is tracked
+        static_name = "map_obj" if "map_obj" in self._latest else "p_obj"
+        static, static_age = (self._latest[static_name].get_with_age(now) if static_name in self._latest
+                              else (None, math.inf))
+        if static is not None and static_name == "map_obj":
+            lists.append(objects_from_map_obj(static, p))
+        elif static is not None and state is not None:
+            lists.append(objects_from_p_obj(static, state, p))
+        if "t_obj" in self._latest:
+            t_obj, t_age = self._latest["t_obj"].get_with_age(now)
+            if t_obj is not None and t_age <= p.obstacle_timeout + 2 * self.cfg.prediction.horizon:
+                lists.append(objects_from_t_obj(t_obj, p, now))
+        d = self.supervisor.update(v, w, state, merge_objects(*lists), now,
+                                   static_age if static is not None else None)
+        self.safety_counts[d.action] = self.safety_counts.get(d.action, 0) + 1
+        # one line per change of action, at most one per LOG_EVERY (a change inside the window is logged when
+        # it ends, if it still holds); every decision is on `safety` anyway
+        last, logged = self._safety_last
+        if d.action != last and now - logged >= LOG_EVERY:
+            lvl = logging.INFO if d.action in ("pass", "limit_unseen") else logging.WARNING
+            self.log.log(lvl, "safety: %s (v %.2f -> %.2f, w %.2f -> %.2f)%s", d.action, d.cmd_v, d.v, d.cmd_w,
+                         d.w, f": {d.reason}" if d.reason else "")
+            self._safety_last = (d.action, now)
+        self._pub_safety.publish(stamp=now, action=d.action, v=d.v, w=d.w, cmd_v=d.cmd_v, cmd_w=d.cmd_w,
+                                 clearance=d.clearance if math.isfinite(d.clearance) else None,
+                                 object_id=d.object_id, stop_distance=d.stop_distance, reason=d.reason[:160])
+        return d
+
     def tick(self) -> tuple[float, float]:
-        """Send the newest fresh command (or (0, 0)); called every gateway.command_period."""
-        v, w = self.gate.command(self.clock.now())
+        """Send the newest fresh command (or (0, 0)) once the safety supervisor has checked it; called every
+        gateway.command_period."""
+        now = self.clock.now()
+        v, w = self.gate.command(now)
+        if self.supervisor:
+            d = self.supervise(v, w, now)
+            v, w = d.v, d.w
         try:
             frame = lp.encode_cmd(v, w)
         except lp.ProtocolError as e:          # defence in depth: the gate already refuses such commands
@@ -168,7 +236,7 @@ class LoomoGateway:
             if self.clients[lp.PORT_BOXES].send(frame):
                 self.counts["bboxes_sent"] += 1
                 self._box_stamps.append((msg.image_stamp, [b.label for b in msg.boxes[:lp.N_SLOTS]],
-                                         [b.w for b in boxes]))
+                                         [extent_width(b, self.width) for b in boxes]))
 
     # -- robot -> pipeline ------------------------------------------------------------------------------------
     def _on_image(self, frame: bytes) -> None:

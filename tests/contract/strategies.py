@@ -100,6 +100,8 @@ def field_strategy(name: str, annotation, metadata, wide: bool, now: float, max_
         return st.tuples(*(field_strategy(name, a, [], wide, now, max_list) for a in typing.get_args(annotation)))
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
         return model_dicts(annotation, wide, now, max_list)
+    if annotation is type(None):
+        return st.none()
     if annotation is bool:
         return st.booleans()
     if annotation is float:

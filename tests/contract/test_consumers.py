@@ -74,8 +74,11 @@ class _Bus:
         pass
 
 
-def make_gateway():
-    gw = LoomoGateway(CFG, "127.0.0.1", _Bus(), Clock())
+def make_gateway(safety: bool = False):
+    """A gateway whose robot ports record what is sent.  safety False: the command gate alone (these tests are
+    about what the gate forwards; the supervisor has its own below and in tests/unit/test_safety_supervisor.py)."""
+    cfg = CFG if safety else CFG.model_copy(update={"safety": CFG.safety.model_copy(update={"active": False})})
+    gw = LoomoGateway(cfg, "127.0.0.1", _Bus(), Clock())
     frames = {lp.PORT_BOXES: [], lp.PORT_CMD: []}
     for off in frames:
         gw.clients[off].send = lambda frame, off=off: frames[off].append(frame) or True
@@ -291,6 +294,28 @@ def test_control_cmds_gateway(msg):
         assert (v, w) == (msg.v, msg.w)
     else:                          # invalid, or beyond what the robot can physically do: stop
         assert (v, w) == (0.0, 0.0)
+
+
+def test_control_cmds_gateway_supervised():
+    """With the safety supervisor on, a valid command reaches the robot only with a fresh robot state and map, and
+    not towards an object it could not stop for; every decision is published on `safety`."""
+    from common.bus import Latest
+    gw, frames = make_gateway(safety=True)
+    assert gw.supervisor is not None
+    clock = gw.clock
+    gw.on_control_cmds(m.ControlCmds(header=header(clock.now()), v=0.1, w=0.0))
+    assert gw.tick() == (0.0, 0.0)                           # no x_v yet: stop
+    x_v, map_obj = Latest(), Latest()
+    gw._latest.update({"x_v": x_v, "map_obj": map_obj})
+    x_v.set(m.XV(header=header(clock.now(), frame="world"), x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0), clock.now())
+    map_obj.set(m.MapObj(header=header(clock.now(), frame="world"), objects=[]), clock.now())
+    assert gw.tick() == pytest.approx((0.1, 0.0))            # a crawl with nothing about: as sent
+    map_obj.set(m.MapObj(header=header(clock.now(), frame="world"), objects=[m.MappedObject(
+        id=1, x=0.42, y=0.0, label="object", first_seen=0.0, last_seen=0.0, n_obs=3)]), clock.now())
+    assert gw.tick() == (0.0, 0.0)                           # 0.05 m from the footprint: brake
+    decisions = gw.bus.pubs["safety"].sent
+    assert [d.action for d in decisions] == ["no_state", "pass", "stop"]
+    assert decisions[-1].object_id == 1 and decisions[-1].cmd_v == pytest.approx(0.1)
 
 
 F32_MAX = float(np.finfo(np.float32).max)

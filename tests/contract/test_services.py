@@ -116,7 +116,7 @@ SERVICES = {
 }
 OUTPUTS = {"perception": ("bboxes",), "estimation": ("x_v", "map_obj"), "planning": ("path",),
            "control": ("control_cmds",), "prediction": ("t_obj",), "prediction_nomap": ("t_obj",),
-           "loomo_gateway": ("camera", "x_imu", "p_obj")}
+           "loomo_gateway": ("camera", "x_imu", "p_obj", "safety")}
 
 
 @dataclass
@@ -302,6 +302,10 @@ class ControlCmdsGateway(Case):
 
     def feed(self, st, svc, k):
         v, w = self.CMDS[k]
+        # the safety supervisor passes a command only with a fresh robot state and map: a robot at rest, nothing
+        # about (the commands are slower than safety.v_unseen)
+        svc.pub("x_v").publish(x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0)
+        svc.pub("map_obj").publish(objects=[])
         svc.pub("control_cmds").publish(v=v, w=w)
 
     def used(self, st, svc, k):

@@ -20,29 +20,57 @@ def test_two_clocks_agree():
     assert abs(a.now() - 20.0) < 0.1
 
 
-def test_rate_paces_and_counts_overruns():
+class ManualClock(Clock):
+    """Pipeline time that moves only when slept or `work`ed: the counters below are exact, whatever the load
+    on the machine (wall-clock versions of these tests flaked on a busy 2-core CI)."""
+
+    def __init__(self):
+        super().__init__()
+        self.t = 100.0
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, dt, stop=None) -> bool:
+        self.t += max(0.0, dt)
+        return True
+
+    def work(self, dt: float) -> None:
+        self.t += dt
+
+
+def test_rate_paces_on_the_wall_clock():
     c = Clock(rate=1.0)
     r = Rate(0.02, c, "t")
     t0 = time.monotonic()
     for _ in range(10):
         r.sleep()
-    assert 0.17 < time.monotonic() - t0 < 0.5
-    assert r.overruns == 0
-    time.sleep(0.1)          # a step that takes 5 periods
+    assert 0.17 < time.monotonic() - t0 < 2.0     # it waits (upper bound: a loaded machine runs late, not early)
+
+
+def test_rate_counts_overruns_and_does_not_burst():
+    c = ManualClock()
+    r = Rate(0.02, c, "t")
+    for _ in range(10):
+        r.sleep()
+    assert r.overruns == 0 and abs(c.t - (100.0 + 10 * 0.02)) < 1e-9
+    c.work(0.1)              # a step that takes 5 periods
     r.sleep()
     assert r.overruns == 1 and r.lag > 0.05
-    t1 = time.monotonic()
-    r.sleep()                # no burst of catch-up ticks: the next tick waits again
-    assert time.monotonic() - t1 > 0.005
+    r.sleep()                # back on the grid (the missed ticks are skipped, not made up)...
+    t1 = c.t
+    r.sleep()
+    r.sleep()                # ...so no burst of catch-up ticks: each next tick waits a period again
+    assert abs(c.t - t1 - 2 * 0.02) < 1e-9 and r.overruns == 1
 
 
 def test_rate_stats_are_data_and_register_with_the_clock():
-    c = Clock(rate=1.0)
+    c = ManualClock()
     a = Rate(0.02, c, "a", report_every=0.05)
     Rate(0.5, c, "b")
     for _ in range(3):
         a.sleep()
-    time.sleep(0.1)
+    c.work(0.1)
     a.sleep()                                # one overrun
     for _ in range(4):                       # past the report window: the window's worst lag restarts
         a.sleep()

@@ -107,11 +107,15 @@ def test_docker_compose_up_runs_the_whole_stack_on_the_simulator(binary):
     assert doc["services"]["router"]["ports"][0]["target"] == compose.ROUTER_PORT
 
 
-def test_disabled_pillar_only_with_its_profile(binary):
+def test_every_pillar_runs_by_default_and_a_disabled_one_only_with_its_profile(binary):
     off = [p.name for p in PROCESSES if not p.enabled(compose.stack_config())]
-    assert "prediction" in off                     # the paper's optional node is off by default
-    doc = resolved(binary, [compose.COMPOSE_PATH], "--profile", "prediction")
-    assert "prediction" in doc["services"]
+    assert off == []                               # one default configuration: Mapping and Prediction on
+    doc = resolved(binary, [compose.COMPOSE_PATH])
+    assert "prediction" in doc["services"] and "profiles" not in doc["services"]["prediction"]
+    # a configuration with Prediction off puts that pillar behind its profile
+    cfg = compose.stack_config().model_copy(update={"prediction": compose.stack_config().prediction.model_copy(
+        update={"active": False})})
+    assert not next(p for p in PROCESSES if p.name == "prediction").enabled(cfg)
 
 
 def test_robot_override_drops_simulator_and_needs_the_robot_address(binary):

@@ -91,3 +91,11 @@ def test_a_wide_map_object_is_a_wide_circle_and_the_fallback_keeps_contact_clear
     small = Obstacle.static(2, 0.0, 0.0, 0.5, contact_radius=0.37).scaled(0.8)
     assert small.radius == pytest.approx(0.4)
     assert np.all(small.spread == 0)
+
+
+def test_a_box_cut_by_the_image_side_gives_no_extent():
+    from common.loomo import Box
+    from services.loomo_gateway.gateway import extent_width
+    assert extent_width(Box(100.0, 120.0, 30.0, 60.0, 1.0), 320) == 30.0
+    assert extent_width(Box(10.0, 120.0, 20.0, 60.0, 1.0), 320) == 0.0        # touches x = 0
+    assert extent_width(Box(310.0, 120.0, 20.0, 60.0, 1.0), 320) == 0.0       # touches x = 320

@@ -208,7 +208,7 @@ def test_service_publishes_boxes_and_empty_lists():
     from services.perception.service import run
     from tests.harness import in_process_service, wait_until
 
-    cfg = config_from_dict({"perception": {"dt": 0.05}})
+    cfg = config_from_dict({"perception": {"dt": 0.05, "algo": "marker"}})    # the drawn marker's detector
     got = []
     with in_process_service("perception", run, cfg, join_timeout=3.0) as (tb, start):
         tb.subscribe("bboxes", got.append)

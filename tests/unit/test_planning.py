@@ -607,7 +607,7 @@ def test_held_plan_is_dropped_when_a_prediction_crosses_it_later():
 def test_prrt_star_grows_around_a_predicted_person_not_through_it():
     """The tree's edges are checked against each moving obstacle at the edge's own times: a person walking
     slowly across the straight line must be passed (a tree grown through it would leave no free branch)."""
-    t = np.arange(0.0, PC.horizon + 1e-9, 0.5)
+    t = np.arange(0.0, 2.0 + 1e-9, 0.5)         # 2 s of prediction, then he stands
     person = Obstacle(id=4, radius=PC.safety_radius_person, t=t, x=1.5 + 0.0 * t, y=0.45 - 0.1 * t,
                       label="person")
     for seed in range(3):

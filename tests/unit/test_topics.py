@@ -6,9 +6,12 @@ from common.topics import TOPICS, by_key, topic
 TABLE1 = ["camera", "bboxes", "p_obj", "x_imu", "x_v", "map_obj", "t_obj", "path", "control_cmds"]
 
 
+ADDED = ["safety"]          # topics the project added after Table 1 (issue 11), numbered on from 10
+
+
 def test_table1_complete_and_ordered():
-    assert list(TOPICS) == TABLE1
-    assert [t.n for t in TOPICS.values()] == list(range(1, 10))
+    assert list(TOPICS) == TABLE1 + ADDED
+    assert [t.n for t in TOPICS.values()] == list(range(1, 10 + len(ADDED)))
 
 
 def test_keys_under_namespace():

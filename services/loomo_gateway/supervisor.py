@@ -1,0 +1,257 @@
+"""The safety supervisor: the last check on every command before it reaches the robot, apart from planning.
+
+The role the original system left to the Loomo's ultrasonic sensor, and that Autoware gives its obstacle-stop
+and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`, once per command sent:
+
+1. State.  No robot state (x_v) younger than state_timeout, or no obstacle knowledge (map_obj, or p_obj
+   with Mapping off) younger than obstacle_timeout, while the robot is asked to move: stop ("no_state" /
+   "no_map"; asked to stand still, (0, 0) passes).  Driving blind is never the fallback.
+2. Unseen ground.  The camera and its depth lookup only locate what lies within ±robot.camera_fov_half of the
+   heading.  The point where the robot would stand still after braking from the command (below) must have
+   been inside that cone both now and `seen_time` ago (perception, mapping and planning need that long to
+   put an object there on the map); otherwise the forward speed is capped at v_unseen (the robot may still
+   turn: turning in place moves no part of a round footprint, and it is how the camera gets to see).
+3. Stopping check.  The robot keeps the command for `latency` (command period, actuation lag, x_v age), then
+   brakes at `decel` along the same arc (v and w fall together) to a stop.  Along that stopping trajectory
+   the footprint must keep `margin` from every object's extent (map_obj's static objects; persons at their
+   predicted positions from t_obj at each point's time), or at least not get closer than it already is
+   (a robot already that close may back off or turn away, never approach).  If the command fails, v and w
+   are scaled down together (same arc, shorter stop) to the largest of SCALES that passes; if none does,
+   the command is (0, 0): brake.
+Decisions are published on `safety` (every command) and logged when the action changes.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SCALES = (0.75, 0.5, 0.25, 0.0)     # v, w scalings tried when a command fails the stopping check
+STEP_S = 0.03                        # [s] time step of the stopping trajectory
+APPROACH_EPS = 1e-3                  # [m] "not getting closer" tolerance for a robot already inside the margin
+
+
+@dataclass(frozen=True)
+class SupervisedObject:
+    """An object the robot must not touch: a circle of `radius` (the object's own extent) that is static or
+    follows (t, x, y) (seconds from now; held before the first and after the last point)."""
+    id: int
+    label: str
+    radius: float
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+
+    def position(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if len(self.t) == 1:
+            return np.full(t.shape, self.x[0]), np.full(t.shape, self.y[0])
+        return np.interp(t, self.t, self.x), np.interp(t, self.t, self.y)
+
+
+@dataclass
+class Decision:
+    action: str                      # pass | limit_unseen | slow | stop | no_state | no_map
+    v: float                         # what is sent [m/s]
+    w: float                         # [rad/s]
+    cmd_v: float                     # what control asked for
+    cmd_w: float
+    clearance: float = math.inf      # smallest footprint-to-extent distance along the sent command's stop [m]
+    object_id: int = 0               # the object that limited the command (0: none)
+    stop_distance: float = 0.0       # [m] travelled before standing still, for the sent command
+    reason: str = ""
+
+    @property
+    def changed(self) -> bool:
+        return self.action != "pass"
+
+
+@dataclass
+class SupervisorParams:
+    footprint: float = 0.25
+    fov_half: float = 0.47
+    see_range: float = 6.0
+    decel: float = 1.0
+    latency: float = 0.25
+    margin: float = 0.05
+    v_unseen: float = 0.15
+    seen_time: float = 0.6
+    state_timeout: float = 0.5
+    obstacle_timeout: float = 1.0
+    default_radius: dict[str, float] = field(default_factory=lambda: {"object": 0.12, "person": 0.25})
+
+    @classmethod
+    def from_config(cls, cfg) -> "SupervisorParams":
+        s, pc = cfg.safety, cfg.planning
+        return cls(footprint=cfg.robot.footprint_radius, fov_half=cfg.robot.camera_fov_half,
+                   see_range=s.see_range, decel=s.decel, latency=s.latency, margin=s.margin, v_unseen=s.v_unseen,
+                   seen_time=s.seen_time, state_timeout=s.state_timeout, obstacle_timeout=s.obstacle_timeout,
+                   # an object of unknown extent is what the planner's default circle assumes it is
+                   default_radius={"object": pc.safety_radius_object - pc.margin_object - cfg.robot.footprint_radius,
+                                   "person": pc.safety_radius_person - pc.margin_person - cfg.robot.footprint_radius})
+
+
+def stopping_trajectory(pose, v: float, w: float, v_now: float, latency: float, decel: float
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, x, y, theta) of the robot holding (v, w) for `latency`, then braking at `decel` along the same arc.
+    The speed during the latency is the larger of |v| and the measured |v_now| (the robot cannot shed its
+    momentum faster than that), in the direction of v (of v_now if v is 0)."""
+    sign = math.copysign(1.0, v if v != 0.0 else (v_now if v_now != 0.0 else 1.0))
+    v0 = max(abs(v), abs(v_now)) * sign
+    curv_w = w / v0 if abs(v0) > 1e-6 else 0.0          # w per unit of v: keeps the arc while braking
+    t_brake = abs(v0) / decel
+    t_end = latency + t_brake
+    t = np.arange(0.0, t_end + STEP_S, STEP_S)
+    t[-1] = min(t[-1], t_end) if len(t) > 1 else 0.0
+    speed = np.where(t <= latency, abs(v0), np.maximum(0.0, abs(v0) - decel * (t - latency))) * sign
+    if abs(v0) > 1e-6:
+        omega = speed * curv_w
+    else:                                               # turning in place: the footprint does not sweep
+        omega = np.where(t <= latency, w, 0.0)
+    dt = np.diff(t, prepend=0.0)
+    theta = pose[2] + np.cumsum(omega * dt)
+    x = pose[0] + np.cumsum(speed * np.cos(theta - 0.5 * omega * dt) * dt)
+    y = pose[1] + np.cumsum(speed * np.sin(theta - 0.5 * omega * dt) * dt)
+    return t, x, y, theta
+
+
+def _in_view(pose, px: float, py: float, fov_half: float, see_range: float) -> bool:
+    dx, dy = px - pose[0], py - pose[1]
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    bx, by = c * dx + s * dy, -s * dx + c * dy
+    return bx > 0.0 and math.hypot(bx, by) <= see_range and abs(math.atan2(by, bx)) <= fov_half
+
+
+class SafetySupervisor:
+    """`update(cmd_v, cmd_w, state, objects, now, objects_age)` -> Decision (see the module docstring).
+
+    state: (x, y, theta, v, w, age) of the robot (world frame, age [s] of the estimate) or None;
+    objects: list[SupervisedObject] (times from now); objects_age: age [s] of the newest obstacle input
+    (None: none received)."""
+
+    def __init__(self, params: SupervisorParams):
+        p = params
+        if min(p.decel, p.v_unseen, p.seen_time, p.state_timeout, p.obstacle_timeout) <= 0 or p.latency < 0:
+            raise ValueError("safety: decel, v_unseen, seen_time and the timeouts must be > 0, latency >= 0")
+        self.p = p
+        self._poses: list[tuple[float, tuple[float, float, float]]] = []    # (time, pose), oldest first
+
+    def _remember(self, now: float, pose) -> None:
+        self._poses.append((now, pose))
+        # keep one pose older than seen_time (the reference), drop the rest of the old ones
+        while len(self._poses) > 2 and self._poses[1][0] <= now - self.p.seen_time:
+            self._poses.pop(0)
+
+    def _pose_seen_time_ago(self, now: float):
+        if self._poses and self._poses[0][0] <= now - self.p.seen_time:
+            return self._poses[0][1]
+        return None
+
+    def _min_clearance(self, traj, objects: list[SupervisedObject]) -> tuple[float, float, int]:
+        """(smallest clearance along the trajectory, clearance at its start, id of the closest object)."""
+        t, x, y, _ = traj
+        best, start, best_id = math.inf, math.inf, 0
+        for ob in objects:
+            ox, oy = ob.position(t)
+            gap = np.hypot(x - ox, y - oy) - ob.radius - self.p.footprint
+            g = float(gap.min())
+            if g < best:
+                best, best_id, start = g, ob.id, float(gap[0])
+        return best, start, best_id
+
+    def _passes(self, clearance: float, start: float) -> bool:
+        return clearance >= self.p.margin or clearance >= start - APPROACH_EPS
+
+    def update(self, cmd_v: float, cmd_w: float, state, objects: list[SupervisedObject], now: float,
+               objects_age: float | None) -> Decision:
+        p = self.p
+        moving = cmd_v != 0.0 or cmd_w != 0.0
+        if state is None or not (state[5] <= p.state_timeout):
+            return Decision("no_state" if moving else "pass", 0.0, 0.0, cmd_v, cmd_w,
+                            reason="no robot state" if state is None else f"robot state {state[5]:.2f} s old")
+        pose = (float(state[0]), float(state[1]), float(state[2]))
+        v_now = float(state[3])
+        self._remember(now, pose)
+        if moving and (objects_age is None or not (objects_age <= p.obstacle_timeout)):
+            return Decision("no_map", 0.0, 0.0, cmd_v, cmd_w,
+                            reason="no obstacle input" if objects_age is None
+                            else f"obstacle input {objects_age:.2f} s old")
+        latency = p.latency + max(0.0, float(state[5]))
+        action, reason = "pass", ""
+        v, w = float(cmd_v), float(cmd_w)
+        # 2: unseen ground
+        if abs(v) > p.v_unseen:
+            _, x, y, _ = stopping_trajectory(pose, v, w, v_now, latency, p.decel)
+            before = self._pose_seen_time_ago(now)
+            end = (float(x[-1]), float(y[-1]))
+            seen = (before is not None and _in_view(pose, *end, p.fov_half, p.see_range)
+                    and _in_view(before, *end, p.fov_half, p.see_range))
+            if not seen:
+                v = math.copysign(p.v_unseen, v)
+                action, reason = "limit_unseen", "the ground ahead was not in the camera's view " \
+                                                 f"{p.seen_time:.1f} s ago"
+        # 3: stopping check, scaling down until it passes
+        traj = stopping_trajectory(pose, v, w, v_now, latency, p.decel)
+        clearance, start, oid = self._min_clearance(traj, objects)
+        if not self._passes(clearance, start):
+            first_clearance, first_id = clearance, oid
+            for s in SCALES:
+                traj = stopping_trajectory(pose, v * s, w * s, v_now, latency, p.decel)
+                clearance, start, oid = self._min_clearance(traj, objects)
+                if self._passes(clearance, start) or s == 0.0:
+                    break
+            ok = self._passes(clearance, start)
+            action = "slow" if (ok and s > 0.0) else "stop"
+            v, w = (v * s, w * s) if action == "slow" else (0.0, 0.0)
+            if action == "stop":
+                traj = stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel)
+                clearance, _, oid = self._min_clearance(traj, objects)
+            label = next((ob.label for ob in objects if ob.id == first_id), "object")
+            reason = (f"{label} {first_id}: {first_clearance:.2f} m from the footprint at the stop "
+                      f"(margin {p.margin:.2f} m)")
+        _, x, y, _ = traj
+        dist = float(np.sum(np.hypot(np.diff(x), np.diff(y)))) if len(x) > 1 else 0.0
+        return Decision(action, v, w, float(cmd_v), float(cmd_w), clearance, oid, dist, reason)
+
+
+# ---- the supervisor's view of the pipeline's messages ------------------------------------------------------
+def _radius(params: SupervisorParams, label: str, extent: float) -> float:
+    """An object's own radius: its estimate, but never less than what the planner assumes for its class
+    (a box cut by the image border underestimates it)."""
+    default = params.default_radius.get(label, params.default_radius.get("object", 0.12))
+    return max(default, float(extent) if extent > 0 else 0.0)
+
+
+def objects_from_map_obj(msg, params: SupervisorParams) -> list[SupervisedObject]:
+    return [SupervisedObject(o.id, o.label, _radius(params, o.label, o.radius), np.zeros(1), np.array([o.x]),
+                             np.array([o.y])) for o in msg.objects]
+
+
+def objects_from_t_obj(msg, params: SupervisorParams, now: float) -> list[SupervisedObject]:
+    """Predicted trajectories, point times shifted to "seconds from now" (held outside their span)."""
+    age = max(0.0, now - msg.header.stamp)
+    out = []
+    for tr in msg.trajectories:
+        pts = sorted(tr.points, key=lambda q: q.t)
+        t = np.array([q.t for q in pts]) - age
+        keep = np.concatenate([[True], np.diff(t) > 1e-9])
+        out.append(SupervisedObject(tr.id, tr.label, _radius(params, tr.label, tr.radius), t[keep],
+                                    np.array([q.x for q in pts])[keep], np.array([q.y for q in pts])[keep]))
+    return out
+
+
+def objects_from_p_obj(msg, pose, params: SupervisorParams) -> list[SupervisedObject]:
+    """Detections (base_link) placed with the robot pose `pose` (Mapping off); ids are negative slot numbers."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return [SupervisedObject(-(k + 1), o.label, _radius(params, o.label, o.radius), np.zeros(1),
+                             np.array([pose[0] + c * o.x - s * o.y]), np.array([pose[1] + s * o.x + c * o.y]))
+            for k, o in enumerate(msg.objects)]
+
+
+def merge_objects(*lists: list[SupervisedObject]) -> list[SupervisedObject]:
+    """By id, a later list winning (map_obj, then t_obj: a predicted object is checked where it will be)."""
+    by_id: dict[int, SupervisedObject] = {}
+    for lst in lists:
+        for ob in lst:
+            by_id[ob.id] = ob
+    return list(by_id.values())
