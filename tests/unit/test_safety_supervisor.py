@@ -1,0 +1,144 @@
+"""The gateway's safety supervisor (services/loomo_gateway/supervisor.py) on the cases of issue 11: it brakes when
+the robot could not stop before an object or a person, whatever control sent, and lets everything else pass."""
+import math
+
+import numpy as np
+import pytest
+
+from common import messages as m
+from common.config import PillarsConfig
+from services.loomo_gateway.supervisor import (SafetySupervisor, SupervisedObject, SupervisorParams,
+                                               objects_from_map_obj, objects_from_t_obj, stopping_trajectory)
+
+CFG = PillarsConfig()
+P = SupervisorParams.from_config(CFG)
+
+
+def static(id_, x, y, r=0.12, label="object"):
+    return SupervisedObject(id_, label, r, np.zeros(1), np.array([x]), np.array([y]))
+
+
+def warmed(pose=(0.0, 0.0, 0.0), v=0.0, seconds=1.0):
+    """A supervisor that has seen the robot at `pose` for `seconds` (so the ground ahead counts as seen)."""
+    sup = SafetySupervisor(P)
+    for k in range(int(seconds / 0.05) + 1):
+        sup.update(0.0, 0.0, (*pose, v, 0.0, 0.0), [], k * 0.05, 0.0)
+    return sup, int(seconds / 0.05) * 0.05 + 0.05
+
+
+def state(pose=(0.0, 0.0, 0.0), v=0.0, w=0.0, age=0.02):
+    return (*pose, v, w, age)
+
+
+def test_stopping_trajectory_holds_then_brakes_along_the_same_arc():
+    t, x, y, th = stopping_trajectory((0.0, 0.0, 0.0), 0.5, 0.0, 0.5, latency=0.2, decel=1.0)
+    assert t[-1] == pytest.approx(0.2 + 0.5, abs=1e-9)
+    assert x[-1] == pytest.approx(0.5 * 0.2 + 0.5 ** 2 / 2, abs=0.02)
+    assert np.allclose(y, 0.0) and np.allclose(th, 0.0)
+    _, x, y, th = stopping_trajectory((0.0, 0.0, 0.0), 0.4, 0.8, 0.4, latency=0.2, decel=1.0)
+    assert y[-1] > 0 and th[-1] > 0                                                  # turns left
+    # radius of the arc is v / w = 0.5 m: every point lies on that circle
+    assert np.allclose(np.hypot(x, y - 0.5), 0.5, atol=0.01)
+    # turning in place: no translation
+    _, x, y, _ = stopping_trajectory((1.0, 2.0, 0.3), 0.0, 1.0, 0.0, latency=0.2, decel=1.0)
+    assert np.allclose(x, 1.0) and np.allclose(y, 2.0)
+
+
+def test_free_way_passes_unchanged():
+    sup, now = warmed()
+    d = sup.update(0.5, 0.1, state(v=0.5), [static(1, 3.0, 0.0)], now, 0.05)
+    assert d.action == "pass" and (d.v, d.w) == (0.5, 0.1)
+    assert d.clearance > 2.0
+
+
+def test_brakes_before_an_object_it_could_not_stop_for():
+    sup, now = warmed()
+    # marker 0.55 m ahead: footprint + marker = 0.37, so 0.18 m of room; stopping from 0.5 m/s takes ~0.25 m
+    d = sup.update(0.5, 0.0, state(v=0.5), [static(4, 0.55, 0.0)], now, 0.05)
+    assert d.action in ("slow", "stop") and d.v < 0.5
+    assert d.object_id == 4 and "object 4" in d.reason
+    # the command sent keeps the margin at its stop, or is a full stop
+    assert d.action == "stop" or d.clearance >= P.margin
+
+
+def test_a_wide_object_from_its_extent_is_respected():
+    """A row of touching objects mapped as one of radius 1.5 m: its centre is far, its face is near."""
+    sup, now = warmed()
+    wide = static(2, 2.0, 0.0, r=1.5)
+    d = sup.update(0.5, 0.0, state(v=0.5), [wide], now, 0.05)
+    assert d.action in ("slow", "stop")
+    d_point = SafetySupervisor(P).update(0.5, 0.0, state(v=0.5), [static(2, 2.0, 0.0)], now, 0.05)
+    assert d_point.action in ("pass", "limit_unseen")          # the same centre as a small marker: far away
+
+
+def test_brakes_for_a_person_predicted_to_cross_the_path():
+    sup, now = warmed()
+    # a person 0.7 m to the right of a point 0.35 m ahead, walking left at 1.0 m/s: in the path within 0.7 s
+    t = np.array([0.0, 0.5, 1.0, 1.5])
+    person = SupervisedObject(7, "person", 0.25, t, np.full(4, 0.35), -0.7 + 1.0 * t)
+    d = sup.update(0.5, 0.0, state(v=0.5), [person], now, 0.05)
+    assert d.action in ("slow", "stop") and d.object_id == 7
+    # the same person standing where he is now is no reason to brake
+    still = SupervisedObject(7, "person", 0.25, np.zeros(1), np.array([0.35]), np.array([-0.7]))
+    assert sup.update(0.5, 0.0, state(v=0.5), [still], now + 0.05, 0.05).action == "pass"
+
+
+def test_a_robot_already_too_close_may_back_off_or_turn_but_not_approach():
+    sup, now = warmed()
+    near = static(3, 0.40, 0.0)                                # clearance 0.03 < margin
+    assert sup.update(0.3, 0.0, state(), [near], now, 0.05).action == "stop"
+    assert sup.update(-0.1, 0.0, state(), [near], now, 0.05).action == "pass"
+    # backing off faster than v_unseen: the camera does not see behind the robot
+    assert sup.update(-0.3, 0.0, state(), [near], now, 0.05).action == "limit_unseen"
+    assert sup.update(0.0, 1.0, state(), [near], now, 0.05).action == "pass"
+
+
+def test_speed_is_capped_towards_ground_not_seen_long_enough():
+    sup, now = warmed(pose=(0.0, 0.0, 0.0))
+    # the robot has just turned to face +y: the ground there was outside the camera's cone 0.6 s ago
+    turned = (0.0, 0.0, math.pi / 2)
+    d = sup.update(0.5, 0.0, state(pose=turned), [], now, 0.05)
+    assert d.action == "limit_unseen" and d.v == pytest.approx(P.v_unseen)
+    # after seen_time facing that way, the full speed passes
+    for k in range(1, 16):
+        d = sup.update(0.5, 0.0, state(pose=turned), [], now + 0.05 * k, 0.05)
+    assert d.action == "pass" and d.v == 0.5
+    # a crawl needs no look
+    fresh = SafetySupervisor(P)
+    assert fresh.update(0.1, 0.0, state(), [], 0.0, 0.05).action == "pass"
+
+
+def test_no_state_or_no_map_stops():
+    sup, now = warmed()
+    d = sup.update(0.4, 0.2, None, [], now, 0.05)
+    assert d.action == "no_state" and (d.v, d.w) == (0.0, 0.0)
+    d = sup.update(0.4, 0.2, state(age=2.0), [], now, 0.05)
+    assert d.action == "no_state"
+    d = sup.update(0.4, 0.2, state(), [], now, 5.0)
+    assert d.action == "no_map" and (d.v, d.w) == (0.0, 0.0)
+    assert sup.update(0.4, 0.2, state(), [], now, None).action == "no_map"
+    # standing still needs no map and no state
+    assert sup.update(0.0, 0.0, state(), [], now, None).action == "pass"
+    assert sup.update(0.0, 0.0, None, [], now, None).action == "pass"
+
+
+def test_messages_become_objects_with_their_extent_and_predicted_times():
+    hdr = m.Header(stamp=10.0, seq=0, source="t", frame="world")
+    mo = m.MapObj(header=hdr, objects=[
+        m.MappedObject(id=1, x=1.0, y=0.0, label="object", first_seen=0, last_seen=9, n_obs=3, radius=0.4),
+        m.MappedObject(id=2, x=2.0, y=0.0, label="object", first_seen=0, last_seen=9, n_obs=3)])
+    a, b = objects_from_map_obj(mo, P)
+    assert a.radius == pytest.approx(0.4)
+    assert b.radius == pytest.approx(CFG.planning.safety_radius_object - CFG.planning.margin_object
+                                     - CFG.robot.footprint_radius)
+    to = m.TObj(header=hdr, trajectories=[m.Trajectory(id=5, label="person", points=[
+        m.TrajPoint(x=0.0, y=0.0, t=0.0), m.TrajPoint(x=1.0, y=0.0, t=1.0)])])
+    (p,) = objects_from_t_obj(to, P, now=10.5)
+    px, _ = p.position(np.array([0.0]))
+    assert px[0] == pytest.approx(0.5)                          # half a second after the stamp
+    assert p.radius == pytest.approx(0.25, abs=1e-9)
+
+
+def test_bad_parameters_are_refused():
+    with pytest.raises(ValueError):
+        SafetySupervisor(SupervisorParams(decel=0.0))
