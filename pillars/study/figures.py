@@ -18,12 +18,14 @@ __all__ = ["figure_traces", "plot_run"]
 
 
 def plot_run(png: Path, truth: Truth, series: RunSeries, work_area, title: str,
-             duration: float | None = None) -> Path:
+             duration: float | None = None, outcome: str | None = None) -> Path:
     """One run: every plan faintly, the first avoiding plan (else the first plan) with the obstacles as the
     planner saw them then (safety circles: solid = detection, dashed = prediction), the robot's pose and the MPC's
     predicted states at that time, the last plan, mapped detections, the true objects and person tracks, the
     robot's ground-truth trace, collisions where they happened and the goal.
-    duration: the driving time for the title (default: from the first motion command, Truth.driving_time)."""
+    duration: the driving time for the title (default: from the first motion command, Truth.driving_time);
+    outcome: the run's outcome for the title (RunSummary.outcome: failed on any collision, blocked, ...; default
+    the simulator's own, truth.outcome)."""
     t0 = truth.t0_pipeline
     tr = truth.trace
     fig, ax = plt.subplots(figsize=(8.5, 6.5), dpi=110)
@@ -86,7 +88,7 @@ def plot_run(png: Path, truth: Truth, series: RunSeries, work_area, title: str,
     ax.set_xlabel("x [m] (start frame)")
     ax.set_ylabel("y [m]")
     d = truth.driving_time() if duration is None else duration
-    ax.set_title(f"{title}: {truth.outcome}, {len(truth.collisions)} collisions, {truth.path_length:.2f} m, "
+    ax.set_title(f"{title}: {outcome or truth.outcome}, {len(truth.collisions)} collisions, {truth.path_length:.2f} m, "
                  f"{d:.1f} s (seed {truth.seed})")
     ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
     ax.grid(alpha=0.3)

@@ -209,7 +209,7 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     kill_after: {process name: pipeline seconds} kills that process mid-run (robustness tests).
     scenario_overrides: merged into the scenario (e.g. {"duration_max": 20}); the run folder keeps the
     scenario exactly as run, so the run can be repeated.
-    figure: draws the run figure, figure(png, truth, series, work_area, title, duration=) -> png (`pillars run`
+    figure: draws the run figure, figure(png, truth, series, work_area, title, duration=, outcome=) -> png (`pillars run`
     passes pillars.study.figures.plot_run; the system floor draws nothing itself); None: no figure.
     Every run is captured once, by the recorder process (pillars.system.record), from before the pillars start
     to after they stopped: record (default RUN_DIR/run.mcap) is the MCAP file, record_keys the Table 1 names
@@ -325,7 +325,7 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     result = RunResult(summary, out_dir, killed=killed, truth=truth, series=series)
     if figure and truth:
         result.png = figure(out_dir / "run.png", truth, series, cfg.planning.work_area, scn.name,
-                            duration=result.duration)
+                            duration=result.duration, outcome=summary.outcome)
     result.summary_file = summary.write(out_dir)
     return result
 

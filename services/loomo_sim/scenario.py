@@ -123,6 +123,9 @@ class Scenario(_S):
     duration_max: float = Field(90.0, gt=0)        # pipeline seconds before the run is called a timeout
     seed: int = 0
     goal: tuple[float, float] = (3.0, 1.0)         # start frame; becomes planning.goal
+    # The room: the floor the robot may use, (x_min, x_max, y_min, y_max) in the start frame; becomes
+    # planning.work_area.  None: the configuration's (the paper's 0..3 x -1..1).  A world property, like the goal.
+    work_area: tuple[float, float, float, float] | None = None
     robot: RobotStart = RobotStart()
     objects: list[StaticObject] = Field(default_factory=list)
     persons: list[Person] = Field(default_factory=list)
@@ -146,6 +149,8 @@ class Scenario(_S):
         base = load_config(base_path)
         data = deep_merge(base.model_dump(mode="json"), self.config)
         data = deep_merge(data, {"planning": {"goal": list(self.goal)}})
+        if self.work_area is not None:
+            data = deep_merge(data, {"planning": {"work_area": list(self.work_area)}})
         data = deep_merge(data, extra or {})
         return config_from_dict(data, f"scenario {self.name}")
 
