@@ -25,9 +25,9 @@ def add_train_parser(train_subparsers) -> argparse.ArgumentParser:
     p = train_subparsers.add_parser("perception", help="train the CNN detector on simulator frames (CPU)")
     p.add_argument("--out", help="weights file (default services/perception/weights/cnn_detector.pt; "
                                  "the provenance goes beside it as .json)")
-    p.add_argument("--frames", type=int, default=9000, help="training frames (default 9000)")
+    p.add_argument("--frames", type=int, default=12000, help="training frames (default 12000)")
     p.add_argument("--val-frames", type=int, default=600, help="validation frames (default 600)")
-    p.add_argument("--epochs", type=int, default=9)
+    p.add_argument("--epochs", type=int, default=16)
     p.add_argument("--batch", type=int, default=32)
     p.add_argument("--lr", type=float, default=3e-3)
     p.add_argument("--seed", type=int, default=0)
