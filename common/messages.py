@@ -215,7 +215,7 @@ class ControlCmds(Message):
 
 
 # ---- 10. safety (added by issue 11: not in the paper's Table 1) -------------------------------------------
-SafetyAction = Literal["pass", "limit_unseen", "slow", "stop", "no_state", "no_map"]
+SafetyAction = Literal["pass", "limit_unseen", "slow", "stop", "no_state", "no_map", "no_perception"]
 
 
 class SafetyDecision(Message):

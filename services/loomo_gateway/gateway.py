@@ -102,6 +102,7 @@ class LoomoGateway:
         self.safety_counts: dict[str, int] = {}
         self._safety_last: tuple[str, float] = ("pass", -1e9)     # (action, pipeline time logged)
         self._latest: dict = {}
+        self._bboxes_received: float | None = None
         self._state = lp.FrameValidator("state (+2)", lp.decode_state, self.log)
         self._positions = lp.FrameValidator("positions (+3)", lp.decode_positions, self.log)
         self._positions_pred = lp.FrameValidator("positions (+4)", lp.decode_positions, self.log)
@@ -186,7 +187,8 @@ class LoomoGateway:
             if t_obj is not None and t_age <= p.obstacle_timeout + 2 * self.cfg.prediction.horizon:
                 lists.append(objects_from_t_obj(t_obj, p, now))
         d = self.supervisor.update(v, w, state, merge_objects(*lists), now,
-                                   static_age if static is not None else None)
+                                   static_age if static is not None else None,
+                                   None if self._bboxes_received is None else now - self._bboxes_received)
         self.safety_counts[d.action] = self.safety_counts.get(d.action, 0) + 1
         # one line per change of action, at most one per LOG_EVERY (a change inside the window is logged when
         # it ends, if it still holds); every decision is on `safety` anyway
@@ -225,6 +227,7 @@ class LoomoGateway:
             if self.counts["bboxes_refused"] <= 5:
                 self.log.warning("bboxes with header.valid False not forwarded")
             return
+        self._bboxes_received = self.clock.now()       # perception's heartbeat, for the safety supervisor
         try:
             boxes = bboxes_to_boxes(msg, self.width, self.height)
             frame = lp.encode_boxes(boxes)

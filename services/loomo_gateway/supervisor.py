@@ -4,8 +4,9 @@ The role the original system left to the Loomo's ultrasonic sensor, and that Aut
 and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`, once per command sent:
 
 1. State.  No robot state (x_v) younger than state_timeout, or no obstacle knowledge (map_obj, or p_obj
-   with Mapping off) younger than obstacle_timeout, while the robot is asked to move: stop ("no_state" /
-   "no_map"; asked to stand still, (0, 0) passes).  Driving blind is never the fallback.
+   with Mapping off) or no detections (bboxes, empty ones included) younger than obstacle_timeout, while the
+   robot is asked to move: stop ("no_state" / "no_map" / "no_perception"; asked to stand still, (0, 0)
+   passes).  Driving blind is never the fallback.
 2. Unseen ground.  The camera and its depth lookup only locate what lies within ±robot.camera_fov_half of the
    heading.  The point where the robot would stand still after braking from the command (below) must have
    been inside that cone both now and `seen_time` ago (perception, mapping and planning need that long to
@@ -51,7 +52,7 @@ class SupervisedObject:
 
 @dataclass
 class Decision:
-    action: str                      # pass | limit_unseen | slow | stop | no_state | no_map
+    action: str                      # pass | limit_unseen | slow | stop | no_state | no_map | no_perception
     v: float                         # what is sent [m/s]
     w: float                         # [rad/s]
     cmd_v: float                     # what control asked for
@@ -123,11 +124,13 @@ def _in_view(pose, px: float, py: float, fov_half: float, see_range: float) -> b
 
 
 class SafetySupervisor:
-    """`update(cmd_v, cmd_w, state, objects, now, objects_age)` -> Decision (see the module docstring).
+    """`update(cmd_v, cmd_w, state, objects, now, objects_age, perception_age)` -> Decision (see the module
+    docstring).
 
     state: (x, y, theta, v, w, age) of the robot (world frame, age [s] of the estimate) or None;
     objects: list[SupervisedObject] (times from now); objects_age: age [s] of the newest obstacle input
-    (None: none received)."""
+    (None: none received); perception_age: age [s] of the newest bboxes (perception's heartbeat: it publishes
+    one per frame, empty or not; None: none received)."""
 
     def __init__(self, params: SupervisorParams):
         p = params
@@ -163,7 +166,7 @@ class SafetySupervisor:
         return clearance >= self.p.margin or clearance >= start - APPROACH_EPS
 
     def update(self, cmd_v: float, cmd_w: float, state, objects: list[SupervisedObject], now: float,
-               objects_age: float | None) -> Decision:
+               objects_age: float | None, perception_age: float | None = 0.0) -> Decision:
         p = self.p
         moving = cmd_v != 0.0 or cmd_w != 0.0
         if state is None or not (state[5] <= p.state_timeout):
@@ -176,6 +179,12 @@ class SafetySupervisor:
             return Decision("no_map", 0.0, 0.0, cmd_v, cmd_w,
                             reason="no obstacle input" if objects_age is None
                             else f"obstacle input {objects_age:.2f} s old")
+        if moving and (perception_age is None or not (perception_age <= p.obstacle_timeout)):
+            # a map without perception behind it is an old picture (and at start-up, perception loads its
+            # network for seconds after the other pillars are up)
+            return Decision("no_perception", 0.0, 0.0, cmd_v, cmd_w,
+                            reason="no detections from perception yet" if perception_age is None
+                            else f"newest detections {perception_age:.2f} s old")
         latency = p.latency + max(0.0, float(state[5]))
         action, reason = "pass", ""
         v, w = float(cmd_v), float(cmd_w)

@@ -309,12 +309,15 @@ def test_control_cmds_gateway_supervised():
     gw._latest.update({"x_v": x_v, "map_obj": map_obj})
     x_v.set(m.XV(header=header(clock.now(), frame="world"), x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0), clock.now())
     map_obj.set(m.MapObj(header=header(clock.now(), frame="world"), objects=[]), clock.now())
+    assert gw.tick() == (0.0, 0.0)                           # no detections from perception yet: stop
+    gw.on_bboxes(m.BBoxes(header=header(clock.now(), frame="camera"), image_width=320, image_height=240,
+                          image_stamp=clock.now(), boxes=[]))
     assert gw.tick() == pytest.approx((0.1, 0.0))            # a crawl with nothing about: as sent
     map_obj.set(m.MapObj(header=header(clock.now(), frame="world"), objects=[m.MappedObject(
         id=1, x=0.42, y=0.0, label="object", first_seen=0.0, last_seen=0.0, n_obs=3)]), clock.now())
     assert gw.tick() == (0.0, 0.0)                           # 0.05 m from the footprint: brake
     decisions = gw.bus.pubs["safety"].sent
-    assert [d.action for d in decisions] == ["no_state", "pass", "stop"]
+    assert [d.action for d in decisions] == ["no_state", "no_perception", "pass", "stop"]
     assert decisions[-1].object_id == 1 and decisions[-1].cmd_v == pytest.approx(0.1)
 
 

@@ -306,6 +306,7 @@ class ControlCmdsGateway(Case):
         # about (the commands are slower than safety.v_unseen)
         svc.pub("x_v").publish(x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0)
         svc.pub("map_obj").publish(objects=[])
+        svc.pub("bboxes").publish(image_width=320, image_height=240, image_stamp=0.0, boxes=[])
         svc.pub("control_cmds").publish(v=v, w=w)
 
     def used(self, st, svc, k):

@@ -117,6 +117,9 @@ def test_no_state_or_no_map_stops():
     d = sup.update(0.4, 0.2, state(), [], now, 5.0)
     assert d.action == "no_map" and (d.v, d.w) == (0.0, 0.0)
     assert sup.update(0.4, 0.2, state(), [], now, None).action == "no_map"
+    d = sup.update(0.4, 0.2, state(), [], now, 0.05, perception_age=None)
+    assert d.action == "no_perception" and (d.v, d.w) == (0.0, 0.0)
+    assert sup.update(0.4, 0.2, state(), [], now, 0.05, perception_age=3.0).action == "no_perception"
     # standing still needs no map and no state
     assert sup.update(0.0, 0.0, state(), [], now, None).action == "pass"
     assert sup.update(0.0, 0.0, None, [], now, None).action == "pass"
