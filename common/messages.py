@@ -100,8 +100,8 @@ class ObjectPosition(_Model):
     x: Finite                     # base_link frame [m]: x forward, y left (Eq. 1)
     y: Finite
     label: str = Field("object", max_length=MAX_LABEL_LEN)
-    # Estimated radius [m]: half the object's width seen by the camera (box width x depth / focal length).
-    # (x, y) is then the object's centre, `radius` behind the surface the depth came from.  0: not estimated.
+    # Estimated radius [m]: half the object's width seen by the camera (box width x depth / focal length / 2);
+    # (x, y) stays the robot's depth-lookup point.  0: not estimated.
     radius: NonNeg = 0.0
 
 

@@ -41,21 +41,19 @@ MAX_EXTENT_RADIUS = 3.0     # [m] a wider estimate is a box/depth mismatch (a bo
 
 
 def object_extent(x: float, y: float, box_w_px: float, fx_px: float) -> tuple[float, float, float]:
-    """One answered slot -> (x, y, radius): the object's centre and radius in the robot frame.
+    """One answered slot -> (x, y, radius): the position as the robot gave it and the object's radius.
 
-    The robot's depth lookup gives the surface facing the camera (the median depth inside the box) at (x, y)
-    on the box's bearing; the object's centre lies r further along that ray, at z-depth z_c = x (1 + r / d),
-    and an upright object of radius r there spans 2 r fx / z_c pixels.  So with k = box_w / (2 fx):
-    r = k z_c, i.e. r = k x / (1 - k x / d).  A box cut by the image border gives too small a radius (the
-    planner then uses its per-class default, the larger of the two)."""
-    d = math.hypot(x, y)
-    if not (box_w_px > 0 and fx_px > 0 and x > 0 and d > 0):
+    An upright object of radius r at z-depth z spans 2 r fx / z pixels, so r = box_w z / (2 fx), with z = x
+    (the robot's depth lookup puts the point at z on the box's bearing).  The position is not moved: the
+    lookup's depth is the median inside the box, which the simulated depth camera gives at the body's axis
+    (measured: within 0.16 r of it for markers of radius 0.08-0.4 m and persons at 0.8-5 m) and a real one
+    somewhere on the face turned to the camera, up to r nearer; a circle of r around that point covers the
+    face the robot approaches.  The simulated widths give r to +2..10 % for markers and +30 % for persons
+    (arms and shoulders are wider than their collision circle).  A box cut by the image border gives too
+    small a radius (extent_width: unknown instead)."""
+    if not (box_w_px > 0 and fx_px > 0 and x > 0):
         return x, y, 0.0
-    k = 0.5 * box_w_px / fx_px
-    denom = 1.0 - k * x / d
-    r = MAX_EXTENT_RADIUS if denom <= 0 else min(MAX_EXTENT_RADIUS, k * x / denom)
-    k = (d + r) / d
-    return x * k, y * k, r
+    return x, y, min(MAX_EXTENT_RADIUS, 0.5 * box_w_px * x / fx_px)
 
 
 BORDER_PX = 1.5    # a box this close to the image's left or right edge is cut by it: its width says nothing

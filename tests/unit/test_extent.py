@@ -19,21 +19,28 @@ PC = CFG.planning
 FP = CFG.robot.footprint_radius
 
 
-@pytest.mark.parametrize("radius, x, y", [(0.12, 2.0, 0.0), (0.3, 1.5, 0.4), (0.4, 4.0, -1.0)])
-def test_extent_of_a_cylinder_from_its_projected_width(radius, x, y):
-    """A cylinder of radius r whose front face is at (x, y): its image width through the Loomo intrinsics at
-    the face's z-depth gives r back, and the centre lies r further along the ray."""
+@pytest.mark.parametrize("kind, radius, rng, bearing", [("object", 0.12, 2.0, 0.0), ("object", 0.3, 1.5, 0.3),
+                                                      ("object", 0.4, 4.0, -0.3), ("object", 0.08, 3.0, 0.2),
+                                                      ("person", 0.25, 2.5, 0.1)])
+def test_extent_through_the_simulated_camera_and_the_robot_depth_lookup(kind, radius, rng, bearing):
+    """A body rendered by the simulator, its visible box, the robot-side depth lookup, then object_extent: the
+    radius within the drawn body's width (markers +0..12 %, persons up to +40 %: arms and shoulders) and the
+    point on the body (the simulated depth is the body's axis)."""
+    from common.loomo import Box
+    from services.loomo_sim.camera import RenderBody, SceneRenderer
+    from services.loomo_sim.depth import DepthLookup
     cam = PinholeCamera.loomo(2)
-    d = math.hypot(x, y)
-    # the camera sees the cylinder's silhouette: width 2 r at the depth of its centre, about the face's depth
-    z_centre = x * (d + radius) / d
-    u0, u1 = cam.project(z_centre, y * (d + radius) / d + radius, 0.8)[0], cam.project(
-        z_centre, y * (d + radius) / d - radius, 0.8)[0]
-    w_px = float(u1 - u0)
-    cx, cy, r = object_extent(x, y, w_px, focal_length_px(2))
-    assert r == pytest.approx(radius, rel=1e-6)
-    assert math.hypot(cx, cy) == pytest.approx(d + r)
-    assert math.atan2(cy, cx) == pytest.approx(math.atan2(y, x))
+    x, y = rng * math.cos(bearing), rng * math.sin(bearing)
+    body = RenderBody(kind, x, y, radius, 1.7 if kind == "person" else 5 * radius)
+    _, depth, labels = SceneRenderer(cam).render([body], labels=True)
+    x0, y0, x1, y1 = labels[0].box
+    box = Box((x0 + x1 + 1) / 2, (y0 + y1 + 1) / 2, x1 - x0 + 1, y1 - y0 + 1, 1.0)
+    px, py = DepthLookup(cam).position(box, depth)
+    cx, cy, r = object_extent(px, py, box.w, focal_length_px(2))
+    assert (cx, cy) == (px, py)
+    one_px = rng / focal_length_px(2)                      # the box's pixel quantisation, in metres at that range
+    assert radius <= r <= radius * (1.4 if kind == "person" else 1.12) + 0.5 * one_px
+    assert math.hypot(cx - x, cy - y) < 0.16 * radius + 0.02
 
 
 def test_extent_unknown_without_a_box_or_behind_the_camera():
@@ -47,9 +54,8 @@ def test_positions_to_objects_carries_the_radius_of_each_slot():
     objs = positions_to_objects([(2.0, 0.0), None, (1.0, 0.5)], ["object", "object", "person"],
                                 [36.0, 10.0, 90.0], 180.0)
     assert [o.label for o in objs] == ["object", "person"]
-    k = 0.1                                                     # 36 px / (2 x 180 px)
-    assert objs[0].radius == pytest.approx(k * 2.0 / (1 - k))
-    assert objs[1].radius > 0.5 * 90.0 * 1.0 / 180.0            # the face is nearer than the centre
+    assert objs[0].radius == pytest.approx(0.5 * 36.0 * 2.0 / 180.0)
+    assert objs[1].radius == pytest.approx(0.5 * 90.0 * 1.0 / 180.0)
     assert all(isinstance(o, m.ObjectPosition) for o in objs)
     # without widths the radius is unknown (0) and the positions are the robot's
     assert [(o.x, o.y, o.radius) for o in positions_to_objects([(2.0, 0.0)], ["object"])] == [(2.0, 0.0, 0.0)]
