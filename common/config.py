@@ -251,6 +251,7 @@ class SafetyConfig(_Section):
     margin: float = Field(0.05, ge=0)             # footprint to an object's extent, kept at the stop [m]
     v_unseen: float = Field(0.15, gt=0)           # speed cap towards ground the camera has not seen [m/s]
     seen_time: float = Field(0.6, gt=0)           # ... for this long (perception -> map -> plan) [s]
+    look_ahead: float = Field(1.5, gt=0)          # a stop is checked against predicted persons until then [s]
     see_range: float = Field(6.0, gt=0)           # the depth lookup's reach [m] (the depth camera's 6000 mm)
     state_timeout: float = Field(0.5, gt=0)       # x_v older than this: stop [s]
     obstacle_timeout: float = Field(1.0, gt=0)    # map_obj / t_obj / p_obj older than this: stop [s]

@@ -192,6 +192,7 @@ class Path(Message):
     obstacles: list[Obstacle] = Field(default_factory=list, max_length=MAX_OBSTACLES)
     plan_time: NonNeg = 0.0       # wall seconds the planner took
     iterations: int = Field(0, ge=0)
+    evasive: bool = False         # a move out of a person's way (no path to the goal), not a plan to the goal
 
 
 # ---- 9. control_cmds ---------------------------------------------------------------------------------------

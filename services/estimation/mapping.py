@@ -16,7 +16,9 @@ For each p_obj message (every slot is read, unlike the original's 4 of 5, bug §
    v·Δt·(1−α)/α (5 cm at the paper's 0.25 m/s and 5 Hz), a constant lag that leaves his velocity unbiased.
    Unmatched detections become new *tentative* entries.
 3a. Extent: a detection's radius (p_obj's, from the box width and depth) is folded into the entry's the same
-   way (running mean, then EMA); detections without one (radius 0) leave it as it is.
+   way (running mean, then EMA); detections without one (radius 0) leave it as it is, and do not move a static
+   object whose extent is known (the gateway gives none for a box cut by the image's side, whose bearing is
+   that of the visible part only).
 3b. Confirmation: one detection is no evidence (the depth image has spurious returns, and a phantom near
    the goal blocks the planner for good).  A tentative entry is confirmed once it has been detected
    min_obs times within confirm_window seconds of its first detection, and dropped if it is not confirmed
@@ -178,7 +180,11 @@ class SimpleMapping:
                               [gate for _, _, gate in expected]):
             e = entries[c]
             e.n_obs += 1
-            self._absorb(e, dets[r][0], dets[r][1], stamp)
+            if radii[r] > 0.0 or e.n_radius == 0 or e.label == "person":
+                self._absorb(e, dets[r][0], dets[r][1], stamp)
+            # else: a detection without an extent does not move a static object whose extent is known: its box
+            # is cut by the image's side (loomo_gateway.extent_width), so its bearing is that of the visible
+            # part (a large object near the robot was dragged 0.2 m towards the image centre this way)
             e.absorb_radius(radii[r], self.alpha)
             e.last_seen = max(e.last_seen, stamp)
             e.unseen = 0.0

@@ -13,12 +13,14 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    put an object there on the map); otherwise the forward speed is capped at v_unseen (the robot may still
    turn: turning in place moves no part of a round footprint, and it is how the camera gets to see).
 3. Stopping check.  The robot keeps the command for `latency` (command period, actuation lag, x_v age), then
-   brakes at `decel` along the same arc (v and w fall together) to a stop.  Along that stopping trajectory
-   the footprint must keep `margin` from every object's extent (map_obj's static objects; persons at their
-   predicted positions from t_obj at each point's time), or at least not get closer than it already is
-   (a robot already that close may back off or turn away, never approach).  If the command fails, v and w
-   are scaled down together (same arc, shorter stop) to the largest of SCALES that passes; if none does,
-   the command is (0, 0): brake.
+   brakes at `decel` along the same arc (v and w fall together) to a stop, and stands there until
+   `look_ahead`.  Along that trajectory the footprint must keep `margin` from every object's extent
+   (map_obj's static objects; persons at their predicted positions from t_obj at each point's time), or at
+   least not get closer than it already is (a robot already that close may back off or turn away, never
+   approach).  If the command fails, v and w are scaled down together (same arc, shorter stop) to the
+   largest of SCALES that passes, braking (0, 0) the last of them; if none passes (a person walking at the
+   robot reaches it even where it brakes), the candidate with the most clearance is sent: moving aside beats
+   standing in his way.
 Decisions are published on `safety` (every command) and logged when the action changes.
 """
 from __future__ import annotations
@@ -77,6 +79,7 @@ class SupervisorParams:
     margin: float = 0.05
     v_unseen: float = 0.15
     seen_time: float = 0.6
+    look_ahead: float = 1.5
     state_timeout: float = 0.5
     obstacle_timeout: float = 1.0
     default_radius: dict[str, float] = field(default_factory=lambda: {"object": 0.12, "person": 0.25})
@@ -86,25 +89,28 @@ class SupervisorParams:
         s, pc = cfg.safety, cfg.planning
         return cls(footprint=cfg.robot.footprint_radius, fov_half=cfg.robot.camera_fov_half,
                    see_range=s.see_range, decel=s.decel, latency=s.latency, margin=s.margin, v_unseen=s.v_unseen,
-                   seen_time=s.seen_time, state_timeout=s.state_timeout, obstacle_timeout=s.obstacle_timeout,
+                   seen_time=s.seen_time, look_ahead=s.look_ahead, state_timeout=s.state_timeout, obstacle_timeout=s.obstacle_timeout,
                    # an object of unknown extent is what the planner's default circle assumes it is
                    default_radius={"object": pc.safety_radius_object - pc.margin_object - cfg.robot.footprint_radius,
                                    "person": pc.safety_radius_person - pc.margin_person - cfg.robot.footprint_radius})
 
 
-def stopping_trajectory(pose, v: float, w: float, v_now: float, latency: float, decel: float
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(t, x, y, theta) of the robot holding (v, w) for `latency`, then braking at `decel` along the same arc.
+def stopping_trajectory(pose, v: float, w: float, v_now: float, latency: float, decel: float,
+                        hold_until: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, x, y, theta) of the robot holding (v, w) for `latency`, then braking at `decel` along the same arc,
+    then standing where it stopped until `hold_until` (a person walking on may still reach it there).
     The speed during the latency is the larger of |v| and the measured |v_now| (the robot cannot shed its
     momentum faster than that), in the direction of v (of v_now if v is 0)."""
     sign = math.copysign(1.0, v if v != 0.0 else (v_now if v_now != 0.0 else 1.0))
     v0 = max(abs(v), abs(v_now)) * sign
     curv_w = w / v0 if abs(v0) > 1e-6 else 0.0          # w per unit of v: keeps the arc while braking
     t_brake = abs(v0) / decel
-    t_end = latency + t_brake
+    t_end = max(latency + t_brake, hold_until)
     t = np.arange(0.0, t_end + STEP_S, STEP_S)
     t[-1] = min(t[-1], t_end) if len(t) > 1 else 0.0
     speed = np.where(t <= latency, abs(v0), np.maximum(0.0, abs(v0) - decel * (t - latency))) * sign
+    if t_brake == 0.0:
+        speed = np.where(t <= latency, speed, 0.0)
     if abs(v0) > 1e-6:
         omega = speed * curv_w
     else:                                               # turning in place: the footprint does not sweep
@@ -199,25 +205,26 @@ class SafetySupervisor:
                 v = math.copysign(p.v_unseen, v)
                 action, reason = "limit_unseen", "the ground ahead was not in the camera's view " \
                                                  f"{p.seen_time:.1f} s ago"
-        # 3: stopping check, scaling down until it passes
-        traj = stopping_trajectory(pose, v, w, v_now, latency, p.decel)
-        clearance, start, oid = self._min_clearance(traj, objects)
+        # 3: stopping check, scaling down until it passes; if nothing passes (a person walking at the robot), the
+        # candidate with the most clearance, braking included: stepping aside beats standing in his way
+        def check(s):
+            tr = stopping_trajectory(pose, v * s, w * s, v_now, latency, p.decel, p.look_ahead)
+            return (tr, *self._min_clearance(tr, objects))
+
+        traj, clearance, start, oid = check(1.0)
         if not self._passes(clearance, start):
             first_clearance, first_id = clearance, oid
-            for s in SCALES:
-                traj = stopping_trajectory(pose, v * s, w * s, v_now, latency, p.decel)
-                clearance, start, oid = self._min_clearance(traj, objects)
-                if self._passes(clearance, start) or s == 0.0:
-                    break
-            ok = self._passes(clearance, start)
-            action = "slow" if (ok and s > 0.0) else "stop"
-            v, w = (v * s, w * s) if action == "slow" else (0.0, 0.0)
-            if action == "stop":
-                traj = stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel)
-                clearance, _, oid = self._min_clearance(traj, objects)
+            tried = [(1.0, traj, clearance, start, oid)] + [(s, *check(s)) for s in SCALES]
+            passing = [c for c in tried if self._passes(c[2], c[3])]
+            # (ties, to the millimetre: the slower one; momentum makes them all alike when the robot is fast)
+            s, traj, clearance, start, oid = passing[0] if passing else max(tried, key=lambda c: (round(c[2], 3),
+                                                                                                  -c[0]))
+            action = "slow" if s > 0.0 else "stop"
+            v, w = v * s, w * s
             label = next((ob.label for ob in objects if ob.id == first_id), "object")
             reason = (f"{label} {first_id}: {first_clearance:.2f} m from the footprint at the stop "
-                      f"(margin {p.margin:.2f} m)")
+                      f"(margin {p.margin:.2f} m)" + ("" if passing else "; no command keeps it: the one with "
+                                                      f"the most clearance ({clearance:.2f} m)"))
         _, x, y, _ = traj
         dist = float(np.sum(np.hypot(np.diff(x), np.diff(y)))) if len(x) > 1 else 0.0
         return Decision(action, v, w, float(cmd_v), float(cmd_w), clearance, oid, dist, reason)

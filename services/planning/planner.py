@@ -17,10 +17,17 @@
    robot turning in place first (a dead end: the robot went round a marker on the side where the corridor
    to the next one turns out closed, and every direction within ψ_max of its heading is blocked; seen in
    1 static_objects run in 20, parked for good before this); not with persons about, who move on;
+5c. still nothing, and a person (a moving obstacle) would reach the robot where it stands within the horizon:
+   evade.  Standing still is what `no_path` does, and a walker who comes at the robot walks into it; so the
+   planner tries short moves (EVADE_RINGS around the robot, inside the work area, turning in place first
+   where needed) followed by standing there until the horizon, and takes the one with the most clearance
+   over that time, if it beats standing still by EVADE_GAIN.  Published as an "rrt" plan that is not kept
+   as the previous plan (the next cycle plans to the goal again);
 6. else "no_path" (empty; control stops).
 If the goal lies inside a safety circle, the plan ends at the nearest free point of the goal region
 (planning.goal_tolerance, inside the work area); none -> that attempt fails ("goal blocked" logged).
-A path that enters a safety circle (of the radii of the attempt that made it) is never returned.
+A path that enters a safety circle (of the radii of the attempt that made it) is never returned, except an
+evasive one (5c, `evasive`): the least bad move when a person walks at the robot, which may still enter his.
 """
 from __future__ import annotations
 
@@ -39,6 +46,11 @@ from services.planning.resample import T, THETA, V, X, Y, resample_path
 
 log = logging.getLogger("planning")
 
+EVADE_RINGS = (0.3, 0.5, 0.8)   # [m] evasion targets around the robot (5c)
+EVADE_ANGLES = 16
+EVADE_GAIN = 0.05               # [m] an evasion must keep this much more clearance than standing still
+EVADE_STEP = 0.25               # [s] time step of the standing-still checks
+
 
 @dataclass
 class PlanOutput:
@@ -50,6 +62,7 @@ class PlanOutput:
     iterations: int = 0
     plan_time: float = 0.0                        # wall seconds spent in update()
     smoothed: bool = False
+    evasive: bool = False                         # step 5c: a move out of a person's way, not a plan to the goal
 
     @property
     def duration(self) -> float:
@@ -67,7 +80,8 @@ class PlanOutput:
                 obs.append(m.Obstacle(x=float(ob.x[k]), y=float(ob.y[k]), radius=float(ob.radius + ob.spread[k]),
                                       t=max(0.0, float(ob.t[k])), id=max(0, int(ob.id))))
         return dict(status=self.status, goal_x=float(self.goal[0]), goal_y=float(self.goal[1]), points=pts,
-                    obstacles=obs, plan_time=float(self.plan_time), iterations=int(self.iterations))
+                    obstacles=obs, plan_time=float(self.plan_time), iterations=int(self.iterations),
+                    evasive=self.evasive)
 
 
 def _pose_of(x_v) -> tuple[float, float, float]:
@@ -194,6 +208,37 @@ class Planner:
         j = int(np.flatnonzero(ok)[np.argmin(d[ok])])
         return float(cx[j]), float(cy[j])
 
+    def evade(self, pose, obstacles: list[Obstacle]) -> np.ndarray | None:
+        """Step 5c: the short move with the most clearance over the horizon (moving, then standing at its end),
+        or None if standing still keeps clear or no move beats it by EVADE_GAIN."""
+        pos = np.array(pose[:2], dtype=float)
+        obs = ObstacleSet(obstacles, escape_from=pos)
+        horizon = self.pcfg.horizon
+
+        def standing(x: float, y: float, t_from: float) -> float:
+            tt = np.arange(t_from, max(horizon, t_from) + 1e-9, EVADE_STEP)
+            return float(np.min(obs.clearance(np.full_like(tt, x), np.full_like(tt, y), tt)))
+
+        still = standing(pos[0], pos[1], 0.0)
+        if still > 0.0:
+            return None
+        x0, x1, y0, y1 = self.pcfg.work_area
+        best, best_pts = still + EVADE_GAIN, None
+        for r in EVADE_RINGS:
+            for a in np.linspace(0.0, 2 * math.pi, EVADE_ANGLES, endpoint=False):
+                q = pos + r * np.array([math.cos(a), math.sin(a)])
+                if not (x0 <= q[0] <= x1 and y0 <= q[1] <= y1):
+                    continue
+                pts = self.resample(np.array([pos, q]), pose[2], align_threshold=self.pcfg.psi_max)
+                if len(pts) < 2:
+                    continue
+                z = pts[:, X] + 1j * pts[:, Y]
+                moving = float(np.min(obs.segment_clearance(z[:-1], z[1:], pts[:-1, T], pts[1:, T])))
+                score = min(moving, standing(pts[-1, X], pts[-1, Y], float(pts[-1, T])))
+                if score > best:
+                    best, best_pts = score, pts
+        return best_pts
+
     def _attempt(self, pose, goal, obs: ObstacleSet, obs_search: ObstacleSet, now: float, budget: float,
                  free_root: bool = False):
         """Steps 2-4 with one set of radii: (status, points, iterations, smoothed, fresh) or (None, ..., iterations);
@@ -294,6 +339,14 @@ class Planner:
                 log.debug("planning: goal (%.2f, %.2f) inside a safety circle; planning to (%.2f, %.2f)",
                          goal[0], goal[1], target[0], target[1])
             return self._commit(status, pts, goal, now, obs_list, iters_all, t0, smoothed, fresh)
+        if any(not ob.is_static for ob in obstacles):
+            pts = self.evade(pose, obstacles)
+            if pts is not None:
+                log.warning("planning: no path, and a person would reach the robot where it stands: evading to "
+                            "(%.2f, %.2f)", pts[-1, X], pts[-1, Y])
+                out = self._commit("rrt", pts, goal, now, obstacles, iters_all, t0, False, fresh=False)
+                out.evasive = True
+                return out
         if blocked and now - self._blocked_logged >= 1.0:
             self._blocked_logged = now
             log.warning("planning: goal (%.2f, %.2f) blocked: no free point within %.2f m of it, even with the "

@@ -65,6 +65,9 @@ def ls_velocity_with_error(t: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, fl
     return v, float(math.sqrt(float(np.max(var)) / s))
 
 
+STATIC_LABELS = ("object",)     # classes that do not move (common.messages: "object" = a static marker)
+
+
 class ConstantVelocityPredictor:
     """`update(observations, now) -> list[Trajectory]`: add the new observations, predict every fresh id."""
 
@@ -118,10 +121,15 @@ class ConstantVelocityPredictor:
                 self._radius.pop(id_, None)
                 continue
             arr = np.asarray(h)
-            v, v_err = ls_velocity_with_error(arr[:, 0], arr[:, 1:3])
-            if len(arr) < 2 or not math.isfinite(v_err):
-                v_err = 0.0                        # one observation: v = 0 is a guess, its error sigma_v_min
-            sigma_v = max(self.sigma_v_min, v_err)
+            if self._label.get(id_, "object") in STATIC_LABELS:
+                # a marker does not walk: the velocity fitted to its depth noise (a few cm/s, in any direction)
+                # made the planner see markers drift and grow; predicted where it is, with sigma_p
+                v, sigma_v = np.zeros(2), 0.0
+            else:
+                v, v_err = ls_velocity_with_error(arr[:, 0], arr[:, 1:3])
+                if len(arr) < 2 or not math.isfinite(v_err):
+                    v_err = 0.0                    # one observation: v = 0 is a guess, its error sigma_v_min
+                sigma_v = max(self.sigma_v_min, v_err)
             ahead = (now - t_k) + taus
             pts = [TrajPoint(x=float(x_k + v[0] * a), y=float(y_k + v[1] * a), t=float(tau),
                              sigma=float(math.hypot(self.sigma_p, sigma_v * a)))

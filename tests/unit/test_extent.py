@@ -105,3 +105,18 @@ def test_a_box_cut_by_the_image_side_gives_no_extent():
     assert extent_width(Box(100.0, 120.0, 30.0, 60.0, 1.0), 320) == 30.0
     assert extent_width(Box(10.0, 120.0, 20.0, 60.0, 1.0), 320) == 0.0        # touches x = 0
     assert extent_width(Box(310.0, 120.0, 20.0, 60.0, 1.0), 320) == 0.0       # touches x = 320
+
+
+def test_a_detection_without_extent_does_not_drag_a_known_object():
+    """A box cut by the image side gives radius 0 and the bearing of the visible part only: it confirms the
+    object but does not move it (a person, who walks, is still moved)."""
+    mp = SimpleMapping(min_obs=1)
+    pose = (0.0, 0.0, 0.0)
+    mp.update([m.ObjectPosition(x=1.0, y=0.6, radius=0.4)], pose, 0.0)
+    mp.update([m.ObjectPosition(x=1.15, y=0.45, radius=0.0)], pose, 0.2)
+    (o,) = mp.objects
+    assert (o.x, o.y, o.radius, o.n_obs) == (1.0, 0.6, 0.4, 2) and o.last_seen == 0.2
+    mp.update([m.ObjectPosition(x=2.0, y=0.0, radius=0.25, label="person")], pose, 0.4)
+    mp.update([m.ObjectPosition(x=2.2, y=0.0, radius=0.0, label="person")], pose, 0.6)
+    person = [o for o in mp.objects if o.label == "person"][0]
+    assert person.x > 2.0

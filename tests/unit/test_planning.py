@@ -175,7 +175,9 @@ def test_prrt_paths_never_enter_a_safety_radius_over_random_layouts():
         checked = out.obstacles
         scale = PC.fallback_radius_scale if pl.used_fallback else 1.0
         assert [ob.radius for ob in checked] == pytest.approx([ob.radius * scale for ob in obs])
-        if out.status in ("straight", "rrt"):
+        if out.evasive:                  # step 5c: the least bad move out of a walker's way, no plan to the goal
+            assert out.status == "rrt" and any(not ob.is_static for ob in obs)
+        elif out.status in ("straight", "rrt"):
             found += 1
             assert min_clearance(out.points[:, :2], out.points[:, 4], checked) >= 0.0, trial
             # a walking person may end its prediction on the goal: the plan then ends in the goal region
@@ -716,3 +718,25 @@ def test_a_dead_end_among_markers_is_left_by_turning_round():
     # not with a person about: he moves on, so the robot waits rather than turning round
     with_person = objs + [Obstacle.static(4, 1.9, -0.9, 0.6, label="person")]
     assert Planner(CFG).update(pose, with_person, 0.0).status == "no_path"
+
+
+def test_no_path_with_a_person_walking_at_the_robot_evades_instead_of_standing_in_his_way():
+    """Step 5c: the goal's way is shut (a wall of static circles) and a person walks straight at the robot:
+    standing still (no_path) would be walked into, so the planner moves the robot off his line."""
+    pl = Planner(cfg_with(work_area=(-1.0, 3.0, -1.5, 1.5)))
+    wall = [Obstacle.static(10 + k, 2.0, -1.5 + 0.5 * k, 0.5) for k in range(7)]       # x = 2, y -1.5..1.5
+    t = np.arange(0.0, PC.horizon + 1e-9, 0.5)
+    person = Obstacle(id=4, radius=PC.safety_radius_person, t=t, x=1.3 - 0.3 * t, y=np.zeros_like(t),
+                      label="person")
+    out = pl.update((0.0, 0.0, 0.0), wall + [person], now=0.0)
+    assert out.status == "rrt" and out.evasive and len(out.points)
+    assert out.path_fields()["evasive"] is True
+    end = out.points[-1]
+    # off his line, and clear of him at every time the robot stands there afterwards
+    from services.planning.obstacles import ObstacleSet
+    obs = ObstacleSet([person])
+    tt = np.arange(end[4], PC.horizon + 1e-9, 0.25)
+    assert np.min(obs.clearance(np.full_like(tt, end[0]), np.full_like(tt, end[1]), tt)) > -1e-9
+    assert abs(end[1]) > 0.2
+    # without the person the same wall is just no_path (nothing to evade)
+    assert Planner(cfg_with(work_area=(-1.0, 3.0, -1.5, 1.5))).update((0.0, 0.0, 0.0), wall, 0.0).status == "no_path"

@@ -36,8 +36,8 @@ def test_constant_velocity_within_1cm_at_the_horizon_with_irregular_stamps():
 
 def test_two_observations_is_exactly_eq8():
     pr = predictor()
-    pr.observe([Observation(1, 0.0, 0.0, 0.0)])
-    pr.observe([Observation(1, 0.15, 0.03, -0.015)])
+    pr.observe([Observation(1, 0.0, 0.0, 0.0, label="person")])
+    pr.observe([Observation(1, 0.15, 0.03, -0.015, label="person")])
     (traj,) = pr.predict(0.15)
     assert (traj.vx, traj.vy) == pytest.approx((0.2, -0.1), abs=1e-12)
     assert (traj.points[-1].x, traj.points[-1].y) == pytest.approx((0.03 + 0.4, -0.015 - 0.2), abs=1e-12)
@@ -48,9 +48,21 @@ def test_least_squares_averages_noise():
     pr = predictor(n_past=10)
     for k in range(10):
         t = 0.2 * k
-        pr.observe([Observation(1, t, 0.5 * t + rng.normal(0, 0.01), 1.0 + rng.normal(0, 0.01))])
+        pr.observe([Observation(1, t, 0.5 * t + rng.normal(0, 0.01), 1.0 + rng.normal(0, 0.01), label="person")])
     (traj,) = pr.predict(1.8)
     assert traj.vx == pytest.approx(0.5, abs=0.03) and traj.vy == pytest.approx(0.0, abs=0.03)
+
+
+def test_a_marker_is_predicted_where_it_is_whatever_its_depth_noise():
+    """Class "object" (a static marker) does not move: its noisy positions give no velocity (they made markers
+    drift and grow in the planner's view)."""
+    rng = np.random.default_rng(1)
+    pr = predictor(n_past=5)
+    for k in range(5):
+        pr.observe([Observation(2, 0.2 * k, 1.0 + 0.05 * k + rng.normal(0, 0.02), 0.5)])
+    (traj,) = pr.predict(1.0)
+    assert (traj.vx, traj.vy) == (0.0, 0.0)
+    assert len({(p.x, p.y) for p in traj.points}) == 1
 
 
 def test_static_object_stays_put_and_new_id_has_zero_velocity():
@@ -68,7 +80,7 @@ def test_n_past_and_n_pred_respected():
     pr = predictor(n_past=3, n_pred=5, horizon=1.5)
     # Accelerating object: only the last 3 observations may shape the velocity.
     for t, x in ((0.0, 0.0), (1.0, 0.0), (2.0, 1.0), (3.0, 2.0), (4.0, 3.0)):
-        pr.observe([Observation(1, t, x, 0.0)])
+        pr.observe([Observation(1, t, x, 0.0, label="person")])
     assert [h[0] for h in pr.history(1)] == [2.0, 3.0, 4.0]
     (traj,) = pr.predict(4.0)
     assert traj.vx == pytest.approx(1.0, abs=1e-12)
@@ -79,18 +91,18 @@ def test_n_past_and_n_pred_respected():
 
 def test_repeated_and_stale_observations():
     pr = predictor(stale_after=1.0)
-    pr.observe([Observation(1, 5.0, 1.0, 0.0)])
-    pr.observe([Observation(1, 5.0, 1.0, 0.0)])            # a map re-publishing the same last_seen
-    pr.observe([Observation(1, 4.0, 9.0, 9.0)])            # older than what we have: ignored
+    pr.observe([Observation(1, 5.0, 1.0, 0.0, label="person")])
+    pr.observe([Observation(1, 5.0, 1.0, 0.0, label="person")])            # a map re-publishing the same last_seen
+    pr.observe([Observation(1, 4.0, 9.0, 9.0, label="person")])            # older than what we have: ignored
     assert len(pr.history(1)) == 1
-    pr.observe([Observation(1, 5.5, 1.2, 0.0)])
+    pr.observe([Observation(1, 5.5, 1.2, 0.0, label="person")])
     (traj,) = pr.predict(6.0)
     assert traj.vx == pytest.approx(0.4)
     assert traj.points[0].x == pytest.approx(1.2 + 0.4 * 0.5)   # carried to the publishing time
     assert pr.predict(6.4) != []
     assert pr.predict(6.6) == []                             # 1.1 s without an observation: dropped
     assert pr.tracked_ids == []
-    pr.observe([Observation(1, 7.0, 5.0, 0.0)])              # back: starts afresh, zero velocity
+    pr.observe([Observation(1, 7.0, 5.0, 0.0, label="person")])              # back: starts afresh, zero velocity
     (traj,) = pr.predict(7.0)
     assert (traj.vx, traj.points[-1].x) == (0.0, 5.0)
 

@@ -145,3 +145,16 @@ def test_messages_become_objects_with_their_extent_and_predicted_times():
 def test_bad_parameters_are_refused():
     with pytest.raises(ValueError):
         SafetySupervisor(SupervisorParams(decel=0.0))
+
+
+def test_steps_aside_for_a_person_walking_at_it_rather_than_waiting_to_be_hit():
+    """A person 1.2 m ahead walks straight at the robot at 0.6 m/s: braking in his way is worse than turning
+    and moving off his line, so the supervisor lets the evasive command through (and still refuses to drive
+    on into him)."""
+    sup, now = warmed()
+    t = np.linspace(0.0, 3.0, 7)
+    person = SupervisedObject(9, "person", 0.25, t, 1.2 - 0.6 * t, np.zeros_like(t))
+    ahead = sup.update(0.3, 0.0, state(), [person], now, 0.05)
+    assert ahead.action == "stop" and (ahead.v, ahead.w) == (0.0, 0.0)
+    aside = sup.update(-0.1, 1.0, state(), [person], now + 0.05, 0.05)        # backing off while turning away
+    assert aside.v == pytest.approx(-0.1) and aside.w == pytest.approx(1.0)
