@@ -83,16 +83,20 @@ def safety_radius(planning_cfg, label: str, extent: float = 0.0, footprint: floa
 
     Unknown extent: the configured safety_radius_<label>, which assumes the paper's objects (a 0.12 m marker,
     a 0.25 m person); its contact radius is what that assumption leaves after the margin.  Known extent:
-    extent + footprint + margin_<label> where that is larger, so an object wider than the configured circle
-    minus the footprint is never entered, and a small or partly seen one never gets less than the default."""
+    extent + footprint + margin_<label>, each obstacle by its own size (a wide one is never entered, a thin
+    pole leaves a passage open).  A person never gets less than the default: his box is his widest pose's,
+    and a walker's arms and legs change it frame by frame."""
     if footprint is None:
         footprint = RobotConfig().footprint_radius
     person = label == "person"
     base = planning_cfg.safety_radius_person if person else planning_cfg.safety_radius_object
     margin = planning_cfg.margin_person if person else planning_cfg.margin_object
     extent = extent if (extent > 0.0 and math.isfinite(extent)) else 0.0
-    contact = max(extent + footprint, base - margin)
-    return max(base, extent + footprint + margin), contact
+    if extent == 0.0:
+        return base, base - margin
+    if person:
+        return max(base, extent + footprint + margin), max(extent + footprint, base - margin)
+    return extent + footprint + margin, extent + footprint
 
 
 def positions_at(obstacles: list[Obstacle], t: float) -> np.ndarray:

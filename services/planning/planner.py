@@ -19,8 +19,8 @@
    1 static_objects run in 20, parked for good before this); not with persons about, who move on;
 5c. still nothing, and a person (a moving obstacle) would reach the robot where it stands within the horizon:
    evade.  Standing still is what `no_path` does, and a walker who comes at the robot walks into it; so the
-   planner tries short moves (EVADE_RINGS around the robot, inside the work area, turning in place first
-   where needed) followed by standing there until the horizon, and takes the one with the most clearance
+   planner tries short moves at robot.v_max (EVADE_RINGS around the robot, inside the work area, turning in
+   place first where needed) followed by standing there until the horizon, and takes the one with the most clearance
    over that time, if it beats standing still by EVADE_GAIN.  Published as an "rrt" plan that is not kept
    as the previous plan (the next cycle plans to the goal again);
 6. else "no_path" (empty; control stops).
@@ -229,7 +229,9 @@ class Planner:
                 q = pos + r * np.array([math.cos(a), math.sin(a)])
                 if not (x0 <= q[0] <= x1 and y0 <= q[1] <= y1):
                     continue
-                pts = self.resample(np.array([pos, q]), pose[2], align_threshold=self.pcfg.psi_max)
+                # at the robot's operational top speed: getting out of the way is not cruising
+                pts = resample_path(np.array([pos, q]), pose[2], self.cfg.robot.v_max, self.dt_c, self.w_max,
+                                    align_threshold=self.pcfg.psi_max)
                 if len(pts) < 2:
                     continue
                 z = pts[:, X] + 1j * pts[:, Y]

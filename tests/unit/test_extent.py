@@ -77,9 +77,10 @@ def test_prediction_passes_the_radius_on_to_t_obj():
     assert traj[0].radius == pytest.approx(0.27)
 
 
-def test_safety_radius_grows_with_extent_and_never_below_the_default():
+def test_safety_radius_follows_the_extent_of_objects_and_never_shrinks_a_person():
     assert safety_radius(PC, "object", 0.0, FP) == (PC.safety_radius_object, PC.safety_radius_object - PC.margin_object)
-    assert safety_radius(PC, "object", 0.05, FP)[0] == PC.safety_radius_object        # a thin pole: the default
+    assert safety_radius(PC, "object", 0.05, FP) == pytest.approx((0.05 + FP + PC.margin_object, 0.05 + FP))
+    assert safety_radius(PC, "person", 0.1, FP)[0] == PC.safety_radius_person       # a person's box is his own
     r, contact = safety_radius(PC, "object", 0.4, FP)
     assert r == pytest.approx(0.4 + FP + PC.margin_object) and contact == pytest.approx(0.4 + FP)
     r, contact = safety_radius(PC, "person", 0.35, FP)

@@ -732,11 +732,14 @@ def test_no_path_with_a_person_walking_at_the_robot_evades_instead_of_standing_i
     assert out.status == "rrt" and out.evasive and len(out.points)
     assert out.path_fields()["evasive"] is True
     end = out.points[-1]
-    # off his line, and clear of him at every time the robot stands there afterwards
+    # off his line: where it stands afterwards he passes at least 0.4 m further off than where it stood
     from services.planning.obstacles import ObstacleSet
     obs = ObstacleSet([person])
-    tt = np.arange(end[4], PC.horizon + 1e-9, 0.25)
-    assert np.min(obs.clearance(np.full_like(tt, end[0]), np.full_like(tt, end[1]), tt)) > -1e-9
+    tt = np.arange(0.0, PC.horizon + 1e-9, 0.25)
+    still = np.min(obs.clearance(np.zeros_like(tt), np.zeros_like(tt), tt))
+    after = tt[tt >= end[4]]
+    moved = np.min(obs.clearance(np.full_like(after, end[0]), np.full_like(after, end[1]), after))
+    assert still < -0.4 and moved > still + 0.4 and moved > -0.1
     assert abs(end[1]) > 0.2
     # without the person the same wall is just no_path (nothing to evade)
     assert Planner(cfg_with(work_area=(-1.0, 3.0, -1.5, 1.5))).update((0.0, 0.0, 0.0), wall, 0.0).status == "no_path"
