@@ -248,10 +248,12 @@ class SafetyConfig(_Section):
     active: bool = True
     decel: float = Field(1.0, gt=0)               # braking deceleration the robot surely reaches [m/s²]
     latency: float = Field(0.25, ge=0)            # command -> the robot reacting: command period + actuation lag [s]
-    margin: float = Field(0.05, ge=0)             # footprint to an object's extent, kept at the stop [m]
+    margin: float = Field(0.01, ge=0)             # footprint to an object's extent, kept at the stop [m] (the last line:
+    #                                               the planner keeps 0.13, its fallback 0.08)
     v_unseen: float = Field(0.15, gt=0)           # speed cap towards ground the camera has not seen [m/s]
     seen_time: float = Field(0.6, gt=0)           # ... for this long (perception -> map -> plan) [s]
     look_ahead: float = Field(1.5, gt=0)          # a stop is checked against predicted persons until then [s]
+    perception_warmup: float = Field(1.5, ge=0)   # perception up this long before the first motion [s]
     see_range: float = Field(6.0, gt=0)           # the depth lookup's reach [m] (the depth camera's 6000 mm)
     state_timeout: float = Field(0.5, gt=0)       # x_v older than this: stop [s]
     obstacle_timeout: float = Field(1.0, gt=0)    # map_obj / t_obj / p_obj older than this: stop [s]

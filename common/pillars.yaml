@@ -152,9 +152,11 @@ safety:
   active: true
   decel: 1.0
   latency: 0.25
-  margin: 0.05
+  margin: 0.01
   v_unseen: 0.15
   seen_time: 0.6
+  look_ahead: 1.5
+  perception_warmup: 1.5
   see_range: 6.0
   state_timeout: 0.5
   obstacle_timeout: 1.0

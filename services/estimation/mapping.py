@@ -54,6 +54,8 @@ from common.messages import MappedObject
 # (original §c.1 step 7).
 LOOMO_FOV_HALF = math.atan(160.0 / 314.14313)
 MAX_UPDATE_GAP = 1.0   # [s] longest gap between two p_obj that still counts as unseen time
+RADIUS_SHRINK = 4.0    # an object's radius estimate shrinks this many times slower than it grows
+STATIC_ALPHA_MIN = 0.05   # "tracking": a static object's position is a running mean down to this gain
 
 
 @dataclass
@@ -75,10 +77,13 @@ class _Entry:
                             last_seen=self.last_seen, n_obs=self.n_obs, radius=self.radius)
 
     def absorb_radius(self, r: float, alpha: float) -> None:
-        """Fold one detection's radius estimate in, as the position (running mean, then EMA with alpha)."""
+        """Fold one detection's radius estimate in: running mean, then EMA with alpha, but shrinking
+        RADIUS_SHRINK times slower than growing (a partial view, an object half out of the image or behind
+        another, only ever makes a box narrower)."""
         if r > 0.0:
             self.n_radius += 1
-            self.radius += max(alpha, 1.0 / self.n_radius) * (r - self.radius)
+            a = max(alpha, 1.0 / self.n_radius)
+            self.radius += (a if r >= self.radius or self.n_radius == 1 else a / RADIUS_SHRINK) * (r - self.radius)
 
 
 class SimpleMapping:
@@ -264,7 +269,9 @@ class TrackingMapping(SimpleMapping):
     time, within motion_max plus 3 σ of that prediction (capped at person_speed_max × the time since he was
     seen), and it updates the filter instead of the moving average.  The published position is the filtered
     one at last_seen, so map_obj keeps its meaning (where the object was at last_seen) and Prediction's
-    velocity fit over map_obj positions sees the filtered track.  Static objects are exactly as in "simple"."""
+    velocity fit over map_obj positions sees the filtered track.  Static objects are associated as in
+    "simple", but their position is the running mean of their detections (gain down to STATIC_ALPHA_MIN), not
+    the moving average the simple map needs for the persons it also holds."""
 
     name = "tracking"
 
@@ -309,7 +316,13 @@ class TrackingMapping(SimpleMapping):
     def _absorb(self, e: _Entry, wx: float, wy: float, stamp: float) -> None:
         tr = self._tracks.get(e.key)
         if tr is None:
-            return super()._absorb(e, wx, wy, stamp)
+            # a static object does not move: the running mean is its least-squares position, and late, near
+            # views of a large object (part of it out of the image) cannot drag it (a moving average followed
+            # them by 0.14 m); the gain stops at STATIC_ALPHA_MIN so a wrong early association still heals
+            a = max(STATIC_ALPHA_MIN, 1.0 / e.n_obs)
+            e.x += a * (wx - e.x)
+            e.y += a * (wy - e.y)
+            return
         tr.update(wx, wy, stamp)
         e.x, e.y = float(tr.s[0]), float(tr.s[1])
 

@@ -56,7 +56,8 @@ def object_extent(x: float, y: float, box_w_px: float, fx_px: float) -> tuple[fl
     return x, y, min(MAX_EXTENT_RADIUS, 0.5 * box_w_px * x / fx_px)
 
 
-BORDER_PX = 1.5    # a box this close to the image's left or right edge is cut by it: its width says nothing
+BORDER_PX = 4.0    # a box this close to the image's left or right edge is cut by it: its width says nothing
+#                   (the CNN's box edges are regressed, a few px short of the border for a body cut by it)
 
 
 def extent_width(box: lp.Box, image_w: float) -> float:
@@ -101,6 +102,7 @@ class LoomoGateway:
         self._safety_last: tuple[str, float] = ("pass", -1e9)     # (action, pipeline time logged)
         self._latest: dict = {}
         self._bboxes_received: float | None = None
+        self._perception_since = 0.0
         self._state = lp.FrameValidator("state (+2)", lp.decode_state, self.log)
         self._positions = lp.FrameValidator("positions (+3)", lp.decode_positions, self.log)
         self._positions_pred = lp.FrameValidator("positions (+4)", lp.decode_positions, self.log)
@@ -186,7 +188,8 @@ class LoomoGateway:
                 lists.append(objects_from_t_obj(t_obj, p, now))
         d = self.supervisor.update(v, w, state, merge_objects(*lists), now,
                                    static_age if static is not None else None,
-                                   None if self._bboxes_received is None else now - self._bboxes_received)
+                                   None if self._bboxes_received is None else now - self._bboxes_received,
+                                   now - self._perception_since)
         self.safety_counts[d.action] = self.safety_counts.get(d.action, 0) + 1
         # one line per change of action, at most one per LOG_EVERY (a change inside the window is logged when
         # it ends, if it still holds); every decision is on `safety` anyway
@@ -225,7 +228,10 @@ class LoomoGateway:
             if self.counts["bboxes_refused"] <= 5:
                 self.log.warning("bboxes with header.valid False not forwarded")
             return
-        self._bboxes_received = self.clock.now()       # perception's heartbeat, for the safety supervisor
+        now = self.clock.now()
+        if self._bboxes_received is None or now - self._bboxes_received > self.cfg.safety.obstacle_timeout:
+            self._perception_since = now                # perception (re)started
+        self._bboxes_received = now                     # perception's heartbeat, for the safety supervisor
         try:
             boxes = bboxes_to_boxes(msg, self.width, self.height)
             frame = lp.encode_boxes(boxes)

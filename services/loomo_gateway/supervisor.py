@@ -4,8 +4,9 @@ The role the original system left to the Loomo's ultrasonic sensor, and that Aut
 and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`, once per command sent:
 
 1. State.  No robot state (x_v) younger than state_timeout, or no obstacle knowledge (map_obj, or p_obj
-   with Mapping off) or no detections (bboxes, empty ones included) younger than obstacle_timeout, while the
-   robot is asked to move: stop ("no_state" / "no_map" / "no_perception"; asked to stand still, (0, 0)
+   with Mapping off) or no detections (bboxes, empty ones included) younger than obstacle_timeout, or
+   perception up for less than perception_warmup (its detections must reach the map and a plan first), while
+   the robot is asked to move: stop ("no_state" / "no_map" / "no_perception"; asked to stand still, (0, 0)
    passes).  Driving blind is never the fallback.
 2. Unseen ground.  The camera and its depth lookup only locate what lies within ±robot.camera_fov_half of the
    heading.  The point where the robot would stand still after braking from the command (below) must have
@@ -18,7 +19,7 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    (map_obj's static objects; persons at their predicted positions from t_obj at each point's time), or at
    least not get closer than it already is (a robot already that close may back off or turn away, never
    approach).  If the command fails, v and w are scaled down together (same arc, shorter stop) to the
-   largest of SCALES that passes, braking (0, 0) the last of them; if none passes (a person walking at the
+   largest of SCALES that passes, then the turn alone (0, w), then braking (0, 0); if none passes (a person walking at the
    robot reaches it even where it brakes), the candidate with the most clearance is sent: moving aside beats
    standing in his way.
 Decisions are published on `safety` (every command) and logged when the action changes.
@@ -76,10 +77,11 @@ class SupervisorParams:
     see_range: float = 6.0
     decel: float = 1.0
     latency: float = 0.25
-    margin: float = 0.05
+    margin: float = 0.01
     v_unseen: float = 0.15
     seen_time: float = 0.6
     look_ahead: float = 1.5
+    perception_warmup: float = 1.5
     state_timeout: float = 0.5
     obstacle_timeout: float = 1.0
     default_radius: dict[str, float] = field(default_factory=lambda: {"object": 0.12, "person": 0.25})
@@ -89,7 +91,7 @@ class SupervisorParams:
         s, pc = cfg.safety, cfg.planning
         return cls(footprint=cfg.robot.footprint_radius, fov_half=cfg.robot.camera_fov_half,
                    see_range=s.see_range, decel=s.decel, latency=s.latency, margin=s.margin, v_unseen=s.v_unseen,
-                   seen_time=s.seen_time, look_ahead=s.look_ahead, state_timeout=s.state_timeout, obstacle_timeout=s.obstacle_timeout,
+                   seen_time=s.seen_time, look_ahead=s.look_ahead, perception_warmup=s.perception_warmup, state_timeout=s.state_timeout, obstacle_timeout=s.obstacle_timeout,
                    # an object of unknown extent is what the planner's default circle assumes it is
                    default_radius={"object": pc.safety_radius_object - pc.margin_object - cfg.robot.footprint_radius,
                                    "person": pc.safety_radius_person - pc.margin_person - cfg.robot.footprint_radius})
@@ -172,7 +174,8 @@ class SafetySupervisor:
         return clearance >= self.p.margin or clearance >= start - APPROACH_EPS
 
     def update(self, cmd_v: float, cmd_w: float, state, objects: list[SupervisedObject], now: float,
-               objects_age: float | None, perception_age: float | None = 0.0) -> Decision:
+               objects_age: float | None, perception_age: float | None = 0.0,
+               perception_up: float = math.inf) -> Decision:
         p = self.p
         moving = cmd_v != 0.0 or cmd_w != 0.0
         if state is None or not (state[5] <= p.state_timeout):
@@ -191,6 +194,11 @@ class SafetySupervisor:
             return Decision("no_perception", 0.0, 0.0, cmd_v, cmd_w,
                             reason="no detections from perception yet" if perception_age is None
                             else f"newest detections {perception_age:.2f} s old")
+        if moving and perception_up < p.perception_warmup:
+            # the first detections must reach the map and a plan before the first metre: a plan made on the
+            # empty map of the first second drove the robot at the first marker
+            return Decision("no_perception", 0.0, 0.0, cmd_v, cmd_w,
+                            reason=f"perception up for {perception_up:.2f} s of {p.perception_warmup:.2f} s")
         latency = p.latency + max(0.0, float(state[5]))
         action, reason = "pass", ""
         v, w = float(cmd_v), float(cmd_w)
@@ -207,20 +215,24 @@ class SafetySupervisor:
                                                  f"{p.seen_time:.1f} s ago"
         # 3: stopping check, scaling down until it passes; if nothing passes (a person walking at the robot), the
         # candidate with the most clearance, braking included: stepping aside beats standing in his way
-        def check(s):
-            tr = stopping_trajectory(pose, v * s, w * s, v_now, latency, p.decel, p.look_ahead)
+        def check(cv, cw):
+            tr = stopping_trajectory(pose, cv, cw, v_now, latency, p.decel, p.look_ahead)
             return (tr, *self._min_clearance(tr, objects))
 
-        traj, clearance, start, oid = check(1.0)
+        traj, clearance, start, oid = check(v, w)
         if not self._passes(clearance, start):
             first_clearance, first_id = clearance, oid
-            tried = [(1.0, traj, clearance, start, oid)] + [(s, *check(s)) for s in SCALES]
+            # v and w scaled together (same arc, shorter stop), then the turn alone (a round footprint turning
+            # in place comes no closer to anything: it lets the controller face away from what it is too close
+            # to, where a full stop left it pushing against the same refusal for good), then braking
+            options = [(v, w)] + [(v * s, w * s) for s in SCALES if s > 0.0] + [(0.0, w), (0.0, 0.0)]
+            tried = [(k, *check(cv, cw)) for k, (cv, cw) in enumerate(options)]
             passing = [c for c in tried if self._passes(c[2], c[3])]
-            # (ties, to the millimetre: the slower one; momentum makes them all alike when the robot is fast)
-            s, traj, clearance, start, oid = passing[0] if passing else max(tried, key=lambda c: (round(c[2], 3),
-                                                                                                  -c[0]))
-            action = "slow" if s > 0.0 else "stop"
-            v, w = v * s, w * s
+            # (none passes: the most clearance; ties, to the millimetre: the more cautious, later option)
+            k, traj, clearance, start, oid = passing[0] if passing else max(tried, key=lambda c: (round(c[2], 3),
+                                                                                                  c[0]))
+            v, w = options[k]
+            action = "slow" if (v, w) != (0.0, 0.0) else "stop"
             label = next((ob.label for ob in objects if ob.id == first_id), "object")
             reason = (f"{label} {first_id}: {first_clearance:.2f} m from the footprint at the stop "
                       f"(margin {p.margin:.2f} m)" + ("" if passing else "; no command keeps it: the one with "

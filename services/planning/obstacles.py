@@ -56,9 +56,11 @@ class Obstacle:
                contact_radius: float = 0.0) -> "Obstacle":
         return cls(id=id, radius=radius, t=[0.0], x=[x], y=[y], label=label, contact_radius=contact_radius)
 
-    def scaled(self, scale: float) -> "Obstacle":
-        """The planner's fallback: safety radius (and spread) × scale, but never below the contact radius."""
-        return replace(self, radius=max(self.contact_radius, self.radius * scale), spread=self.spread * scale)
+    def scaled(self, scale: float, floor: float = 0.0) -> "Obstacle":
+        """The planner's fallback: safety radius (and spread) × scale, but never below the contact radius plus
+        `floor` (what the safety supervisor keeps, and the controller's tracking error)."""
+        return replace(self, radius=min(self.radius, max(self.contact_radius + floor, self.radius * scale)),
+                       spread=self.spread * scale)
 
     @property
     def is_static(self) -> bool:

@@ -46,6 +46,7 @@ from services.planning.resample import T, THETA, V, X, Y, resample_path
 
 log = logging.getLogger("planning")
 
+FALLBACK_TRACKING_SLACK = 0.06   # [m] the MPC's tracking error on a fallback plan, beyond the supervisor's margin
 EVADE_RINGS = (0.3, 0.5, 0.8)   # [m] evasion targets around the robot (5c)
 EVADE_ANGLES = 16
 EVADE_GAIN = 0.05               # [m] an evasion must keep this much more clearance than standing still
@@ -308,7 +309,10 @@ class Planner:
         scale = self.pcfg.fallback_radius_scale
         attempts = [(obstacles, self.search_margin, False, False)]
         if scale < 1.0:
-            attempts.append(([ob.scaled(scale) for ob in obstacles], 0.0, True, False))
+            # never closer than the safety supervisor lets the robot come (it would stop the robot on such a
+            # plan, and the plan, still free, would be held for good), plus the controller's tracking error
+            floor = self.cfg.safety.margin + FALLBACK_TRACKING_SLACK
+            attempts.append(([ob.scaled(scale, floor) for ob in obstacles], 0.0, True, False))
         if self.pcfg.algo == "prrt_star" and not any(ob.label == "person" for ob in obstacles):
             # only among static objects: a person blocking the way moves on, so waiting is better there
             attempts.append((obstacles, self.search_margin, False, True))

@@ -69,7 +69,7 @@ def test_recorded_run_replays_planning_and_control(tmp_path):
     from pillars.system.run import run_scenario
     rec = tmp_path / "run.mcap"
     res = run_scenario("scenarios/static_objects.yaml", tmp_path / "run", rate=2.0, record=rec,
-                       record_keys=["p_obj", "x_imu", "x_v", "map_obj", "path", "control_cmds"])
+                       record_keys=["p_obj", "x_imu", "x_v", "map_obj", "t_obj", "path", "control_cmds"])
     assert res.outcome in ("goal_reached", "timeout")    # what is tested is the recording, not the drive
     r = read_recording(rec)
     assert r.complete and r.counts()["path"] > 10 and "planning:" in r.config_yaml

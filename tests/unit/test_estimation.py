@@ -230,7 +230,7 @@ def test_three_consistent_detections_are_confirmed_and_keep_their_id():
     assert mp.update([det(3.02, 1.0)], (0, 0, 0), 0.5) == []
     objs = mp.update([det(2.98, 1.0)], (0, 0, 0), 1.0)
     assert [(o.id, o.n_obs, o.first_seen) for o in objs] == [(1, 3, 0.0)]
-    assert (objs[0].x, objs[0].y) == pytest.approx((2.995, 1.0), abs=1e-9)   # mean of 2, then α = 0.5
+    assert (objs[0].x, objs[0].y) == pytest.approx((3.0, 1.0), abs=1e-9)     # "tracking": the running mean
     for k in range(3, 10):
         objs = mp.update([det(3.0, 1.0)], (0, 0, 0), 0.5 * k)
         assert [o.id for o in objs] == [1]
@@ -331,14 +331,25 @@ def test_person_track_is_exact_on_noise_free_constant_velocity():
     assert s_old == pytest.approx(tr.s)
 
 
-def test_tracking_treats_static_objects_as_simple_mapping_does():
+def test_tracking_associates_static_objects_as_simple_mapping_does_and_averages_them():
+    """Same ids, counts and times as "simple"; the position is the running mean of the world-frame detections
+    (a static object does not move), where "simple" keeps its moving average."""
     import numpy as np
+
+    from common.geometry import body_to_world, world_to_body
     rng = np.random.default_rng(3)
     a, b = mapping(min_obs=3), TrackingMapping(10.0, 0.5, 30.0, min_obs=3)
+    seen = []
     for k in range(20):
-        dets = [det(1.5 + 0.03 * rng.standard_normal(), 0.3, "object"), det(2.3, -0.3 + 0.03 * rng.standard_normal())]
         pose = (0.05 * k, 0.0, 0.01 * k)
-        assert a.update(dets, pose, 0.2 * k) == b.update(dets, pose, 0.2 * k)
+        # two static objects at (1.5, 0.3) and (2.3, -0.3) in the world, seen with 3 cm noise
+        dets = [det(*(np.array(world_to_body(pose, wx, wy)) + 0.03 * rng.standard_normal(2)), "object")
+                for wx, wy in ((1.5, 0.3), (2.3, -0.3))]
+        seen.append([body_to_world(pose, d.x, d.y) for d in dets])
+        oa, ob = a.update(dets, pose, 0.2 * k), b.update(dets, pose, 0.2 * k)
+        assert [(o.id, o.n_obs, o.last_seen) for o in oa] == [(o.id, o.n_obs, o.last_seen) for o in ob]
+    mean = np.mean(np.array(seen), axis=0)
+    assert [(o.x, o.y) for o in ob] == [pytest.approx(tuple(m)) for m in mean]
 
 
 def test_pose_history_interpolates_and_refuses_far_times():

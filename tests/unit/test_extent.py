@@ -95,6 +95,8 @@ def test_a_wide_map_object_is_a_wide_circle_and_the_fallback_keeps_contact_clear
     assert ob.radius == pytest.approx(1.5 + FP + PC.margin_object)
     shrunk = ob.scaled(0.5)
     assert shrunk.radius == pytest.approx(1.5 + FP)                  # contact, not 0.5 x the circle
+    assert ob.scaled(0.5, floor=0.08).radius == pytest.approx(1.5 + FP + 0.08)
+    assert ob.scaled(0.99, floor=0.5).radius == pytest.approx(ob.radius)   # a floor never grows a circle
     small = Obstacle.static(2, 0.0, 0.0, 0.5, contact_radius=0.37).scaled(0.8)
     assert small.radius == pytest.approx(0.4)
     assert np.all(small.spread == 0)

@@ -120,6 +120,8 @@ def test_no_state_or_no_map_stops():
     d = sup.update(0.4, 0.2, state(), [], now, 0.05, perception_age=None)
     assert d.action == "no_perception" and (d.v, d.w) == (0.0, 0.0)
     assert sup.update(0.4, 0.2, state(), [], now, 0.05, perception_age=3.0).action == "no_perception"
+    d = sup.update(0.4, 0.2, state(), [], now, 0.05, perception_age=0.1, perception_up=0.5)
+    assert d.action == "no_perception" and "up for 0.50 s" in d.reason
     # standing still needs no map and no state
     assert sup.update(0.0, 0.0, state(), [], now, None).action == "pass"
     assert sup.update(0.0, 0.0, None, [], now, None).action == "pass"
@@ -158,3 +160,15 @@ def test_steps_aside_for_a_person_walking_at_it_rather_than_waiting_to_be_hit():
     assert ahead.action == "stop" and (ahead.v, ahead.w) == (0.0, 0.0)
     aside = sup.update(-0.1, 1.0, state(), [person], now + 0.05, 0.05)        # backing off while turning away
     assert aside.v == pytest.approx(-0.1) and aside.w == pytest.approx(1.0)
+
+
+def test_too_close_to_advance_it_may_still_turn_away():
+    """0.02 m from a marker ahead, the controller asks for an arc that passes closer first: the advance is
+    refused but the turn goes through, so the robot can face away (a full stop left it pushing against the
+    refusal for good)."""
+    sup, now = warmed()
+    marker = static(1, 0.5, 0.2)                 # 0.54 m away: 0.17 m beyond contact
+    near = static(1, 0.39, 0.0)                  # 0.39 m ahead: 0.02 m beyond contact, margin 0.01
+    d = sup.update(0.15, -0.4, state(), [near], now, 0.05)
+    assert d.action == "slow" and d.v < 0.05 and d.w < 0.0
+    assert sup.update(0.15, -0.4, state(), [marker], now, 0.05).action == "pass"
