@@ -13,7 +13,9 @@ pytestmark = pytest.mark.integration
 def test_forced_straight_planner_collides_and_the_report_counts_it(tmp_path):
     """A blind perception (no box is ever large enough) and the straight-line planner: the pipeline believes the
     way is free and drives through the markers; the simulator's ground truth must count it."""
-    blind_straight = {"planning": {"algo": "straight"}, "perception": {"min_box_area_px": 10_000_000}}
+    # the colour detector with a box-size floor nothing reaches: no detection, so neither the planner nor the
+    # safety supervisor knows of any marker
+    blind_straight = {"planning": {"algo": "straight"}, "perception": {"algo": "marker", "min_box_area_px": 10_000_000}}
     report = run_experiment("static_objects", runs=2, out=tmp_path, rate=2.0, jobs=2, progress=False,
                             overrides=blind_straight, scenario_overrides={"duration_max": 30.0})
     rows = list(csv.DictReader(open(tmp_path / "static_objects" / "runs.csv")))

@@ -64,7 +64,11 @@ def test_gateway_against_simulated_loomo(tmp_path):
     endpoint = f"tcp/127.0.0.1:{zport}"
     overrides = {"transport": {"connect": endpoint}, "robot": {"base_port": base, "image_downscale": 4},
                  "gateway": {"reconnect_min": 0.1, "reconnect_max": 0.4, "command_deadline": 0.6,
-                             "command_period": 0.05}}
+                             "command_period": 0.05},
+                 # raw commands without a pipeline behind them (no x_v, map, detections): the safety supervisor
+                 # would rightly stop them; it is tested in tests/unit/test_safety_supervisor.py, in
+                 # tests/contract/test_consumers.py through the gateway, and in every closed-loop run
+                 "safety": {"active": False}}
     cfg = config_from_dict(overrides)
     import yaml
     cfg_path = tmp_path / "pillars.yaml"
