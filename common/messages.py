@@ -105,6 +105,12 @@ class ObjectPosition(_Model):
     radius: NonNeg = 0.0
 
 
+# A person's `radius` (his box's half width) exceeds his body's: arms and shoulders.  Measured through the
+# simulated camera and the robot's depth lookup, box radius / body radius 1.28-1.38 for a 0.25 m person at
+# 1.6-5 m (tests/unit/test_extent.py); consumers sizing a person's circle divide by this.
+PERSON_WIDTH_RATIO = 1.3
+
+
 class PObj(Message):
     objects: list[ObjectPosition] = Field(max_length=MAX_POSITIONS)
 

@@ -31,6 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from common.messages import PERSON_WIDTH_RATIO
+
 SCALES = (0.75, 0.5, 0.25, 0.0)     # v, w scalings tried when a command fails the stopping check
 STEP_S = 0.03                        # [s] time step of the stopping trajectory
 APPROACH_EPS = 1e-3                  # [m] "not getting closer" tolerance for a robot already inside the margin
@@ -247,7 +249,8 @@ def _radius(params: SupervisorParams, label: str, extent: float) -> float:
     """An object's own radius: its estimate, but never less than what the planner assumes for its class
     (a box cut by the image border underestimates it)."""
     default = params.default_radius.get(label, params.default_radius.get("object", 0.12))
-    return max(default, float(extent) if extent > 0 else 0.0)
+    body = float(extent) / (PERSON_WIDTH_RATIO if label == "person" else 1.0) if extent > 0 else 0.0
+    return max(default, body)
 
 
 def objects_from_map_obj(msg, params: SupervisorParams) -> list[SupervisedObject]:

@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from common.config import RobotConfig
+from common.messages import PERSON_WIDTH_RATIO
 from common.geometry import body_to_world
 
 log = logging.getLogger("planning.obstacles")
@@ -97,7 +98,8 @@ def safety_radius(planning_cfg, label: str, extent: float = 0.0, footprint: floa
     if extent == 0.0:
         return base, base - margin
     if person:
-        return max(base, extent + footprint + margin), max(extent + footprint, base - margin)
+        body = extent / PERSON_WIDTH_RATIO          # the body's radius under the arms' and shoulders' width
+        return max(base, body + footprint + margin), max(body + footprint, base - margin)
     return extent + footprint + margin, extent + footprint
 
 

@@ -1,6 +1,9 @@
 """The planning pillar's algorithm (paper §3.4, "Smooth MPC constrained Path Planning"), without I/O.
 
 `Planner(cfg).update(x_v, obstacles, now) -> PlanOutput` once per Δt_path:
+0. stuck?  The robot has stood within STUCK_RADIUS for STUCK_AFTER s on a plan that moves it (the safety
+   supervisor refusing what the controller makes of a plan that grazes an object): the plan is dropped and
+   the first attempt below lets the robot turn in place first (step 5b's free root), persons about or not;
 1. goal reached?  (within planning.arrive_tolerance; latched while within twice that, so noise on X_V
    near the goal does not restart the robot)
 2. straight segment robot→goal free at the times the robot would be on it?  -> "straight"
@@ -46,6 +49,8 @@ from services.planning.resample import T, THETA, V, X, Y, resample_path
 
 log = logging.getLogger("planning")
 
+STUCK_AFTER = 3.0               # [s] standing this long on a plan that moves it: recovery (step 0)
+STUCK_RADIUS = 0.03             # [m] ... within this distance
 FALLBACK_TRACKING_SLACK = 0.06   # [m] the MPC's tracking error on a fallback plan, beyond the supervisor's margin
 EVADE_RINGS = (0.3, 0.5, 0.8)   # [m] evasion targets around the robot (5c)
 EVADE_ANGLES = 16
@@ -111,9 +116,21 @@ class Planner:
         self._blocked_logged = -math.inf           # pipeline time of the last "goal blocked" log line
         self.last_prrt = None                      # the last PRRTResult (tree, raw and smoothed path)
         self.used_fallback = False                 # the last plan was made with the reduced radii
+        self._still_since: tuple[float, np.ndarray] | None = None   # (time, position) the robot last moved from
+        self.recoveries = 0                        # stuck recoveries (step 0) so far
 
     def reset(self) -> None:
         self._prev, self._arrived, self._arrived_at = None, False, None
+        self._still_since = None
+
+    def _stuck(self, pos: np.ndarray, now: float) -> bool:
+        """Step 0: the robot has stood within STUCK_RADIUS for STUCK_AFTER seconds although the last plan asked
+        it to move (the safety supervisor refuses what the controller makes of it, or the controller cannot
+        follow it).  Holding that plan would hold the robot for good."""
+        if self._still_since is None or np.hypot(*(pos - self._still_since[1])) > STUCK_RADIUS:
+            self._still_since = (now, pos.copy())
+            return False
+        return self._prev is not None and now - self._still_since[0] >= STUCK_AFTER
 
     # ------------------------------------------------------------------------------------------------------
     def resample(self, poly, heading: float, **kw) -> np.ndarray:
@@ -308,6 +325,15 @@ class Planner:
 
         scale = self.pcfg.fallback_radius_scale
         attempts = [(obstacles, self.search_margin, False, False)]
+        if self._stuck(pos, now):
+            # recovery (as navigation stacks rotate in place): forget the held plan and let the new one start
+            # with a turn in place, whatever is about (the turn sweeps nothing of a round footprint)
+            self.recoveries += 1
+            log.warning("planning: the robot has not moved for %.1f s on its plan: dropping the plan, replanning "
+                        "with a turn in place allowed (recovery %d)", STUCK_AFTER, self.recoveries)
+            self._prev, self._still_since = None, (now, pos.copy())
+            if self.pcfg.algo == "prrt_star":
+                attempts.insert(0, (obstacles, self.search_margin, False, True))
         if scale < 1.0:
             # never closer than the safety supervisor lets the robot come (it would stop the robot on such a
             # plan, and the plan, still free, would be held for good), plus the controller's tracking error

@@ -83,8 +83,10 @@ def test_safety_radius_follows_the_extent_of_objects_and_never_shrinks_a_person(
     assert safety_radius(PC, "person", 0.1, FP)[0] == PC.safety_radius_person       # a person's box is his own
     r, contact = safety_radius(PC, "object", 0.4, FP)
     assert r == pytest.approx(0.4 + FP + PC.margin_object) and contact == pytest.approx(0.4 + FP)
-    r, contact = safety_radius(PC, "person", 0.35, FP)
-    assert r == pytest.approx(0.35 + FP + PC.margin_person) and contact == pytest.approx(0.35 + FP)
+    r, contact = safety_radius(PC, "person", 0.32, FP)               # a 0.32 m box: a 0.25 m body
+    assert r == pytest.approx(PC.safety_radius_person)
+    r, contact = safety_radius(PC, "person", 0.52, FP)               # a 0.52 m box: a 0.40 m body
+    assert r == pytest.approx(0.4 + FP + PC.margin_person) and contact == pytest.approx(0.4 + FP)
 
 
 def test_a_wide_map_object_is_a_wide_circle_and_the_fallback_keeps_contact_clear():

@@ -743,3 +743,23 @@ def test_no_path_with_a_person_walking_at_the_robot_evades_instead_of_standing_i
     assert abs(end[1]) > 0.2
     # without the person the same wall is just no_path (nothing to evade)
     assert Planner(cfg_with(work_area=(-1.0, 3.0, -1.5, 1.5))).update((0.0, 0.0, 0.0), wall, 0.0).status == "no_path"
+
+
+def test_a_robot_standing_on_a_plan_that_moves_it_drops_the_plan_and_may_turn_in_place():
+    """Step 0: a held plan the robot does not follow (the supervisor refuses the controller's approach to a
+    marker) would hold it for good; after STUCK_AFTER s standing still the plan is dropped and replanned with
+    a turn in place allowed."""
+    from services.planning.planner import STUCK_AFTER
+    pl = Planner(CFG)
+    obs = static_layout()
+    pose = (0.0, 0.0, 0.0)
+    first = pl.update(pose, obs, 0.0)
+    assert first.status in ("rrt", "straight") and pl.recoveries == 0
+    t = 0.0
+    while t < STUCK_AFTER + 1.0:
+        t += CFG.planning.dt
+        pl.update(pose, obs, t)
+    assert pl.recoveries == 1
+    # moving on resets the watch
+    pl.update((0.2, 0.0, 0.0), obs, t + 0.9)
+    assert pl.recoveries == 1
