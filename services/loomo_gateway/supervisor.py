@@ -31,9 +31,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from common.config import RobotConfig, SafetyConfig
 from common.messages import PERSON_WIDTH_RATIO
 
-SCALES = (0.75, 0.5, 0.25, 0.0)     # v, w scalings tried when a command fails the stopping check
+SCALES = (0.75, 0.5, 0.25)          # v, w scalings tried when a command fails the stopping check
 STEP_S = 0.03                        # [s] time step of the stopping trajectory
 APPROACH_EPS = 1e-3                  # [m] "not getting closer" tolerance for a robot already inside the margin
 
@@ -67,36 +68,36 @@ class Decision:
     stop_distance: float = 0.0       # [m] travelled before standing still, for the sent command
     reason: str = ""
 
-    @property
-    def changed(self) -> bool:
-        return self.action != "pass"
+
+_SAFETY = SafetyConfig()     # the defaults below are the configuration's (common/config.py SafetyConfig)
 
 
 @dataclass
 class SupervisorParams:
-    footprint: float = 0.25
-    fov_half: float = 0.47
-    see_range: float = 6.0
-    decel: float = 1.0
-    latency: float = 0.25
-    margin: float = 0.01
-    v_unseen: float = 0.15
-    seen_time: float = 0.6
-    look_ahead: float = 1.5
-    perception_warmup: float = 1.5
-    state_timeout: float = 0.5
-    obstacle_timeout: float = 1.0
+    """What the supervisor reads: the safety section (same names and meanings), the robot's footprint and
+    depth field of view, and the radius an object of unknown extent is taken to have."""
+    footprint: float = RobotConfig().footprint_radius
+    fov_half: float = RobotConfig().camera_fov_half
+    see_range: float = _SAFETY.see_range
+    decel: float = _SAFETY.decel
+    latency: float = _SAFETY.latency
+    margin: float = _SAFETY.margin
+    v_unseen: float = _SAFETY.v_unseen
+    seen_time: float = _SAFETY.seen_time
+    look_ahead: float = _SAFETY.look_ahead
+    perception_warmup: float = _SAFETY.perception_warmup
+    state_timeout: float = _SAFETY.state_timeout
+    obstacle_timeout: float = _SAFETY.obstacle_timeout
     default_radius: dict[str, float] = field(default_factory=lambda: {"object": 0.12, "person": 0.25})
 
     @classmethod
     def from_config(cls, cfg) -> "SupervisorParams":
-        s, pc = cfg.safety, cfg.planning
-        return cls(footprint=cfg.robot.footprint_radius, fov_half=cfg.robot.camera_fov_half,
-                   see_range=s.see_range, decel=s.decel, latency=s.latency, margin=s.margin, v_unseen=s.v_unseen,
-                   seen_time=s.seen_time, look_ahead=s.look_ahead, perception_warmup=s.perception_warmup, state_timeout=s.state_timeout, obstacle_timeout=s.obstacle_timeout,
-                   # an object of unknown extent is what the planner's default circle assumes it is
-                   default_radius={"object": pc.safety_radius_object - pc.margin_object - cfg.robot.footprint_radius,
-                                   "person": pc.safety_radius_person - pc.margin_person - cfg.robot.footprint_radius})
+        pc, fp = cfg.planning, cfg.robot.footprint_radius
+        # an object of unknown extent is what the planner's default circle assumes it is
+        default_radius = {"object": pc.safety_radius_object - pc.margin_object - fp,
+                          "person": pc.safety_radius_person - pc.margin_person - fp}
+        return cls(footprint=fp, fov_half=cfg.robot.camera_fov_half, default_radius=default_radius,
+                   **cfg.safety.model_dump(exclude={"active"}))
 
 
 def stopping_trajectory(pose, v: float, w: float, v_now: float, latency: float, decel: float,
@@ -227,7 +228,7 @@ class SafetySupervisor:
             # v and w scaled together (same arc, shorter stop), then the turn alone (a round footprint turning
             # in place comes no closer to anything: it lets the controller face away from what it is too close
             # to, where a full stop left it pushing against the same refusal for good), then braking
-            options = [(v, w)] + [(v * s, w * s) for s in SCALES if s > 0.0] + [(0.0, w), (0.0, 0.0)]
+            options = [(v, w)] + [(v * s, w * s) for s in SCALES] + [(0.0, w), (0.0, 0.0)]
             tried = [(k, *check(cv, cw)) for k, (cv, cw) in enumerate(options)]
             passing = [c for c in tried if self._passes(c[2], c[3])]
             # (none passes: the most clearance; ties, to the millimetre: the more cautious, later option)
