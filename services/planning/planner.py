@@ -12,8 +12,8 @@
    plan is not at least `improvement` (10 %) faster, so the robot does not switch sides every cycle;
 4. no new path: keep the previous one while it is still free ("hold");
 5. still nothing: steps 2-4 once more in the same cycle with the safety radii scaled by
-   planning.fallback_radius_scale (never below an object's contact radius: its extent plus the robot's
-   footprint) and no search margin (a narrow corridor, e.g. between markers whose
+   planning.fallback_radius_scale (never below an object's contact radius, its extent plus the robot's
+   footprint, plus the safety supervisor's margin and FALLBACK_TRACKING_SLACK) and no search margin (a narrow corridor, e.g. between markers whose
    estimates are a little off, must not stop the robot for good: with no_path control stops, the camera
    sees the same scene and nothing changes); such a plan is published as usual with a warning;
 5b. still nothing: PRRT* once more with the full radii and the root's edges free in every direction, the
