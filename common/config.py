@@ -252,11 +252,18 @@ class SafetyConfig(_Section):
     #                                               the planner keeps 0.13, its fallback 0.08)
     v_unseen: float = Field(0.15, gt=0)           # speed cap towards ground the camera has not seen [m/s]
     seen_time: float = Field(0.6, gt=0)           # ... for this long (perception -> map -> plan) [s]
-    look_ahead: float = Field(1.5, gt=0)          # a stop is checked against predicted persons until then [s]
+    look_ahead: float = Field(3.0, gt=0)          # a stop is checked against predicted persons until then [s]
     perception_warmup: float = Field(1.5, ge=0)   # perception up this long before the first motion [s]
     see_range: float = Field(6.0, gt=0)           # the depth lookup's reach [m] (the depth camera's 6000 mm)
     state_timeout: float = Field(0.5, gt=0)       # x_v older than this: stop [s]
     obstacle_timeout: float = Field(1.0, gt=0)    # map_obj / t_obj / p_obj older than this: stop [s]
+    person_speed_unseen: float = Field(1.0, ge=0)  # a person out of sight may leave his track this fast [m/s]
+    person_accel_unseen: float = Field(1.0, ge=0)  # ... changing his velocity at up to this [m/s²]
+    unseen_memory: float = Field(10.0, ge=0)      # a person is remembered this long after his last detection [s]
+    look_wait: float = Field(1.0, gt=0)           # looked where he would be this long, nobody there: forgotten [s]
+    v_back: float = Field(0.25, ge=0)             # backing out of a walker's way at up to this [m/s] (0: never)
+    scan_angle: float = Field(1.1, ge=0, le=math.pi)   # before the first drive, look this far to each side [rad]
+    #                                               (1.1 + the camera's 0.47: ±90° seen; 0: no look-around)
 
 
 class PillarsConfig(_Section):

@@ -155,8 +155,14 @@ safety:
   margin: 0.01
   v_unseen: 0.15
   seen_time: 0.6
-  look_ahead: 1.5
+  look_ahead: 3.0
   perception_warmup: 1.5
   see_range: 6.0
   state_timeout: 0.5
   obstacle_timeout: 1.0
+  person_speed_unseen: 1.0
+  person_accel_unseen: 1.0
+  unseen_memory: 10.0
+  look_wait: 1.0
+  v_back: 0.25
+  scan_angle: 1.1

@@ -26,7 +26,7 @@ from common.geometry import wrap
 
 from .command_gate import CommandGate
 from .supervisor import (SafetySupervisor, SupervisorParams, merge_objects, objects_from_map_obj, objects_from_p_obj,
-                         objects_from_t_obj)
+                         objects_from_t_obj, persons_from_map_obj)
 
 LOG_EVERY = 1.0     # [s] pipeline time between two log lines of the same supervisor action
 
@@ -182,10 +182,17 @@ class LoomoGateway:
             lists.append(objects_from_map_obj(static, p))
         elif static is not None and state is not None:
             lists.append(objects_from_p_obj(static, state, p))
+        t_obj = None
         if "t_obj" in self._latest:
             t_obj, t_age = self._latest["t_obj"].get_with_age(now)
             if t_obj is not None and t_age <= p.obstacle_timeout + 2 * self.cfg.prediction.horizon:
                 lists.append(objects_from_t_obj(t_obj, p, now))
+            else:
+                t_obj = None
+        if static is not None and static_name == "map_obj":
+            # the persons it holds, for the memory of persons out of sight (supervisor step 4)
+            self.supervisor.observe_persons(persons_from_map_obj(static, t_obj, p), now,
+                                            None if state is None else state[:3])
         d = self.supervisor.update(v, w, state, merge_objects(*lists), now,
                                    static_age if static is not None else None,
                                    None if self._bboxes_received is None else now - self._bboxes_received,

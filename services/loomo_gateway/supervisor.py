@@ -8,6 +8,9 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    perception up for less than perception_warmup (its detections must reach the map and a plan first), while
    the robot is asked to move: stop ("no_state" / "no_map" / "no_perception"; asked to stand still, (0, 0)
    passes).  Driving blind is never the fallback.
+1b. Looking around.  Before its first drive (the first command that moves it once step 1 lets it), the robot
+   turns in place to scan_angle on either side of its heading and back ("look"): at start-up it has seen only
+   ±fov_half ahead, and a person standing beside it, who walks into its path later, would stay unseen (step 4).
 2. Unseen ground.  The camera and its depth lookup only locate what lies within ±robot.camera_fov_half of the
    heading.  The point where the robot would stand still after braking from the command (below) must have
    been inside that cone both now and `seen_time` ago (perception, mapping and planning need that long to
@@ -20,8 +23,22 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    least not get closer than it already is (a robot already that close may back off or turn away, never
    approach).  If the command fails, v and w are scaled down together (same arc, shorter stop) to the
    largest of SCALES that passes, then the turn alone (0, w), then braking (0, 0); if none passes (a person walking at the
-   robot reaches it even where it brakes), the candidate with the most clearance is sent: moving aside beats
-   standing in his way.
+   robot reaches it even where it brakes), the candidate with the most clearance if kept up until look_ahead is
+   sent, backing off at v_back (straight or turning) among them: moving aside beats standing in his way.
+4. Persons out of sight.  A person the map held and the camera no longer sees (not detected for seen_time: he
+   walked out of the ±fov_half cone, or the robot turned away) is not gone: he is where his tracked velocity
+   (t_obj) takes him, give or take what a change of velocity (at up to person_accel_unseen, by up to
+   person_speed_unseen) adds since he was seen (`reach_distance`).  And a person crossing the robot's path on a
+   collision course stays outside a forward camera's view until contact: two bodies on a collision course keep
+   a constant bearing, atan(v_person / v_robot), 58° for 0.4 m/s against 0.25 m/s.  So the supervisor
+   remembers every mapped person (UnseenPerson, for unseen_memory after his last detection, also after the map
+   has dropped him), and checks where a translating command takes the robot until it has stopped against each
+   one's growing disc too, and, for a command that does not (standing or turning in place), whether a disc
+   reaches the robot where it stands within look_ahead.  If so, the robot looks instead ("look"): it stands and turns towards the
+   disc's centre (at robot.w_max; standing still once the centre is within half the field of view) until
+   Mapping sees him again (his memory restarts from the new detection) or the centre has been in view for
+   look_wait with nobody there (he is not where he could have gone: forgotten).  Turning in place sweeps
+   nothing, so looking is always safe.  With Mapping off (p_obj) there are no person ids and no memory.
 Decisions are published on `safety` (every command) and logged when the action changes.
 """
 from __future__ import annotations
@@ -34,6 +51,7 @@ import numpy as np
 from common.config import RobotConfig, SafetyConfig
 from common.messages import PERSON_WIDTH_RATIO
 
+SCAN_TOLERANCE = 0.1                 # [rad] a look-around heading counts as reached within this
 SCALES = (0.75, 0.5, 0.25)          # v, w scalings tried when a command fails the stopping check
 STEP_S = 0.03                        # [s] time step of the stopping trajectory
 APPROACH_EPS = 1e-3                  # [m] "not getting closer" tolerance for a robot already inside the margin
@@ -42,13 +60,22 @@ APPROACH_EPS = 1e-3                  # [m] "not getting closer" tolerance for a 
 @dataclass(frozen=True)
 class SupervisedObject:
     """An object the robot must not touch: a circle of `radius` (the object's own extent) that is static or
-    follows (t, x, y) (seconds from now; held before the first and after the last point)."""
+    follows (t, x, y) (seconds from now; held before the first and after the last point); a person out of sight
+    grows by where he can be by then (`reach`)."""
     id: int
     label: str
     radius: float
     t: np.ndarray
     x: np.ndarray
     y: np.ndarray
+    reach: tuple[float, float, float] | None = None   # (age at t = 0 [s], accel [m/s²], speed [m/s]): a person
+    #                                               out of sight, whose circle grows by reach_distance(age + t)
+
+    def radius_at(self, t: np.ndarray):
+        if self.reach is None:
+            return self.radius
+        age, accel, speed = self.reach
+        return self.radius + reach_distance(age + t, accel, speed)
 
     def position(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if len(self.t) == 1:
@@ -56,9 +83,19 @@ class SupervisedObject:
         return np.interp(t, self.t, self.x), np.interp(t, self.t, self.y)
 
 
+def reach_distance(tau, accel: float, speed: float):
+    """How far a person can be from his constant-velocity track `tau` seconds after he was seen: he changes his
+    velocity at up to `accel` and by up to `speed` (½·a·τ², then speed·τ − speed²/2a)."""
+    tau = np.maximum(0.0, tau)
+    if accel <= 0.0 or speed <= 0.0:
+        return np.zeros_like(tau) if isinstance(tau, np.ndarray) else 0.0
+    t1 = speed / accel
+    return np.where(tau < t1, 0.5 * accel * tau ** 2, speed * tau - 0.5 * speed * t1)
+
+
 @dataclass
 class Decision:
-    action: str                      # pass | limit_unseen | slow | stop | no_state | no_map | no_perception
+    action: str                      # pass | limit_unseen | slow | stop | look | no_state | no_map | no_perception
     v: float                         # what is sent [m/s]
     w: float                         # [rad/s]
     cmd_v: float                     # what control asked for
@@ -88,6 +125,13 @@ class SupervisorParams:
     perception_warmup: float = _SAFETY.perception_warmup
     state_timeout: float = _SAFETY.state_timeout
     obstacle_timeout: float = _SAFETY.obstacle_timeout
+    person_speed_unseen: float = _SAFETY.person_speed_unseen
+    person_accel_unseen: float = _SAFETY.person_accel_unseen
+    unseen_memory: float = _SAFETY.unseen_memory
+    look_wait: float = _SAFETY.look_wait
+    v_back: float = _SAFETY.v_back
+    scan_angle: float = _SAFETY.scan_angle
+    w_look: float = RobotConfig().w_max
     default_radius: dict[str, float] = field(default_factory=lambda: {"object": 0.12, "person": 0.25})
 
     @classmethod
@@ -97,6 +141,7 @@ class SupervisorParams:
         default_radius = {"object": pc.safety_radius_object - pc.margin_object - fp,
                           "person": pc.safety_radius_person - pc.margin_person - fp}
         return cls(footprint=fp, fov_half=cfg.robot.camera_fov_half, default_radius=default_radius,
+                   w_look=cfg.robot.w_max,
                    **cfg.safety.model_dump(exclude={"active"}))
 
 
@@ -134,6 +179,30 @@ def _in_view(pose, px: float, py: float, fov_half: float, see_range: float) -> b
     return bx > 0.0 and math.hypot(bx, by) <= see_range and abs(math.atan2(by, bx)) <= fov_half
 
 
+@dataclass
+class UnseenPerson:
+    """What the supervisor remembers of one mapped person (step 4): where and when he was last detected, his
+    tracked velocity then, and his body radius."""
+    id: int
+    t_seen: float                    # pipeline time of his last detection (map_obj last_seen)
+    x: float                         # world frame, at t_seen [m]
+    y: float
+    vx: float                        # tracked velocity at t_seen [m/s] (t_obj; 0 when not predicted)
+    vy: float
+    radius: float
+    in_view_since: float | None = None   # since when the centre of his disc has been in the camera's view
+
+    def centre(self, t: float) -> tuple[float, float]:
+        dt = max(0.0, t - self.t_seen)
+        return self.x + self.vx * dt, self.y + self.vy * dt
+
+    def disc(self, now: float, accel: float, speed: float, horizon: float) -> SupervisedObject:
+        """Where he can be, as a SupervisedObject, times from now (centre moving on his track, radius growing)."""
+        (x0, y0), (x1, y1) = self.centre(now), self.centre(now + horizon)
+        return SupervisedObject(self.id, "person", self.radius, np.array([0.0, horizon]), np.array([x0, x1]),
+                                np.array([y0, y1]), reach=(max(0.0, now - self.t_seen), accel, speed))
+
+
 class SafetySupervisor:
     """`update(cmd_v, cmd_w, state, objects, now, objects_age, perception_age)` -> Decision (see the module
     docstring).
@@ -147,8 +216,72 @@ class SafetySupervisor:
         p = params
         if min(p.decel, p.v_unseen, p.seen_time, p.state_timeout, p.obstacle_timeout) <= 0 or p.latency < 0:
             raise ValueError("safety: decel, v_unseen, seen_time and the timeouts must be > 0, latency >= 0")
+        if (p.person_speed_unseen < 0 or p.person_accel_unseen < 0 or p.unseen_memory < 0 or p.look_wait <= 0
+                or p.w_look <= 0 or p.v_back < 0):
+            raise ValueError("safety: person_speed_unseen, person_accel_unseen, unseen_memory and v_back must be >= 0, "
+                             "look_wait and w_look > 0")
         self.p = p
         self._poses: list[tuple[float, tuple[float, float, float]]] = []    # (time, pose), oldest first
+        self.persons: dict[int, UnseenPerson] = {}                           # step 4's memory, by map id
+        self._scan: list[float] | None = None      # step 1b: headings still to look at (None: not begun)
+        self.scan_done = p.scan_angle <= 0.0
+
+    def observe_persons(self, persons: list[UnseenPerson], now: float, pose=None) -> None:
+        """Step 4's memory: `persons` are the mapped persons now (UnseenPerson with their last detection);
+        `pose` the robot's, for the look-and-forget rule (None: not known now)."""
+        p = self.p
+        for q in persons:
+            old = self.persons.get(q.id)
+            if old is None or q.t_seen >= old.t_seen:
+                self.persons[q.id] = q
+        fresh = [q for q in persons if now - q.t_seen < p.seen_time]
+        for id_, h in list(self.persons.items()):
+            age = now - h.t_seen
+            if age > p.unseen_memory:
+                del self.persons[id_]
+                continue
+            if age < p.seen_time:
+                h.in_view_since = None
+                continue
+            cx, cy = h.centre(now)
+            reach = h.radius + float(reach_distance(age, p.person_accel_unseen, p.person_speed_unseen))
+            # someone seen now where he could be: that is him (the map gave him a new id) or someone the map
+            # tracks in his place; either way the seen one is checked from his own track
+            if any(q.id != id_ and math.hypot(q.x - cx, q.y - cy) <= reach for q in fresh):
+                del self.persons[id_]
+                continue
+            if pose is not None and _in_view(pose, cx, cy, p.fov_half, p.see_range):
+                if h.in_view_since is None:
+                    h.in_view_since = now
+                elif now - h.in_view_since >= p.look_wait:
+                    del self.persons[id_]              # looked where he would be, nobody there
+            else:
+                h.in_view_since = None
+
+    def _look_around(self, pose, cmd_v: float, cmd_w: float) -> Decision | None:
+        """Step 1b: before its first drive the robot turns to scan_angle on either side and back (it has seen
+        only ±fov_half ahead, and a person standing beside it would walk into its path unseen); None once done."""
+        if self._scan is None:
+            a = self.p.scan_angle
+            self._scan = [pose[2] + a, pose[2] - a, pose[2]]
+        while self._scan:
+            err = math.atan2(math.sin(self._scan[0] - pose[2]), math.cos(self._scan[0] - pose[2]))
+            if abs(err) > SCAN_TOLERANCE:
+                # slower over the last part of each turn: the base's lag would carry it past the heading
+                w = math.copysign(min(self.p.w_look, max(0.3, 2.0 * abs(err))), err)
+                return Decision("look", 0.0, w, float(cmd_v), float(cmd_w),
+                                reason=f"looking around before the first drive ({4 - len(self._scan)} of 3: "
+                                       f"{math.degrees(err):+.0f}° to go)")
+            self._scan.pop(0)
+        self.scan_done = True
+        return None
+
+    def unseen_discs(self, now: float) -> list[SupervisedObject]:
+        """The discs of the persons out of sight (not detected for seen_time), for step 4."""
+        p = self.p
+        return [h.disc(now, p.person_accel_unseen, p.person_speed_unseen, p.look_ahead)
+                for h in self.persons.values()
+                if now - h.t_seen >= p.seen_time]
 
     def _remember(self, now: float, pose) -> None:
         self._poses.append((now, pose))
@@ -167,7 +300,7 @@ class SafetySupervisor:
         best, start, best_id = math.inf, math.inf, 0
         for ob in objects:
             ox, oy = ob.position(t)
-            gap = np.hypot(x - ox, y - oy) - ob.radius - self.p.footprint
+            gap = np.hypot(x - ox, y - oy) - ob.radius_at(t) - self.p.footprint
             g = float(gap.min())
             if g < best:
                 best, best_id, start = g, ob.id, float(gap[0])
@@ -202,6 +335,10 @@ class SafetySupervisor:
             # empty map of the first second drove the robot at the first marker
             return Decision("no_perception", 0.0, 0.0, cmd_v, cmd_w,
                             reason=f"perception up for {perception_up:.2f} s of {p.perception_warmup:.2f} s")
+        if moving and not self.scan_done:
+            d = self._look_around(pose, cmd_v, cmd_w)
+            if d is not None:
+                return d
         latency = p.latency + max(0.0, float(state[5]))
         action, reason = "pass", ""
         v, w = float(cmd_v), float(cmd_w)
@@ -223,6 +360,7 @@ class SafetySupervisor:
             return (tr, *self._min_clearance(tr, objects))
 
         traj, clearance, start, oid = check(v, w)
+        passing_found = True
         if not self._passes(clearance, start):
             first_clearance, first_id = clearance, oid
             # v and w scaled together (same arc, shorter stop), then the turn alone (a round footprint turning
@@ -231,7 +369,20 @@ class SafetySupervisor:
             options = [(v, w)] + [(v * s, w * s) for s in SCALES] + [(0.0, w), (0.0, 0.0)]
             tried = [(k, *check(cv, cw)) for k, (cv, cw) in enumerate(options)]
             passing = [c for c in tried if self._passes(c[2], c[3])]
-            # (none passes: the most clearance; ties, to the millimetre: the more cautious, later option)
+            passing_found = bool(passing)
+            if not passing:
+                # a person reaches the robot wherever it stops: step out of his way, judged as kept up until
+                # look_ahead (the check runs again at the next command), backing off at v_back included (control's
+                # MPC drives forwards only, and the way out of a walker's line is often behind the robot, on the
+                # ground it has just driven over); ties, to the millimetre: the more cautious, later option
+                back = [(-p.v_back, 0.0), (-p.v_back, 0.5 * p.w_look), (-p.v_back, -0.5 * p.w_look)]
+                options = options[:-2] + back + options[-2:]
+
+                def kept(cv, cw):
+                    tr = stopping_trajectory(pose, cv, cw, v_now, p.look_ahead, p.decel, p.look_ahead)
+                    return (tr, *self._min_clearance(tr, objects))
+
+                tried = [(k, *kept(cv, cw)) for k, (cv, cw) in enumerate(options)]
             k, traj, clearance, start, oid = passing[0] if passing else max(tried, key=lambda c: (round(c[2], 3),
                                                                                                   c[0]))
             v, w = options[k]
@@ -240,6 +391,29 @@ class SafetySupervisor:
             reason = (f"{label} {first_id}: {first_clearance:.2f} m from the footprint at the stop "
                       f"(margin {p.margin:.2f} m)" + ("" if passing else "; no command keeps it: the one with "
                                                       f"the most clearance ({clearance:.2f} m)"))
+        # 4: persons out of sight: look instead of driving into where one can be, or, standing (turning in place
+        # included), instead of waiting where one could walk into the robot (not while stepping out of the way of
+        # one it sees: step 3's evasion comes first)
+        discs = self.unseen_discs(now) if action != "slow" or passing_found else []
+        if discs:
+            if v != 0.0:        # where the robot goes until it has stopped
+                tr = stopping_trajectory(pose, v, w, v_now, latency, p.decel)
+            else:               # where it stands, until look_ahead
+                tr = stopping_trajectory(pose, 0.0, 0.0, 0.0, 0.0, p.decel, p.look_ahead)
+            hc, _, hid = self._min_clearance(tr, discs)
+            if hc < p.margin:
+                h = self.persons[hid]
+                cx, cy = h.centre(now)
+                bearing = math.atan2(cy - pose[1], cx - pose[0]) - pose[2]
+                bearing = math.atan2(math.sin(bearing), math.cos(bearing))
+                # turn towards him (a turn in place sweeps nothing), stand once he would be well in view
+                w = 0.0 if abs(bearing) <= 0.5 * p.fov_half else math.copysign(p.w_look, bearing)
+                v, action, oid = 0.0, "look", hid
+                traj = stopping_trajectory(pose, v, w, v_now, latency, p.decel, p.look_ahead)
+                clearance = self._min_clearance(traj, objects)[0]
+                reason = (f"person {hid} out of sight for {now - h.t_seen:.1f} s could be "
+                          + ("on the way" if cmd_v != 0.0 else "walking into the robot")
+                          + f" ({hc:.2f} m from the footprint): looking {math.degrees(bearing):+.0f}°")
         _, x, y, _ = traj
         dist = float(np.sum(np.hypot(np.diff(x), np.diff(y)))) if len(x) > 1 else 0.0
         return Decision(action, v, w, float(cmd_v), float(cmd_w), clearance, oid, dist, reason)
@@ -278,6 +452,20 @@ def objects_from_p_obj(msg, pose, params: SupervisorParams) -> list[SupervisedOb
     return [SupervisedObject(-(k + 1), o.label, _radius(params, o.label, o.radius), np.zeros(1),
                              np.array([pose[0] + c * o.x - s * o.y]), np.array([pose[1] + s * o.x + c * o.y]))
             for k, o in enumerate(msg.objects)]
+
+
+def persons_from_map_obj(msg, t_obj, params: SupervisorParams) -> list[UnseenPerson]:
+    """Step 4's input: map_obj's persons at their last detection, with the velocity of the same id's t_obj
+    trajectory (its first two points; 0 where none)."""
+    vel: dict[int, tuple[float, float]] = {}
+    for tr in (t_obj.trajectories if t_obj is not None else ()):
+        pts = sorted(tr.points, key=lambda q: q.t)
+        if len(pts) >= 2 and pts[1].t > pts[0].t:
+            dt = pts[1].t - pts[0].t
+            vel[tr.id] = ((pts[1].x - pts[0].x) / dt, (pts[1].y - pts[0].y) / dt)
+    return [UnseenPerson(o.id, float(o.last_seen), float(o.x), float(o.y), *vel.get(o.id, (0.0, 0.0)),
+                         _radius(params, o.label, o.radius))
+            for o in msg.objects if o.label == "person"]
 
 
 def merge_objects(*lists: list[SupervisedObject]) -> list[SupervisedObject]:

@@ -39,9 +39,10 @@ class Person(_S):
     speed: float = Field(0.25, ge=0, le=3.0)      # walking speed [m/s]
     radius: float = Field(0.25, gt=0, le=1.0)     # body radius [m] (collision truth)
     height: float = Field(1.7, gt=0, le=2.2)
-    start_time: float = Field(0.0, ge=0)          # s after the run starts (after the robot's first motion, below)
-    # True: the person's clock starts with the robot's first motion command, so the encounter does not depend on
-    # how long the pipeline took to come up (seconds, more under load); until then the person stands at start.
+    start_time: float = Field(0.0, ge=0)          # s after the run starts (after the robot first drives, below)
+    # True: the person's clock starts with the robot's first command that drives it (v != 0; turning in place
+    # before, as the gateway's look-around does, is coming up), so the encounter does not depend on how long the
+    # pipeline took to come up (seconds, more under load); until then the person stands at start.
     start_with_robot: bool = True
     continue_past_goal: bool = True               # keep walking along the same line (paper 4.2.3: "does not stop")
 

@@ -216,14 +216,16 @@ class World:
         self.persons = [PersonTrack(tuple(p.start), tuple(p.goal), p.speed, p.radius, p.height, p.start_time,
                                     p.continue_past_goal) for p in scenario.persons]
         self._with_robot = [p.start_with_robot for p in scenario.persons]
-        self.motion_t0: float | None = None     # world time of the first non-zero command
+        # world time of the first command that drives (v != 0): turning in place first (the gateway's look-around
+        # before the first drive) is part of coming up, and does not start the persons' clocks
+        self.motion_t0: float | None = None
         self.collisions = CollisionMonitor(cfg.robot.footprint_radius)
         self.t = 0.0
         self.steps = 0
         self.path_length = 0.0
 
     def person_time(self, i: int, t: float | None = None) -> float:
-        """Person i's own clock: world time, or time since the robot's first motion (start_with_robot)."""
+        """Person i's own clock: world time, or time since the robot first drove (start_with_robot)."""
         t = self.t if t is None else t
         if not self._with_robot[i]:
             return t
@@ -234,7 +236,7 @@ class World:
 
     def step(self, v_cmd: float, w_cmd: float, dt: float = PHYSICS_DT) -> None:
         x0, y0, _ = self.robot.pose
-        if self.motion_t0 is None and (abs(v_cmd) > 1e-3 or abs(w_cmd) > 1e-3):
+        if self.motion_t0 is None and abs(v_cmd) > 1e-3:
             self.motion_t0 = self.t
         ds, dth = self.robot.step(v_cmd, w_cmd, dt)
         self.odom.step(ds, dth, dt)

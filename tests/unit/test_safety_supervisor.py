@@ -1,17 +1,20 @@
 """The gateway's safety supervisor (services/loomo_gateway/supervisor.py) on the cases of issue 11: it brakes when
 the robot could not stop before an object or a person, whatever control sent, and lets everything else pass."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from common import messages as m
 from common.config import PillarsConfig
-from services.loomo_gateway.supervisor import (SafetySupervisor, SupervisedObject, SupervisorParams,
-                                               objects_from_map_obj, objects_from_t_obj, stopping_trajectory)
+from services.loomo_gateway.supervisor import (SafetySupervisor, SupervisedObject, SupervisorParams, UnseenPerson,
+                                               objects_from_map_obj, objects_from_t_obj, persons_from_map_obj,
+                                               reach_distance, stopping_trajectory)
 
 CFG = PillarsConfig()
-P = SupervisorParams.from_config(CFG)
+P_DEFAULT = SupervisorParams.from_config(CFG)
+P = replace(P_DEFAULT, scan_angle=0.0)       # the stopping checks below, without the look-around before driving
 
 
 def static(id_, x, y, r=0.12, label="object"):
@@ -157,9 +160,10 @@ def test_steps_aside_for_a_person_walking_at_it_rather_than_waiting_to_be_hit():
     t = np.linspace(0.0, 3.0, 7)
     person = SupervisedObject(9, "person", 0.25, t, 1.2 - 0.6 * t, np.zeros_like(t))
     ahead = sup.update(0.3, 0.0, state(), [person], now, 0.05)
-    assert ahead.action == "stop" and (ahead.v, ahead.w) == (0.0, 0.0)
+    # not on into him, and not standing in his way either: backing off (turning or not) gains the most
+    assert ahead.action == "slow" and ahead.v == pytest.approx(-P.v_back)
     aside = sup.update(-0.1, 1.0, state(), [person], now + 0.05, 0.05)        # backing off while turning away
-    assert aside.v == pytest.approx(-0.1) and aside.w == pytest.approx(1.0)
+    assert aside.v < 0.0 and aside.action == "slow"
 
 
 def test_too_close_to_advance_it_may_still_turn_away():
@@ -172,3 +176,98 @@ def test_too_close_to_advance_it_may_still_turn_away():
     d = sup.update(0.15, -0.4, state(), [near], now, 0.05)
     assert d.action == "slow" and d.v < 0.05 and d.w < 0.0
     assert sup.update(0.15, -0.4, state(), [marker], now, 0.05).action == "pass"
+
+
+def test_looks_around_before_the_first_drive_then_lets_control_drive():
+    """Before its first drive the robot turns to scan_angle left, then right, then back (turns in place only);
+    afterwards control's commands pass."""
+    sup = SafetySupervisor(P_DEFAULT)
+    a = P_DEFAULT.scan_angle
+    theta, now, seen, dt = 0.0, 0.0, [], 0.05
+    for _ in range(400):
+        d = sup.update(0.3, 0.0, state(pose=(0.0, 0.0, theta)), [], now, 0.05)
+        if d.action != "look":
+            break
+        assert d.v == 0.0 and d.w != 0.0
+        theta += d.w * dt
+        seen.append(theta)
+        now += dt
+    assert sup.scan_done and d.action in ("pass", "limit_unseen") and d.v > 0.0
+    assert max(seen) == pytest.approx(a, abs=0.11) and min(seen) == pytest.approx(-a, abs=0.11)
+    assert abs(theta) <= 0.11
+    # standing still is not a drive: no look-around for (0, 0)
+    assert SafetySupervisor(P_DEFAULT).update(0.0, 0.0, state(), [], 0.0, 0.05).action == "pass"
+
+
+def test_reach_grows_with_the_square_then_at_the_speed_limit():
+    assert reach_distance(0.5, 1.0, 1.0) == pytest.approx(0.125)
+    assert reach_distance(1.0, 1.0, 1.0) == pytest.approx(0.5)
+    assert reach_distance(3.0, 1.0, 1.0) == pytest.approx(2.5)
+    assert reach_distance(3.0, 0.0, 1.0) == 0.0
+
+
+def person_seen(id_, x, y, t_seen, vx=0.0, vy=0.0):
+    return UnseenPerson(id_, t_seen, x, y, vx, vy, 0.25)
+
+
+def test_a_person_out_of_sight_is_looked_for_before_driving_where_he_could_be():
+    """A person was seen standing 1.6 m to the robot's right front, then left the view (the robot turned away).
+    Right after, the way ahead passes; once he has been out of sight long enough to reach the robot's stop, the
+    supervisor turns the robot towards where he was instead of driving on, and stands once he is in view."""
+    sup, now = warmed()
+    sup.observe_persons([person_seen(3, 1.0, -1.25, now)], now, (0.0, 0.0, 0.0))
+    assert sup.update(0.3, 0.0, state(v=0.3), [], now + 0.1, 0.05).action == "pass"      # just seen
+    late = now + 1.8
+    sup.observe_persons([], late, (0.0, 0.0, 0.0))         # the map has dropped him; not in view (-51°)
+    d = sup.update(0.3, 0.0, state(v=0.3), [], late, 0.05)
+    assert d.action == "look" and d.v == 0.0 and d.w < 0.0 and d.object_id == 3
+    # turned to face him: stands and waits for the map
+    facing = (0.0, 0.0, math.atan2(-1.25, 1.0))
+    d = sup.update(0.3, 0.0, state(pose=facing, v=0.0), [], late + 0.05, 0.05)
+    assert d.action == "look" and (d.v, d.w) == (0.0, 0.0)
+    # standing (turning in place included) where he could walk into it within look_ahead: looks for him too
+    d = sup.update(0.0, 0.8, state(), [], late, 0.05)
+    assert d.action == "look" and d.v == 0.0 and d.w < 0.0 and "walking into the robot" in d.reason
+    # one seen 5 m away and out of sight as long: too far to matter yet
+    far, t0 = warmed()
+    far.observe_persons([person_seen(4, 3.0, -4.0, t0)], t0, (0.0, 0.0, 0.0))
+    assert far.update(0.3, 0.0, state(v=0.3), [], t0 + 1.8, 0.05).action == "pass"
+    assert far.update(0.0, 0.8, state(), [], t0 + 1.8, 0.05).action == "pass"
+
+
+def test_a_person_out_of_sight_is_forgotten_when_looked_for_and_not_there():
+    sup, now = warmed()
+    sup.observe_persons([person_seen(3, 1.0, -1.25, now)], now, (0.0, 0.0, 0.0))
+    facing = (0.0, 0.0, math.atan2(-1.25, 1.0))
+    t = now + 1.0
+    while t < now + 1.0 + P.look_wait + 0.2:
+        sup.observe_persons([], t, facing)                  # his place in view, nobody mapped there
+        t += 0.05
+    assert 3 not in sup.persons
+    assert sup.update(0.3, 0.0, state(v=0.3), [], t, 0.05).action != "look"
+
+
+def test_a_person_seen_again_under_a_new_id_replaces_his_memory():
+    sup, now = warmed()
+    sup.observe_persons([person_seen(3, 1.0, -1.25, now)], now, (0.0, 0.0, 0.0))
+    later = now + 2.0
+    sup.observe_persons([person_seen(7, 1.3, -1.0, later)], later, (0.0, 0.0, 0.0))
+    assert set(sup.persons) == {7}
+    # and a walker's memory follows his tracked velocity: from (1, -2) at 0.5 m/s towards +y
+    sup.observe_persons([person_seen(8, 1.0, -2.0, later, vy=0.5)], later, (0.0, 0.0, 0.0))
+    assert sup.persons[8].centre(later + 2.0) == pytest.approx((1.0, -1.0))
+
+
+def test_map_persons_take_their_velocity_from_their_predicted_trajectory():
+    hdr = m.Header(stamp=10.0, seq=0, source="t", frame="world")
+    mo = m.MapObj(header=hdr, objects=[
+        m.MappedObject(id=1, x=1.0, y=0.0, label="object", first_seen=0, last_seen=9, n_obs=3, radius=0.4),
+        m.MappedObject(id=2, x=2.0, y=1.0, label="person", first_seen=0, last_seen=9.5, n_obs=3, radius=0.33)])
+    to = m.TObj(header=hdr, trajectories=[m.Trajectory(id=2, label="person", points=[
+        m.TrajPoint(x=2.0, y=1.0, t=0.0), m.TrajPoint(x=2.0, y=1.5, t=1.0)])])
+    (q,) = persons_from_map_obj(mo, to, P)
+    assert (q.id, q.t_seen, q.x, q.y) == (2, 9.5, 2.0, 1.0)
+    assert (q.vx, q.vy) == pytest.approx((0.0, 0.5))
+    assert q.radius == pytest.approx(max(0.25, 0.33 / 1.3))
+    (q,) = persons_from_map_obj(mo, None, P)
+    assert (q.vx, q.vy) == (0.0, 0.0)
