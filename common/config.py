@@ -259,7 +259,7 @@ class SafetyConfig(_Section):
     obstacle_timeout: float = Field(1.0, gt=0)    # map_obj / t_obj / p_obj older than this: stop [s]
     person_speed_unseen: float = Field(1.0, ge=0)  # a person out of sight may leave his track this fast [m/s]
     person_accel_unseen: float = Field(1.0, ge=0)  # ... changing his velocity at up to this [m/s²]
-    unseen_memory: float = Field(10.0, ge=0)      # a person is remembered this long after his last detection [s]
+    unseen_memory: float = Field(4.0, ge=0)       # a person is remembered this long after his last detection [s]
     look_wait: float = Field(1.0, gt=0)           # looked where he would be this long, nobody there: forgotten [s]
     v_back: float = Field(0.25, ge=0)             # backing out of a walker's way at up to this [m/s] (0: never)
     scan_angle: float = Field(1.1, ge=0, le=math.pi)   # before the first drive, look this far to each side [rad]

@@ -162,7 +162,7 @@ safety:
   obstacle_timeout: 1.0
   person_speed_unseen: 1.0
   person_accel_unseen: 1.0
-  unseen_memory: 10.0
+  unseen_memory: 4.0
   look_wait: 1.0
   v_back: 0.25
   scan_angle: 1.1

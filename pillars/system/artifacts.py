@@ -194,11 +194,31 @@ def min_clearance(truth: Truth) -> float | None:
 
 
 # ---- outcome --------------------------------------------------------------------------------------------------
+MOVING_MIN = 0.05      # [m] an obstacle whose predicted points spread further than this is moving
+
+
+def blocked_status(path: m.Path) -> str:
+    """The path's status for the blocked rule: "no_path" only when nothing that moves is among its obstacles.  A
+    walker who bars the way for now (a slow one ahead, walking through the goal) makes the robot wait, which is
+    not "no way exists"; such a message counts as "waiting"."""
+    if path.status != "no_path":
+        return path.status
+    spread: dict[int, list[tuple[float, float]]] = {}
+    for ob in path.obstacles:
+        spread.setdefault(ob.id, []).append((ob.x, ob.y))
+    for pts in spread.values():
+        xs, ys = [q[0] for q in pts], [q[1] for q in pts]
+        if max(xs) - min(xs) > MOVING_MIN or max(ys) - min(ys) > MOVING_MIN:
+            return "waiting"
+    return "no_path"
+
+
 def no_path_since(paths: list[m.Path], t_end: float, gap_max: float = PATH_GAP_MAX) -> float | None:
-    """Pipeline time from which the planner has reported no_path without a break up to t_end: the stamp of the
-    first of the trailing no_path messages (stamps up to t_end), with no two of them, nor the last and t_end,
-    more than gap_max apart.  None: the last message before t_end is not no_path, or the planner fell silent."""
-    stamps = sorted((p.header.stamp, p.status) for p in paths if p.header.stamp <= t_end + 1e-9)
+    """Pipeline time from which the planner has reported no_path (`blocked_status`: no moving obstacle among the
+    message's) without a break up to t_end: the stamp of the first of the trailing no_path messages (stamps up to
+    t_end), with no two of them, nor the last and t_end, more than gap_max apart.  None: the last message before
+    t_end is not no_path, or the planner fell silent."""
+    stamps = sorted((p.header.stamp, blocked_status(p)) for p in paths if p.header.stamp <= t_end + 1e-9)
     if not stamps or stamps[-1][1] != "no_path" or t_end - stamps[-1][0] > gap_max:
         return None
     since = stamps[-1][0]

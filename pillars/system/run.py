@@ -15,7 +15,7 @@ from common.runtime import install_stop_handlers
 from common.topics import TOPICS
 from common import messages as m
 from pillars.system.artifacts import (BLOCKED_WINDOW, PATH_GAP_MAX, V_STILL, W_STILL, LoopCounters, RunSeries,
-                                      RunSummary, Truth, TruthFileError, load_truth, run_outcome)
+                                      RunSummary, Truth, TruthFileError, blocked_status, load_truth, run_outcome)
 from pillars.system.launcher import Launcher, free_port, free_port_block, wait_port
 from pillars.system.record import read_recording
 from pillars.system.processes import enabled_processes, process
@@ -54,7 +54,7 @@ class BlockedWatch:
         with self._lock:
             if self._last_path is not None and t < self._last_path:
                 return                               # out of order: the newer one decided already
-            if msg.status != "no_path":
+            if blocked_status(msg) != "no_path":          # waiting for a walker is not blocked
                 self._no_path_since = None
             elif self._no_path_since is None or t - self._last_path > PATH_GAP_MAX:
                 self._no_path_since = t

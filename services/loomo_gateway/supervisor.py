@@ -9,7 +9,8 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    the robot is asked to move: stop ("no_state" / "no_map" / "no_perception"; asked to stand still, (0, 0)
    passes).  Driving blind is never the fallback.
 1b. Looking around.  Before its first drive (the first command that moves it once step 1 lets it), the robot
-   turns in place to scan_angle on either side of its heading and back ("look"): at start-up it has seen only
+   turns in place to scan_angle on either side of its heading and back ("look"; once begun, whatever control
+   asks meanwhile, and step 4 waits for it to end): at start-up it has seen only
    ±fov_half ahead, and a person standing beside it, who walks into its path later, would stay unseen (step 4).
 2. Unseen ground.  The camera and its depth lookup only locate what lies within ±robot.camera_fov_half of the
    heading.  The point where the robot would stand still after braking from the command (below) must have
@@ -34,7 +35,8 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    remembers every mapped person (UnseenPerson, for unseen_memory after his last detection, also after the map
    has dropped him), and checks where a translating command takes the robot until it has stopped against each
    one's growing disc too, and, for a command that does not (standing or turning in place), whether a disc
-   reaches the robot where it stands within look_ahead.  If so, the robot looks instead ("look"): it stands and turns towards the
+   reaches the robot where it stands within look_ahead (not persons behind the robot who do not walk towards
+   it: it drives away from them).  If so, the robot looks instead ("look"): it stands and turns towards the
    disc's centre (at robot.w_max; standing still once the centre is within half the field of view) until
    Mapping sees him again (his memory restarts from the new detection) or the centre has been in view for
    look_wait with nobody there (he is not where he could have gone: forgotten).  Turning in place sweeps
@@ -51,6 +53,7 @@ import numpy as np
 from common.config import RobotConfig, SafetyConfig
 from common.messages import PERSON_WIDTH_RATIO
 
+APPROACH_MIN = 0.1                   # [m/s] a person out of sight behind the robot is checked if he walks at it
 SCAN_TOLERANCE = 0.1                 # [rad] a look-around heading counts as reached within this
 SCALES = (0.75, 0.5, 0.25)          # v, w scalings tried when a command fails the stopping check
 STEP_S = 0.03                        # [s] time step of the stopping trajectory
@@ -276,12 +279,24 @@ class SafetySupervisor:
         self.scan_done = True
         return None
 
-    def unseen_discs(self, now: float) -> list[SupervisedObject]:
-        """The discs of the persons out of sight (not detected for seen_time), for step 4."""
+    def unseen_discs(self, now: float, pose=None) -> list[SupervisedObject]:
+        """The discs of the persons out of sight (not detected for seen_time), for step 4; with the robot's `pose`,
+        not those behind it (centre behind its axle) who are not walking towards it (APPROACH_MIN): the robot
+        drives away from them, and looking back at everyone it has passed kept it turning on the spot."""
         p = self.p
-        return [h.disc(now, p.person_accel_unseen, p.person_speed_unseen, p.look_ahead)
-                for h in self.persons.values()
-                if now - h.t_seen >= p.seen_time]
+        out = []
+        for h in self.persons.values():
+            if now - h.t_seen < p.seen_time:
+                continue
+            if pose is not None:
+                cx, cy = h.centre(now)
+                dx, dy = pose[0] - cx, pose[1] - cy
+                behind = dx * math.cos(pose[2]) + dy * math.sin(pose[2]) > 0.0
+                towards = (h.vx * dx + h.vy * dy) / max(1e-9, math.hypot(dx, dy)) > APPROACH_MIN
+                if behind and not towards:
+                    continue
+            out.append(h.disc(now, p.person_accel_unseen, p.person_speed_unseen, p.look_ahead))
+        return out
 
     def _remember(self, now: float, pose) -> None:
         self._poses.append((now, pose))
@@ -313,7 +328,8 @@ class SafetySupervisor:
                objects_age: float | None, perception_age: float | None = 0.0,
                perception_up: float = math.inf) -> Decision:
         p = self.p
-        moving = cmd_v != 0.0 or cmd_w != 0.0
+        # a look-around once begun goes on whatever control asks meanwhile (its plan may come and go)
+        moving = cmd_v != 0.0 or cmd_w != 0.0 or (self._scan is not None and not self.scan_done)
         if state is None or not (state[5] <= p.state_timeout):
             return Decision("no_state" if moving else "pass", 0.0, 0.0, cmd_v, cmd_w,
                             reason="no robot state" if state is None else f"robot state {state[5]:.2f} s old")
@@ -394,7 +410,7 @@ class SafetySupervisor:
         # 4: persons out of sight: look instead of driving into where one can be, or, standing (turning in place
         # included), instead of waiting where one could walk into the robot (not while stepping out of the way of
         # one it sees: step 3's evasion comes first)
-        discs = self.unseen_discs(now) if action != "slow" or passing_found else []
+        discs = (self.unseen_discs(now, pose) if self.scan_done and (action != "slow" or passing_found) else [])
         if discs:
             if v != 0.0:        # where the robot goes until it has stopped
                 tr = stopping_trajectory(pose, v, w, v_now, latency, p.decel)

@@ -8,7 +8,8 @@ from pydantic import ValidationError
 from common import messages as m
 from pillars.cli import RUN_EXIT
 from pillars.system.artifacts import (BLOCKED_WINDOW, OUTCOMES, PATH_GAP_MAX, RunSeries, RunSummary, Truth,
-                                      body_clearances, load_summary, min_clearance, no_path_since, run_outcome)
+                                      blocked_status, body_clearances, load_summary, min_clearance, no_path_since,
+                                      run_outcome)
 from pillars.system.run import EARLY_STOP_AFTER, BlockedWatch
 
 T0 = 100.0          # pipeline clock at the truth's t = 0
@@ -155,3 +156,28 @@ def test_the_live_watch_is_not_fooled_by_silence_or_order():
     w2.on_path(_path(1.0, "no_path"))
     w2.on_x_v(_xv(1.0, 0.0, valid=False))               # an invalid state says nothing about standing still
     assert w2.blocked_for(2.0) == 0.0
+
+
+def test_waiting_for_a_walker_is_not_blocked():
+    """no_path with a moving obstacle among the message's (a person's predicted points spread out) is waiting:
+    it breaks the run of no_path, for the outcome and for the live watch alike; a standing one still blocks."""
+    def with_obstacles(stamp, points):
+        p = _path(stamp, "no_path")
+        return p.model_copy(update={"obstacles": [m.Obstacle(x=x, y=y, radius=0.6, t=t, id=3) for x, y, t in points]})
+
+    walker = [(1.0, 0.0, 0.0), (1.4, 0.0, 1.0), (1.8, 0.0, 2.0)]
+    standing = [(1.0, 0.0, 0.0), (1.01, 0.0, 1.0), (1.02, 0.0, 2.0)]
+    assert blocked_status(with_obstacles(T0, walker)) == "waiting"
+    assert blocked_status(with_obstacles(T0, standing)) == "no_path"
+    assert blocked_status(_path(T0, "rrt")) == "rrt"
+    stamps = np.arange(0.0, 30.0 + 1e-9, 0.9)
+    waiting = RunSeries(path=[with_obstacles(T0 + t, walker) for t in stamps])
+    assert run_outcome(_truth(), waiting).outcome == "timeout"
+    blocked = RunSeries(path=[with_obstacles(T0 + t, standing) for t in stamps])
+    assert run_outcome(_truth(), blocked).outcome == "blocked"
+    watch = BlockedWatch()
+    for t in stamps:
+        watch.on_path(with_obstacles(T0 + t, walker))
+        watch.on_x_v(m.XV(header=m.Header(stamp=T0 + t, seq=0, source="estimation", frame="world"),
+                          x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0))
+    assert watch.blocked_for(T0 + 30.0) == 0.0

@@ -271,3 +271,22 @@ def test_map_persons_take_their_velocity_from_their_predicted_trajectory():
     assert q.radius == pytest.approx(max(0.25, 0.33 / 1.3))
     (q,) = persons_from_map_obj(mo, None, P)
     assert (q.vx, q.vy) == (0.0, 0.0)
+
+
+def test_a_person_out_of_sight_behind_the_robot_matters_only_if_he_walks_at_it():
+    sup, now = warmed()
+    sup.observe_persons([person_seen(5, -1.0, 0.2, now, vx=-0.3)], now, (0.0, 0.0, 0.0))   # walking away
+    late = now + 1.5
+    assert sup.update(0.3, 0.0, state(v=0.3), [], late, 0.05).action == "pass"
+    assert sup.update(0.0, 0.0, state(), [], late, 0.05).action == "pass"
+    sup.observe_persons([person_seen(6, -1.0, 0.2, now, vx=0.5)], now, (0.0, 0.0, 0.0))    # coming after it
+    d = sup.update(0.0, 0.0, state(), [], late, 0.05)
+    assert d.action == "look" and d.object_id == 6 and abs(d.w) > 0.0
+
+
+def test_the_look_around_once_begun_goes_on_when_control_pauses():
+    sup = SafetySupervisor(P_DEFAULT)
+    first = sup.update(0.3, 0.0, state(), [], 0.0, 0.05)
+    assert first.action == "look" and first.w > 0.0
+    paused = sup.update(0.0, 0.0, state(pose=(0.0, 0.0, 0.5)), [], 0.05, 0.05)        # control's plan went away
+    assert paused.action == "look" and paused.w > 0.0
