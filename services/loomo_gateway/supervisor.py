@@ -9,8 +9,8 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    the robot is asked to move: stop ("no_state" / "no_map" / "no_perception"; asked to stand still, (0, 0)
    passes).  Driving blind is never the fallback.
 1b. Looking around.  Before its first drive (the first command that moves it once step 1 lets it), the robot
-   turns in place to scan_angle on either side of its heading and back ("look"; once begun, whatever control
-   asks meanwhile, and step 4 waits for it to end): at start-up it has seen only
+   turns in place to scan_angle on either side of its heading and back ("look"; it pauses while control asks
+   for (0, 0): a stopped or dead controller stops the robot; step 4 waits for it to end): at start-up it has seen only
    ±fov_half ahead, and a person standing beside it, who walks into its path later, would stay unseen (step 4).
 2. Unseen ground.  The camera and its depth lookup only locate what lies within ±robot.camera_fov_half of the
    heading.  The point where the robot would stand still after braking from the command (below) must have
@@ -328,8 +328,7 @@ class SafetySupervisor:
                objects_age: float | None, perception_age: float | None = 0.0,
                perception_up: float = math.inf) -> Decision:
         p = self.p
-        # a look-around once begun goes on whatever control asks meanwhile (its plan may come and go)
-        moving = cmd_v != 0.0 or cmd_w != 0.0 or (self._scan is not None and not self.scan_done)
+        moving = cmd_v != 0.0 or cmd_w != 0.0
         if state is None or not (state[5] <= p.state_timeout):
             return Decision("no_state" if moving else "pass", 0.0, 0.0, cmd_v, cmd_w,
                             reason="no robot state" if state is None else f"robot state {state[5]:.2f} s old")

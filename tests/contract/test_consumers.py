@@ -314,13 +314,15 @@ def test_control_cmds_gateway_supervised():
                           image_stamp=clock.now(), boxes=[]))
     assert gw.tick() == (0.0, 0.0)                           # perception up for less than its warm-up: stop
     gw._perception_since -= CFG.safety.perception_warmup
+    assert gw.tick() == pytest.approx((0.0, CFG.robot.w_max))   # the first drive: the look-around begins
+    gw.supervisor.scan_done = True                           # (the look-around itself: tests/unit/test_safety_...)
     assert gw.tick() == pytest.approx((0.1, 0.0))            # a crawl with nothing about: as sent
     map_obj.set(m.MapObj(header=header(clock.now(), frame="world"), objects=[m.MappedObject(
         id=1, x=0.385, y=0.0, label="object", first_seen=0.0, last_seen=0.0, n_obs=3)]), clock.now())
     v, w = gw.tick()                                         # 0.015 m from the footprint: 0.1 m/s would touch
     assert v < 0.1 * 0.5 and w == 0.0
     decisions = gw.bus.pubs["safety"].sent
-    assert [d.action for d in decisions][:4] == ["no_state", "no_perception", "no_perception", "pass"]
+    assert [d.action for d in decisions][:5] == ["no_state", "no_perception", "no_perception", "look", "pass"]
     assert decisions[-1].action in ("slow", "stop") and decisions[-1].clearance >= CFG.safety.margin
     assert decisions[-1].object_id == 1 and decisions[-1].cmd_v == pytest.approx(0.1)
 

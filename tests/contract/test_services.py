@@ -112,7 +112,9 @@ SERVICES = {
     "prediction": ("services.prediction", {"prediction": {"active": True}}),
     "prediction_nomap": ("services.prediction", {"prediction": {"active": True},
                                                  "estimation": {"mapping": {"active": False}}}),
-    "loomo_gateway": ("services.loomo_gateway", {"gateway": {"reconnect_min": 0.1, "reconnect_max": 0.5}}),
+    # no look-around before the first drive: the contract is that a valid command reaches the robot
+    "loomo_gateway": ("services.loomo_gateway", {"gateway": {"reconnect_min": 0.1, "reconnect_max": 0.5},
+                                                 "safety": {"scan_angle": 0.0}}),
 }
 OUTPUTS = {"perception": ("bboxes",), "estimation": ("x_v", "map_obj"), "planning": ("path",),
            "control": ("control_cmds",), "prediction": ("t_obj",), "prediction_nomap": ("t_obj",),

@@ -36,8 +36,9 @@ def test_static_objects_reaches_goal_without_collision(tmp_path):
 
 def test_killing_control_stops_robot_and_spares_the_others(tmp_path):
     """Kill the controller mid-run: the gateway's deadline stops the robot; no other process crashes."""
+    # killed at 14 s: after the perception warm-up, during or after the look-around before the first drive
     res = run_scenario("scenarios/no_detections.yaml", tmp_path / "run", rate=2.0,
-                       kill_after={"control": 8.0}, scenario_overrides={"duration_max": 15.0})
+                       kill_after={"control": 14.0}, scenario_overrides={"duration_max": 21.0})
     assert res.outcome == "timeout"
     assert res.died == [], _logs(res)
     t_kill = res.killed["control"] - res.truth.t0_pipeline         # in the simulator's time

@@ -283,10 +283,12 @@ def test_a_person_out_of_sight_behind_the_robot_matters_only_if_he_walks_at_it()
     d = sup.update(0.0, 0.0, state(), [], late, 0.05)
     assert d.action == "look" and d.object_id == 6 and abs(d.w) > 0.0
 
-
-def test_the_look_around_once_begun_goes_on_when_control_pauses():
+def test_the_look_around_pauses_when_control_asks_for_a_stop_and_then_goes_on():
+    """(0, 0) from control (or from the gateway's deadline when control is dead) stops the look-around too."""
     sup = SafetySupervisor(P_DEFAULT)
     first = sup.update(0.3, 0.0, state(), [], 0.0, 0.05)
     assert first.action == "look" and first.w > 0.0
-    paused = sup.update(0.0, 0.0, state(pose=(0.0, 0.0, 0.5)), [], 0.05, 0.05)        # control's plan went away
-    assert paused.action == "look" and paused.w > 0.0
+    paused = sup.update(0.0, 0.0, state(pose=(0.0, 0.0, 0.5)), [], 0.05, 0.05)
+    assert paused.action == "pass" and (paused.v, paused.w) == (0.0, 0.0)
+    again = sup.update(0.3, 0.0, state(pose=(0.0, 0.0, 0.5)), [], 0.1, 0.05)
+    assert again.action == "look" and again.w > 0.0 and "1 of 3" in again.reason
