@@ -25,8 +25,8 @@ from common.clock import Clock
 from common.geometry import wrap
 
 from .command_gate import CommandGate
-from .supervisor import (SafetySupervisor, SupervisorParams, merge_objects, objects_from_map_obj, objects_from_p_obj,
-                         objects_from_t_obj, persons_from_map_obj)
+from .supervisor import (MapPersonVelocity, SafetySupervisor, SupervisorParams, merge_objects, objects_from_map_obj,
+                         objects_from_p_obj, objects_from_t_obj, persons_from_map_obj)
 
 LOG_EVERY = 1.0     # [s] pipeline time between two log lines of the same supervisor action
 
@@ -98,6 +98,7 @@ class LoomoGateway:
         self._pub_p_obj = bus.publisher("p_obj")
         self.supervisor = SafetySupervisor(SupervisorParams.from_config(cfg)) if cfg.safety.active else None
         self._pub_safety = bus.publisher("safety") if self.supervisor else None
+        self._map_velocity = MapPersonVelocity()
         self.safety_counts: dict[str, int] = {}
         self._safety_last: tuple[str, float] = ("pass", -1e9)     # (action, pipeline time logged)
         self._latest: dict = {}
@@ -179,7 +180,8 @@ class LoomoGateway:
         static, static_age = (self._latest[static_name].get_with_age(now) if static_name in self._latest
                               else (None, math.inf))
         if static is not None and static_name == "map_obj":
-            lists.append(objects_from_map_obj(static, p))
+            self._map_velocity.update(static)
+            lists.append(objects_from_map_obj(static, p, now, self._map_velocity))
         elif static is not None and state is not None:
             lists.append(objects_from_p_obj(static, state, p))
         t_obj = None
@@ -191,12 +193,12 @@ class LoomoGateway:
                 t_obj = None
         if static is not None and static_name == "map_obj":
             # the persons it holds, for the memory of persons out of sight (supervisor step 4)
-            self.supervisor.observe_persons(persons_from_map_obj(static, t_obj, p), now,
+            self.supervisor.observe_persons(persons_from_map_obj(static, t_obj, p, self._map_velocity), now,
                                             None if state is None else state[:3])
         d = self.supervisor.update(v, w, state, merge_objects(*lists), now,
                                    static_age if static is not None else None,
                                    None if self._bboxes_received is None else now - self._bboxes_received,
-                                   now - self._perception_since)
+                                   now - self._perception_since, control_alive=self.gate.fresh(now))
         self.safety_counts[d.action] = self.safety_counts.get(d.action, 0) + 1
         # one line per change of action, at most one per LOG_EVERY (a change inside the window is logged when
         # it ends, if it still holds); every decision is on `safety` anyway

@@ -9,8 +9,8 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    the robot is asked to move: stop ("no_state" / "no_map" / "no_perception"; asked to stand still, (0, 0)
    passes).  Driving blind is never the fallback.
 1b. Looking around.  Before its first drive (the first command that moves it once step 1 lets it), the robot
-   turns in place to scan_angle on either side of its heading and back ("look"; it pauses while control asks
-   for (0, 0): a stopped or dead controller stops the robot; step 4 waits for it to end): at start-up it has seen only
+   turns in place to scan_angle on either side of its heading and back ("look"; once begun it goes on while
+   control is alive, whatever control asks, and pauses when it is not; step 4 waits for it): at start-up it has seen only
    ±fov_half ahead, and a person standing beside it, who walks into its path later, would stay unseen (step 4).
 2. Unseen ground.  The camera and its depth lookup only locate what lies within ±robot.camera_fov_half of the
    heading.  The point where the robot would stand still after braking from the command (below) must have
@@ -39,7 +39,9 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    it: it drives away from them).  If so, the robot looks instead ("look"): it stands and turns towards the
    disc's centre (at robot.w_max; standing still once the centre is within half the field of view) until
    Mapping sees him again (his memory restarts from the new detection) or the centre has been in view for
-   look_wait with nobody there (he is not where he could have gone: forgotten).  Turning in place sweeps
+   look_wait with nobody there (he is not where he could have gone: forgotten).
+   Persons' velocities: t_obj's; with Prediction off (or for a person it has no trajectory for) the supervisor's
+   own least-squares fit over map_obj's positions of the last second (MapPersonVelocity), for steps 3 and 4.  Turning in place sweeps
    nothing, so looking is always safe.  With Mapping off (p_obj) there are no person ids and no memory.
 Decisions are published on `safety` (every command) and logged when the action changes.
 """
@@ -326,9 +328,12 @@ class SafetySupervisor:
 
     def update(self, cmd_v: float, cmd_w: float, state, objects: list[SupervisedObject], now: float,
                objects_age: float | None, perception_age: float | None = 0.0,
-               perception_up: float = math.inf) -> Decision:
+               perception_up: float = math.inf, control_alive: bool = True) -> Decision:
         p = self.p
-        moving = cmd_v != 0.0 or cmd_w != 0.0
+        # a look-around once begun goes on while control is alive, whatever it asks meanwhile (its plan comes
+        # and goes; left halfway, the robot stood at 56° to its way); a dead controller stops it
+        moving = (cmd_v != 0.0 or cmd_w != 0.0
+                  or (control_alive and self._scan is not None and not self.scan_done))
         if state is None or not (state[5] <= p.state_timeout):
             return Decision("no_state" if moving else "pass", 0.0, 0.0, cmd_v, cmd_w,
                             reason="no robot state" if state is None else f"robot state {state[5]:.2f} s old")
@@ -443,9 +448,57 @@ def _radius(params: SupervisorParams, label: str, extent: float) -> float:
     return max(default, body)
 
 
-def objects_from_map_obj(msg, params: SupervisorParams) -> list[SupervisedObject]:
-    return [SupervisedObject(o.id, o.label, _radius(params, o.label, o.radius), np.zeros(1), np.array([o.x]),
-                             np.array([o.y])) for o in msg.objects]
+class MapPersonVelocity:
+    """The velocity of each person map_obj holds, from his own positions (least-squares slope over the detections
+    of the last `window` seconds, at least MIN_SAMPLES spanning MIN_SPAN): what the supervisor predicts persons
+    with when Prediction is off or has no trajectory for one (the last check must not depend on an optional
+    pillar).  Written here, not taken from services.prediction: a pillar does not import another."""
+    MIN_SAMPLES = 3
+    MIN_SPAN = 0.3            # [s]
+
+    def __init__(self, window: float = 1.0):
+        self.window = float(window)
+        self._hist: dict[int, list[tuple[float, float, float]]] = {}     # id -> (last_seen, x, y), oldest first
+
+    def update(self, msg) -> None:
+        ids = set()
+        for o in msg.objects:
+            if o.label != "person":
+                continue
+            ids.add(o.id)
+            h = self._hist.setdefault(o.id, [])
+            if not h or o.last_seen > h[-1][0]:
+                h.append((float(o.last_seen), float(o.x), float(o.y)))
+            while h and h[0][0] < h[-1][0] - self.window:
+                h.pop(0)
+        for id_ in [i for i in self._hist if i not in ids]:
+            del self._hist[id_]
+
+    def velocity(self, id_: int) -> tuple[float, float]:
+        h = self._hist.get(id_, [])
+        if len(h) < self.MIN_SAMPLES or h[-1][0] - h[0][0] < self.MIN_SPAN:
+            return 0.0, 0.0
+        t, x, y = (np.array(c) for c in zip(*h))
+        t = t - t.mean()
+        d = float(np.dot(t, t))
+        return float(np.dot(t, x - x.mean()) / d), float(np.dot(t, y - y.mean()) / d)
+
+
+def objects_from_map_obj(msg, params: SupervisorParams, now: float | None = None,
+                         velocity: MapPersonVelocity | None = None) -> list[SupervisedObject]:
+    """Map_obj's objects where they are; with `velocity` (and `now`), its persons move on at their own velocity
+    from their last detection until look_ahead (a t_obj trajectory, merged after, wins)."""
+    out = []
+    for o in msg.objects:
+        r = _radius(params, o.label, o.radius)
+        vx, vy = velocity.velocity(o.id) if (velocity is not None and o.label == "person") else (0.0, 0.0)
+        if (vx, vy) == (0.0, 0.0) or now is None:
+            out.append(SupervisedObject(o.id, o.label, r, np.zeros(1), np.array([o.x]), np.array([o.y])))
+            continue
+        age = max(0.0, now - o.last_seen)
+        t = np.array([0.0, params.look_ahead])
+        out.append(SupervisedObject(o.id, o.label, r, t, o.x + vx * (age + t), o.y + vy * (age + t)))
+    return out
 
 
 def objects_from_t_obj(msg, params: SupervisorParams, now: float) -> list[SupervisedObject]:
@@ -469,16 +522,18 @@ def objects_from_p_obj(msg, pose, params: SupervisorParams) -> list[SupervisedOb
             for k, o in enumerate(msg.objects)]
 
 
-def persons_from_map_obj(msg, t_obj, params: SupervisorParams) -> list[UnseenPerson]:
+def persons_from_map_obj(msg, t_obj, params: SupervisorParams,
+                         velocity: MapPersonVelocity | None = None) -> list[UnseenPerson]:
     """Step 4's input: map_obj's persons at their last detection, with the velocity of the same id's t_obj
-    trajectory (its first two points; 0 where none)."""
+    trajectory (its first two points), else the map's own (`velocity`), else 0."""
     vel: dict[int, tuple[float, float]] = {}
     for tr in (t_obj.trajectories if t_obj is not None else ()):
         pts = sorted(tr.points, key=lambda q: q.t)
         if len(pts) >= 2 and pts[1].t > pts[0].t:
             dt = pts[1].t - pts[0].t
             vel[tr.id] = ((pts[1].x - pts[0].x) / dt, (pts[1].y - pts[0].y) / dt)
-    return [UnseenPerson(o.id, float(o.last_seen), float(o.x), float(o.y), *vel.get(o.id, (0.0, 0.0)),
+    own = velocity.velocity if velocity is not None else (lambda _id: (0.0, 0.0))
+    return [UnseenPerson(o.id, float(o.last_seen), float(o.x), float(o.y), *vel.get(o.id, own(o.id)),
                          _radius(params, o.label, o.radius))
             for o in msg.objects if o.label == "person"]
 

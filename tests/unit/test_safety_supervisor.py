@@ -283,12 +283,41 @@ def test_a_person_out_of_sight_behind_the_robot_matters_only_if_he_walks_at_it()
     d = sup.update(0.0, 0.0, state(), [], late, 0.05)
     assert d.action == "look" and d.object_id == 6 and abs(d.w) > 0.0
 
-def test_the_look_around_pauses_when_control_asks_for_a_stop_and_then_goes_on():
-    """(0, 0) from control (or from the gateway's deadline when control is dead) stops the look-around too."""
+def test_the_look_around_once_begun_goes_on_while_control_lives_and_stops_when_it_dies():
+    """Control's (0, 0) (its plan went away) does not leave the robot halfway round; a dead controller (the
+    gateway's deadline passed) stops it."""
     sup = SafetySupervisor(P_DEFAULT)
     first = sup.update(0.3, 0.0, state(), [], 0.0, 0.05)
     assert first.action == "look" and first.w > 0.0
     paused = sup.update(0.0, 0.0, state(pose=(0.0, 0.0, 0.5)), [], 0.05, 0.05)
-    assert paused.action == "pass" and (paused.v, paused.w) == (0.0, 0.0)
-    again = sup.update(0.3, 0.0, state(pose=(0.0, 0.0, 0.5)), [], 0.1, 0.05)
+    assert paused.action == "look" and paused.w > 0.0
+    dead = sup.update(0.0, 0.0, state(pose=(0.0, 0.0, 0.6)), [], 0.1, 0.05, control_alive=False)
+    assert dead.action == "pass" and (dead.v, dead.w) == (0.0, 0.0)
+    again = sup.update(0.3, 0.0, state(pose=(0.0, 0.0, 0.6)), [], 0.15, 0.05)
     assert again.action == "look" and again.w > 0.0 and "1 of 3" in again.reason
+
+
+def test_with_prediction_off_map_persons_move_on_at_their_own_velocity():
+    """A person the map has seen walking along y = 0 at 0.5 m/s: the supervisor's own fit extrapolates him (the
+    last check does not rely on Prediction), a marker stays where it is, and one detection is no velocity."""
+    from services.loomo_gateway.supervisor import MapPersonVelocity
+
+    def map_at(t, x):
+        return m.MapObj(header=m.Header(stamp=t, seq=0, source="t", frame="world"), objects=[
+            m.MappedObject(id=4, x=x, y=0.0, label="person", first_seen=0, last_seen=t, n_obs=3),
+            m.MappedObject(id=1, x=2.0, y=1.0, label="object", first_seen=0, last_seen=t, n_obs=3)])
+
+    vel = MapPersonVelocity()
+    vel.update(map_at(10.0, 1.0))
+    assert vel.velocity(4) == (0.0, 0.0)
+    for k in range(1, 9):
+        vel.update(map_at(10.0 + 0.1 * k, 1.0 + 0.05 * k))
+    assert vel.velocity(4) == pytest.approx((0.5, 0.0), abs=1e-9)
+    person, marker = objects_from_map_obj(map_at(10.8, 1.4), P, now=11.0, velocity=vel)
+    px, _ = person.position(np.array([0.0, 2.0]))
+    assert px == pytest.approx([1.5, 2.5])
+    assert len(marker.t) == 1 and marker.x[0] == 2.0
+    (q,) = persons_from_map_obj(map_at(10.8, 1.4), None, P, vel)
+    assert (q.vx, q.vy) == pytest.approx((0.5, 0.0))
+    vel.update(m.MapObj(header=m.Header(stamp=11.0, seq=0, source="t", frame="world"), objects=[]))
+    assert vel.velocity(4) == (0.0, 0.0)                      # forgotten with the map's entry
