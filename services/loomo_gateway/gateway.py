@@ -179,22 +179,21 @@ class LoomoGateway:
         static_name = "map_obj" if "map_obj" in self._latest else "p_obj"
         static, static_age = (self._latest[static_name].get_with_age(now) if static_name in self._latest
                               else (None, math.inf))
-        if static is not None and static_name == "map_obj":
-            self._map_velocity.update(static)
-            lists.append(objects_from_map_obj(static, p, now, self._map_velocity))
-        elif static is not None and state is not None:
-            lists.append(objects_from_p_obj(static, state, p))
         t_obj = None
         if "t_obj" in self._latest:
             t_obj, t_age = self._latest["t_obj"].get_with_age(now)
-            if t_obj is not None and t_age <= p.obstacle_timeout + 2 * self.cfg.prediction.horizon:
-                lists.append(objects_from_t_obj(t_obj, p, now))
-            else:
+            if t_obj is None or t_age > p.obstacle_timeout + 2 * self.cfg.prediction.horizon:
                 t_obj = None
         if static is not None and static_name == "map_obj":
+            self._map_velocity.update(static)
+            lists.append(objects_from_map_obj(static, p, now, self._map_velocity))
             # the persons it holds, for the memory of persons out of sight (supervisor step 4)
             self.supervisor.observe_persons(persons_from_map_obj(static, t_obj, p, self._map_velocity), now,
                                             None if state is None else state[:3])
+        elif static is not None and state is not None:
+            lists.append(objects_from_p_obj(static, state, p))
+        if t_obj is not None:                            # after map_obj: merge_objects lets the later list win
+            lists.append(objects_from_t_obj(t_obj, p, now))
         d = self.supervisor.update(v, w, state, merge_objects(*lists), now,
                                    static_age if static is not None else None,
                                    None if self._bboxes_received is None else now - self._bboxes_received,

@@ -10,8 +10,9 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    passes).  Driving blind is never the fallback.
 1b. Looking around.  Before its first drive (the first command that moves it once step 1 lets it), the robot
    turns in place to scan_angle on either side of its heading and back ("look"; once begun it goes on while
-   control is alive, whatever control asks, and pauses when it is not; step 4 waits for it): at start-up it has seen only
-   ±fov_half ahead, and a person standing beside it, who walks into its path later, would stay unseen (step 4).
+   control is alive, whatever control asks, and pauses when it is not; step 4 waits for it): at start-up it
+   has seen only ±fov_half ahead, and a person standing beside it, who walks into its path later, would stay
+   unseen (step 4).
 2. Unseen ground.  The camera and its depth lookup only locate what lies within ±robot.camera_fov_half of the
    heading.  The point where the robot would stand still after braking from the command (below) must have
    been inside that cone both now and `seen_time` ago (perception, mapping and planning need that long to
@@ -39,10 +40,11 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    it: it drives away from them).  If so, the robot looks instead ("look"): it stands and turns towards the
    disc's centre (at robot.w_max; standing still once the centre is within half the field of view) until
    Mapping sees him again (his memory restarts from the new detection) or the centre has been in view for
-   look_wait with nobody there (he is not where he could have gone: forgotten).
-   Persons' velocities: t_obj's; with Prediction off (or for a person it has no trajectory for) the supervisor's
-   own least-squares fit over map_obj's positions of the last second (MapPersonVelocity), for steps 3 and 4.  Turning in place sweeps
+   look_wait with nobody there (he is not where he could have gone: forgotten).  Turning in place sweeps
    nothing, so looking is always safe.  With Mapping off (p_obj) there are no person ids and no memory.
+   Persons' velocities: t_obj's; with Prediction off (or for a person it has no trajectory for) the
+   supervisor's own least-squares fit over map_obj's positions of the last second (MapPersonVelocity), for
+   steps 3 and 4.
 Decisions are published on `safety` (every command) and logged when the action changes.
 """
 from __future__ import annotations
@@ -53,6 +55,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from common.config import RobotConfig, SafetyConfig
+from common.geometry import wrap
 from common.messages import PERSON_WIDTH_RATIO
 
 APPROACH_MIN = 0.1                   # [m/s] a person out of sight behind the robot is checked if he walks at it
@@ -270,7 +273,7 @@ class SafetySupervisor:
             a = self.p.scan_angle
             self._scan = [pose[2] + a, pose[2] - a, pose[2]]
         while self._scan:
-            err = math.atan2(math.sin(self._scan[0] - pose[2]), math.cos(self._scan[0] - pose[2]))
+            err = wrap(self._scan[0] - pose[2])
             if abs(err) > SCAN_TOLERANCE:
                 # slower over the last part of each turn: the base's lag would carry it past the heading
                 w = math.copysign(min(self.p.w_look, max(0.3, 2.0 * abs(err))), err)
@@ -424,8 +427,7 @@ class SafetySupervisor:
             if hc < p.margin:
                 h = self.persons[hid]
                 cx, cy = h.centre(now)
-                bearing = math.atan2(cy - pose[1], cx - pose[0]) - pose[2]
-                bearing = math.atan2(math.sin(bearing), math.cos(bearing))
+                bearing = wrap(math.atan2(cy - pose[1], cx - pose[0]) - pose[2])
                 # turn towards him (a turn in place sweeps nothing), stand once he would be well in view
                 w = 0.0 if abs(bearing) <= 0.5 * p.fov_half else math.copysign(p.w_look, bearing)
                 v, action, oid = 0.0, "look", hid
