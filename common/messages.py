@@ -103,6 +103,9 @@ class ObjectPosition(_Model):
     # Estimated radius [m]: half the object's width seen by the camera (box width x depth / focal length / 2);
     # (x, y) stays the robot's depth-lookup point.  0: not estimated.
     radius: NonNeg = 0.0
+    # The detection's box touches the image's left or right side: the object is partly outside the image, and the
+    # box's bearing (so (x, y)) is that of the visible part, off towards the image centre; radius is 0 then.
+    cut: bool = False
 
 
 # A person's `radius` (his box's half width) exceeds his body's: arms and shoulders.  Measured through the

@@ -148,7 +148,7 @@ class SimpleMapping:
         self._last_stamp = stamp if self._last_stamp is None else max(self._last_stamp, stamp)
 
         # 1-2: range gate, then world frame.
-        dets, radii = [], []
+        dets, radii, cuts = [], [], []
         for d in detections:
             x, y = float(d.x), float(d.y)
             if x == 0.0 and y == 0.0:
@@ -159,6 +159,7 @@ class SimpleMapping:
             dets.append((wx, wy, getattr(d, "label", "object")))
             r = float(getattr(d, "radius", 0.0) or 0.0)
             radii.append(r if math.isfinite(r) and r > 0.0 else 0.0)
+            cuts.append(bool(getattr(d, "cut", False)))
 
         # 4 (done first, so an object that expired by now is not revived by this detection): forget
         # objects that should have been seen in the time since the previous update but were not.
@@ -186,7 +187,7 @@ class SimpleMapping:
             e = entries[c]
             e.n_obs += 1
             if radii[r] > 0.0 or e.n_radius == 0 or e.label == "person":
-                self._absorb(e, dets[r][0], dets[r][1], stamp)
+                self._absorb(e, dets[r][0], dets[r][1], stamp, cut=cuts[r], pose=pose)
             # else: a detection without an extent does not move a static object whose extent is known: its box
             # is cut by the image's side (loomo_gateway.extent_width), so its bearing is that of the visible
             # part (a large object near the robot was dragged 0.2 m towards the image centre this way)
@@ -210,8 +211,9 @@ class SimpleMapping:
         """Where a detection of `e` is expected at `stamp`, and the association radius: (x, y, gate)."""
         return e.x, e.y, self.motion_max
 
-    def _absorb(self, e: _Entry, wx: float, wy: float, stamp: float) -> None:
-        """Fold one associated detection (world frame) into the entry (n_obs already counts it)."""
+    def _absorb(self, e: _Entry, wx: float, wy: float, stamp: float, cut: bool = False, pose=None) -> None:
+        """Fold one associated detection (world frame) into the entry (n_obs already counts it); `cut`: it
+        is p_obj's `cut` (its box touches the image's side), seen from `pose`."""
         a = max(self.alpha, 1.0 / e.n_obs)
         e.x += a * (wx - e.x)
         e.y += a * (wy - e.y)
@@ -246,12 +248,15 @@ class PersonTrack:
         Q[np.ix_([1, 3], [1, 3])] = q
         return F @ self.s, F @ self.P @ F.T + Q
 
-    def update(self, x: float, y: float, t: float) -> None:
+    def update(self, x: float, y: float, t: float, along: tuple[float, float] | None = None) -> None:
+        """A detected position; with `along` (a unit vector), only its component along that direction."""
         s, P = self.predicted(t)
-        S = P[:2, :2] + self.r2 * np.eye(2)
-        K = P[:, :2] @ np.linalg.inv(S)
-        s = s + K @ (np.array([x, y]) - s[:2])
-        P = P - K @ P[:2, :]                           # (I - K H) P with H = [I 0]
+        H = np.eye(2, 4) if along is None else np.array([[along[0], along[1], 0.0, 0.0]])
+        z = np.array([x, y]) if along is None else np.array([along[0] * x + along[1] * y])
+        S = H @ P @ H.T + self.r2 * np.eye(len(z))
+        K = P @ H.T @ np.linalg.inv(S)
+        s = s + K @ (z - H @ s)
+        P = P - K @ H @ P
         self.s, self.P, self.t = s, 0.5 * (P + P.T), max(self.t, float(t))
 
     @property
@@ -313,7 +318,7 @@ class TrackingMapping(SimpleMapping):
         reach = self.person_speed_max * max(0.0, stamp - e.last_seen)
         return float(s[0]), float(s[1]), self.motion_max + min(3.0 * sigma, reach)
 
-    def _absorb(self, e: _Entry, wx: float, wy: float, stamp: float) -> None:
+    def _absorb(self, e: _Entry, wx: float, wy: float, stamp: float, cut: bool = False, pose=None) -> None:
         tr = self._tracks.get(e.key)
         if tr is None:
             # a static object does not move: the running mean is its least-squares position, and late, near
@@ -323,7 +328,17 @@ class TrackingMapping(SimpleMapping):
             e.x += a * (wx - e.x)
             e.y += a * (wy - e.y)
             return
-        tr.update(wx, wy, stamp)
+        along = None
+        if cut and pose is not None:
+            # a person whose box the image's side cuts is seen by the part inside the image: the box's bearing,
+            # and so the point the depth lookup returns, is off towards the image centre by up to his half
+            # width, always the same way (a walker at the edge seemed to walk into the robot's way, 0.3 m in
+            # 2 s): such a detection gives his range (the depth of the visible part), not his bearing
+            ux, uy = wx - float(pose[0]), wy - float(pose[1])
+            n = math.hypot(ux, uy)
+            if n > 1e-6:
+                along = (ux / n, uy / n)
+        tr.update(wx, wy, stamp, along)
         e.x, e.y = float(tr.s[0]), float(tr.s[1])
 
     def _new_entry(self, wx: float, wy: float, label: str, stamp: float) -> _Entry:

@@ -56,8 +56,9 @@ def object_extent(x: float, y: float, box_w_px: float, fx_px: float) -> tuple[fl
     return x, y, min(MAX_EXTENT_RADIUS, 0.5 * box_w_px * x / fx_px)
 
 
-BORDER_PX = 4.0    # a box this close to the image's left or right edge is cut by it: its width says nothing
-#                   (the CNN's box edges are regressed, a few px short of the border for a body cut by it)
+BORDER_PX = 8.0    # a box this close to the image's left or right edge is cut by it: its width says nothing
+#                   (the CNN's box edges are regressed, a few px short of the border for a body cut by it: a
+#                   walker's last box, 16 px wide, began 5 px from it and put him 0.28 m off his track)
 
 
 def extent_width(box: lp.Box, image_w: float) -> float:
@@ -72,14 +73,17 @@ def positions_to_objects(slots: list[tuple[float, float] | None], labels: list[s
     """Answered slots -> p_obj objects.  The robot protocol has no class (only a 0/1 valid flag), so the label of
     slot i is that of box i of the box frame the positions answer (`labels`), "object" when unknown; with that
     box's width (`widths_px`, pixels of the robot's image, focal length fx_px) the object's extent is estimated
-    (object_extent), else radius 0 (unknown) and the position as the robot gave it."""
+    (object_extent), else radius 0 (unknown) and the position as the robot gave it; `cut` says the box's width
+    was 0 because the image's side cuts it (extent_width)."""
     labels, widths_px = labels or [], widths_px or []
     out = []
     for i, p in enumerate(slots):
         if p is None:
             continue
         x, y, r = object_extent(p[0], p[1], widths_px[i], fx_px) if i < len(widths_px) else (p[0], p[1], 0.0)
-        out.append(m.ObjectPosition(x=x, y=y, radius=r, label=labels[i] if i < len(labels) else "object"))
+        cut = i < len(widths_px) and widths_px[i] == 0.0           # extent_width: the image's side cuts it
+        out.append(m.ObjectPosition(x=x, y=y, radius=r, label=labels[i] if i < len(labels) else "object",
+                                    cut=cut))
     return out
 
 

@@ -25,8 +25,10 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    least not get closer than it already is (a robot already that close may back off or turn away, never
    approach).  If the command fails, v and w are scaled down together (same arc, shorter stop) to the
    largest of SCALES that passes, then the turn alone (0, w), then braking (0, 0); if none passes (a person walking at the
-   robot reaches it even where it brakes), the candidate with the most clearance if kept up until look_ahead is
-   sent, backing off at v_back (straight or turning) among them: moving aside beats standing in his way.
+   robot reaches it even where it brakes), the candidate with the most clearance if kept up until look_ahead, and
+   standing after that while the persons walk on (until EVADE_HOLD × look_ahead, their predictions extrapolated)
+   is sent, backing off at v_back (straight or turning) among them: moving aside beats standing in his way, and
+   leaving his line beats backing off along it, which keeps the distance only while it lasts.
 4. Persons out of sight.  A person the map held and the camera no longer sees (not detected for seen_time: he
    walked out of the ±fov_half cone, or the robot turned away) is not gone: he is where his tracked velocity
    (t_obj) takes him, give or take what a change of velocity (at up to person_accel_unseen, by up to
@@ -37,7 +39,9 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    has dropped him), and checks where a translating command takes the robot until it has stopped against each
    one's growing disc too, and, for a command that does not (standing or turning in place), whether a disc
    reaches the robot where it stands within look_ahead (not persons behind the robot who do not walk towards
-   it: it drives away from them).  If so, the robot looks instead ("look"): it stands and turns towards the
+   it: it drives away from them), unless the command, judged as step 3 judges its no-pass candidates, keeps
+   further from the disc than standing would (evading a walker turns him out of sight; turning back to look
+   put the robot in his way again).  If so, the robot looks instead ("look"): it stands and turns towards the
    disc's centre (at robot.w_max; standing still once the centre is within half the field of view) until
    Mapping sees him again (his memory restarts from the new detection) or the centre has been in view for
    look_wait with nobody there (he is not where he could have gone: forgotten).  Turning in place sweeps
@@ -63,6 +67,8 @@ SCAN_TOLERANCE = 0.1                 # [rad] a look-around heading counts as rea
 SCALES = (0.75, 0.5, 0.25)          # v, w scalings tried when a command fails the stopping check
 STEP_S = 0.03                        # [s] time step of the stopping trajectory
 APPROACH_EPS = 1e-3                  # [m] "not getting closer" tolerance for a robot already inside the margin
+EVADE_HOLD = 2.0                     # the no-pass candidates (step 3) are judged until this × look_ahead
+AWAY_MIN = 0.02                      # [m] a move beats standing (step 4) by at least this clearance to a disc
 
 
 @dataclass(frozen=True)
@@ -85,10 +91,17 @@ class SupervisedObject:
         age, accel, speed = self.reach
         return self.radius + reach_distance(age + t, accel, speed)
 
-    def position(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def position(self, t: np.ndarray, extrapolate: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Held after the last point, or with `extrapolate`, walking on at the last segment's velocity."""
         if len(self.t) == 1:
             return np.full(t.shape, self.x[0]), np.full(t.shape, self.y[0])
-        return np.interp(t, self.t, self.x), np.interp(t, self.t, self.y)
+        x, y = np.interp(t, self.t, self.x), np.interp(t, self.t, self.y)
+        if extrapolate:
+            dt = self.t[-1] - self.t[-2]
+            after = np.maximum(0.0, t - self.t[-1])
+            x = x + after * (self.x[-1] - self.x[-2]) / dt
+            y = y + after * (self.y[-1] - self.y[-2]) / dt
+        return x, y
 
 
 def reach_distance(tau, accel: float, speed: float):
@@ -314,12 +327,13 @@ class SafetySupervisor:
             return self._poses[0][1]
         return None
 
-    def _min_clearance(self, traj, objects: list[SupervisedObject]) -> tuple[float, float, int]:
+    def _min_clearance(self, traj, objects: list[SupervisedObject], extrapolate: bool = False
+                       ) -> tuple[float, float, int]:
         """(smallest clearance along the trajectory, clearance at its start, id of the closest object)."""
         t, x, y, _ = traj
         best, start, best_id = math.inf, math.inf, 0
         for ob in objects:
-            ox, oy = ob.position(t)
+            ox, oy = ob.position(t, extrapolate)
             gap = np.hypot(x - ox, y - oy) - ob.radius_at(t) - self.p.footprint
             g = float(gap.min())
             if g < best:
@@ -402,8 +416,10 @@ class SafetySupervisor:
                 options = options[:-2] + back + options[-2:]
 
                 def kept(cv, cw):
-                    tr = stopping_trajectory(pose, cv, cw, v_now, p.look_ahead, p.decel, p.look_ahead)
-                    return (tr, *self._min_clearance(tr, objects))
+                    # kept up until look_ahead, then standing while the walkers walk on (EVADE_HOLD): backing
+                    # off along a walker's line keeps its distance only as long as it backs off
+                    tr = stopping_trajectory(pose, cv, cw, v_now, p.look_ahead, p.decel, EVADE_HOLD * p.look_ahead)
+                    return (tr, *self._min_clearance(tr, objects, extrapolate=True))
 
                 tried = [(k, *kept(cv, cw)) for k, (cv, cw) in enumerate(options)]
             k, traj, clearance, start, oid = passing[0] if passing else max(tried, key=lambda c: (round(c[2], 3),
@@ -424,6 +440,19 @@ class SafetySupervisor:
             else:               # where it stands, until look_ahead
                 tr = stopping_trajectory(pose, 0.0, 0.0, 0.0, 0.0, p.decel, p.look_ahead)
             hc, _, hid = self._min_clearance(tr, discs)
+            if hc < p.margin and v != 0.0:
+                # a move that, kept up, takes the robot further from where he can be than standing would
+                # (evading him: turning away from a walker puts him out of sight) is not turned back towards
+                # him; both judged as step 3 judges its no-pass candidates (kept up until look_ahead, then
+                # standing while he walks on, until EVADE_HOLD × look_ahead: stepping off his line gains little
+                # within look_ahead, and its stop alone is the same as standing's)
+                hold = EVADE_HOLD * p.look_ahead
+                moving = self._min_clearance(stopping_trajectory(pose, v, w, v_now, p.look_ahead, p.decel, hold),
+                                             discs, extrapolate=True)[0]
+                standing = self._min_clearance(stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, hold),
+                                               discs, extrapolate=True)[0]
+                if moving >= standing + AWAY_MIN:
+                    hc = math.inf
             if hc < p.margin:
                 h = self.persons[hid]
                 cx, cy = h.centre(now)

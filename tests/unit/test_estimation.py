@@ -319,6 +319,33 @@ def test_tracking_keeps_a_walker_through_a_detection_gap_where_simple_mapping_lo
     assert mp.velocity(99) is None
 
 
+def test_a_walker_seen_by_boxes_cut_by_the_image_side_keeps_his_track_across_the_ray():
+    """A walker comes at the robot along y = 1 at 0.25 m/s; for his last 2 s the image's side cuts his box, which
+    puts the detections 0.25 m towards the image centre (y = 0.75) and p_obj says so (`cut`).  Those
+    detections are trusted along the ray only: his track stays within 0.12 m of his line and his velocity
+    across it under 0.06 m/s; trusted as full ones they pulled him 0.2 m into the robot's way."""
+    import numpy as np
+    rng = np.random.default_rng(3)
+
+    def run(flag):
+        mp = TrackingMapping(10.0, 0.5, 30.0, min_obs=3, forget_after_person=3.0)
+        for k in range(26):
+            t = 0.2 * k
+            x, y = 4.0 - 0.25 * t, 1.0
+            cut = t > 3.0
+            d = m.ObjectPosition(x=x + 0.02 * rng.standard_normal(),
+                                 y=(y - 0.25 if cut else y) + 0.02 * rng.standard_normal(), label="person",
+                                 radius=0.0 if cut else 0.33, cut=cut and flag)
+            objs = mp.update([d], (0.0, 0.0, 0.0), t)
+        (o,) = objs
+        return o, mp.velocity(o.id)
+
+    o, (vx, vy) = run(True)
+    assert abs(o.y - 1.0) < 0.12 and abs(vy) < 0.06 and vx == pytest.approx(-0.25, abs=0.06)
+    o, (vx, vy) = run(False)                         # the same boxes, not flagged: full trust
+    assert o.y < 0.85
+
+
 def test_person_track_is_exact_on_noise_free_constant_velocity():
     tr = PersonTrack(1.0, 2.0, 0.0, meas_std=0.05, accel_std=0.5, speed0_std=1.0)
     for k in range(1, 30):

@@ -166,6 +166,17 @@ def test_steps_aside_for_a_person_walking_at_it_rather_than_waiting_to_be_hit():
     assert aside.v < 0.0 and aside.action == "slow"
 
 
+def test_steps_off_a_slow_walkers_line_rather_than_backing_off_along_it():
+    """A walker 1.2 m ahead comes at 0.3 m/s.  Backing off straight at v_back keeps its distance only while it
+    backs off, and he walks on: the supervisor judges the candidates until EVADE_HOLD × look_ahead, with him
+    walking on, and picks one that leaves his line (a turning one)."""
+    sup, now = warmed()
+    t = np.linspace(0.0, 4.0, 9)
+    person = SupervisedObject(9, "person", 0.25, t, 1.2 - 0.3 * t, np.zeros_like(t))
+    d = sup.update(0.3, 0.0, state(), [person], now, 0.05)
+    assert d.action == "slow" and d.w != 0.0
+
+
 def test_too_close_to_advance_it_may_still_turn_away():
     """0.02 m from a marker ahead, the controller asks for an arc that passes closer first: the advance is
     refused but the turn goes through, so the robot can face away (a full stop left it pushing against the
@@ -233,6 +244,22 @@ def test_a_person_out_of_sight_is_looked_for_before_driving_where_he_could_be():
     far.observe_persons([person_seen(4, 3.0, -4.0, t0)], t0, (0.0, 0.0, 0.0))
     assert far.update(0.3, 0.0, state(v=0.3), [], t0 + 1.8, 0.05).action == "pass"
     assert far.update(0.0, 0.8, state(), [], t0 + 1.8, 0.05).action == "pass"
+
+
+def test_evading_a_walker_out_of_sight_is_not_turned_back_towards_him():
+    """A walker came head-on at 0.3 m/s and the robot turned right to step out of his line, which put him out of
+    sight at its left front.  Driving on away from where he can be beats standing to look for him (his disc
+    reaches the robot there as well); driving back towards him is still refused for a look."""
+    sup, now = warmed()
+    sup.observe_persons([person_seen(3, 1.2, 0.9, now, vx=-0.3)], now, (0.0, 0.0, 0.0))
+    late = now + 1.5
+    away = (0.0, 0.0, -1.2)                                 # heading right, he is 89° to the left
+    sup.observe_persons([], late, away)
+    d = sup.update(0.25, 0.0, state(pose=away, v=0.25), [], late, 0.05)
+    assert d.action != "look" and d.v > 0.0
+    towards = (0.0, 0.0, 1.2)                               # heading left, across his line: he is out of view
+    d = sup.update(0.25, 0.0, state(pose=towards, v=0.25), [], late, 0.05)
+    assert d.action == "look" and d.v == 0.0
 
 
 def test_a_person_out_of_sight_is_forgotten_when_looked_for_and_not_there():
