@@ -99,7 +99,6 @@ class MappingConfig(_Section):
     min_obs: int = Field(3, ge=1)                                  # detections that confirm a new object (1: no check)
     confirm_window: float = Field(1.5, gt=0)                       # ... needed within this long after its first [s]
     forget_after_person: float = Field(3.0, gt=0)                  # drop a "person" unseen this long, in view or not [s]
-    static_turn_max: float = Field(0.5, gt=0)                      # no static detections while turning faster [rad/s]
     # algo tracking: a constant-velocity Kalman filter per person (services/estimation/mapping.py)
     person_meas_std: float = Field(0.1, gt=0)                      # detected position std per axis [m]
     person_accel_std: float = Field(0.3, gt=0)                     # white-acceleration std of a walker [m/s²]

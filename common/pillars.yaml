@@ -65,7 +65,6 @@ estimation:
     min_obs: 3
     confirm_window: 1.5
     forget_after_person: 3.0
-    static_turn_max: 0.5         # rad/s: no static objects from detections made while turning faster (mapping.py 1b)
     person_meas_std: 0.1
     person_accel_std: 0.3
     person_speed0_std: 0.7

@@ -3,13 +3,6 @@
 For each p_obj message (every slot is read, unlike the original's 4 of 5, bug §f.7):
 1. Range gate: keep detections with sqrt(x² + y²) <= range_max.  A slot at exactly (0, 0) is the robot's
    "no detection" filler (original §c.1 step 9) and is skipped: nothing can be detected at the camera.
-1b. Turning: while the robot turns faster than static_turn_max (`turn_rate`, from the pose history), static
-   objects' detections are dropped.  The robot looks a box up in its newest depth image, 0.1-0.2 s after the
-   image the box was found in (original §c.1): turning at 1 rad/s, the lookup ray is 6-11° off the object's,
-   and at 2-3 m it returns the floor or a wall behind it, a phantom marker the planner then avoids for
-   forget_after (seen in the look-around before the first drive).  A marker is seen again once the heading
-   steadies; persons are kept (the tracker's gate and later detections absorb the error, and the safety
-   supervisor needs them now).
 2. Transform to world with the robot pose at the detection time (`common.geometry.body_to_world`).
 3. One-to-one association (`common.association.associate`): the distances between the detections and the
    map objects of the same label form a cost matrix; `scipy.optimize.linear_sum_assignment` gives the
@@ -103,8 +96,7 @@ class SimpleMapping:
 
     def __init__(self, range_max: float = 10.0, motion_max: float = 0.5, forget_after: float = 30.0,
                  alpha: float = 0.5, fov_half_angle: float | None = LOOMO_FOV_HALF, min_obs: int = 1,
-                 confirm_window: float = 1.5, forget_after_person: float | None = None,
-                 static_turn_max: float = math.inf):
+                 confirm_window: float = 1.5, forget_after_person: float | None = None):
         # min_obs 1 and forget_after_person None (= forget_after) switch the two checks off (tests build the
         # class directly); the estimation service takes every value from MappingConfig.
         if not 0 < alpha <= 1:
@@ -114,9 +106,6 @@ class SimpleMapping:
         self.range_max, self.motion_max, self.forget_after = range_max, motion_max, forget_after
         self.alpha, self.fov_half_angle = alpha, fov_half_angle
         self.min_obs, self.confirm_window = int(min_obs), float(confirm_window)
-        if not static_turn_max > 0:
-            raise ValueError("static_turn_max must be > 0")
-        self.static_turn_max = float(static_turn_max)
         self.forget_after_person = forget_after if forget_after_person is None else forget_after_person
         self._objects: dict[int, _Entry] = {}      # key -> entry, tentative ones included
         self._next_key = 1
@@ -130,8 +119,7 @@ class SimpleMapping:
         return cls(mapping_cfg.range_max, mapping_cfg.motion_max, mapping_cfg.forget_after,
                    alpha=mapping_cfg.alpha, fov_half_angle=fov, min_obs=mapping_cfg.min_obs,
                    confirm_window=mapping_cfg.confirm_window,
-                   forget_after_person=mapping_cfg.forget_after_person,
-                   static_turn_max=mapping_cfg.static_turn_max, **extra)
+                   forget_after_person=mapping_cfg.forget_after_person, **extra)
 
     @property
     def objects(self) -> list[MappedObject]:
@@ -154,10 +142,8 @@ class SimpleMapping:
         bx, by = world_to_body(pose, e.x, e.y)
         return math.hypot(bx, by) <= self.range_max and bx > 0 and abs(math.atan2(by, bx)) <= self.fov_half_angle
 
-    def update(self, detections, pose, stamp: float, turn_rate: float = 0.0) -> list[MappedObject]:
-        """`turn_rate`: the robot's yaw rate at `stamp` [rad/s] (step 1b)."""
+    def update(self, detections, pose, stamp: float) -> list[MappedObject]:
         stamp = float(stamp)
-        turning = abs(float(turn_rate)) > self.static_turn_max
         dt = 0.0 if self._last_stamp is None else min(MAX_UPDATE_GAP, max(0.0, stamp - self._last_stamp))
         self._last_stamp = stamp if self._last_stamp is None else max(self._last_stamp, stamp)
 
@@ -168,8 +154,6 @@ class SimpleMapping:
             if x == 0.0 and y == 0.0:
                 continue
             if math.hypot(x, y) > self.range_max:
-                continue
-            if turning and getattr(d, "label", "object") != "person":
                 continue
             wx, wy = body_to_world(pose, x, y)
             dets.append((wx, wy, getattr(d, "label", "object")))
@@ -319,8 +303,8 @@ class TrackingMapping(SimpleMapping):
                 return self._tracks[key].velocity
         return None
 
-    def update(self, detections, pose, stamp: float, turn_rate: float = 0.0) -> list[MappedObject]:
-        out = super().update(detections, pose, stamp, turn_rate)
+    def update(self, detections, pose, stamp: float) -> list[MappedObject]:
+        out = super().update(detections, pose, stamp)
         for key in [k for k in self._tracks if k not in self._objects]:
             del self._tracks[key]                        # forgotten entries
         return out

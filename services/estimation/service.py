@@ -18,7 +18,6 @@ from collections import deque
 import numpy as np
 
 from common.clock import Rate
-from common.geometry import wrap
 from common.messages import MAX_MAP_OBJECTS
 from common.pose_history import PoseHistory
 from common.runtime import ServiceContext, service_main
@@ -26,7 +25,6 @@ from common.runtime import ServiceContext, service_main
 from .algorithms import MAPPING_ALGOS, ROBOT_STATE_ALGOS
 
 POSE_WAIT = 0.2           # how long a p_obj may wait for the x_imu that covers its stamp [s]
-TURN_WINDOW = 0.2         # the yaw rate at a p_obj's stamp is the heading change over this long before it [s]
 
 
 def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
@@ -57,9 +55,7 @@ def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
                     ctx.log.warning("mapping: no robot pose near p_obj time %.3f (newest x_imu %s); "
                                     "detections dropped", t, "none" if newest is None else f"{newest:.3f}")
                 continue
-            before = history.at(t - TURN_WINDOW)
-            turn_rate = 0.0 if before is None else wrap(pose[2] - before[2]) / TURN_WINDOW
-            mapping.update(msg.objects, pose, t, turn_rate)
+            mapping.update(msg.objects, pose, t)
         objects = mapping.objects
         if len(objects) > MAX_MAP_OBJECTS:
             if warn("size"):

@@ -346,20 +346,6 @@ def test_a_walker_seen_by_boxes_cut_by_the_image_side_keeps_his_track_across_the
     assert o.y < 0.85
 
 
-def test_no_static_object_is_placed_from_detections_made_while_the_robot_turns_fast():
-    """Turning at 1 rad/s the robot's depth lookup is 6-11° off the box's image: markers seen then are not mapped
-    (a phantom stays for forget_after); a person is; once the heading steadies the marker is."""
-    mp = TrackingMapping(10.0, 0.5, 30.0, min_obs=3, static_turn_max=0.5)
-    for k in range(5):
-        objs = mp.update([det(2.0, 0.3), det(3.0, -0.5, "person")], (0.0, 0.0, 0.0), 0.1 * k, turn_rate=1.0)
-    assert [o.label for o in objs] == ["person"]
-    for k in range(5, 9):
-        objs = mp.update([det(2.0, 0.3)], (0.0, 0.0, 0.0), 0.1 * k, turn_rate=0.2)
-    assert sorted(o.label for o in objs) == ["object", "person"]
-    with pytest.raises(ValueError):
-        TrackingMapping(static_turn_max=0.0)
-
-
 def test_person_track_is_exact_on_noise_free_constant_velocity():
     tr = PersonTrack(1.0, 2.0, 0.0, meas_std=0.05, accel_std=0.5, speed0_std=1.0)
     for k in range(1, 30):
@@ -429,9 +415,6 @@ def test_service_publishes_x_v_and_map():
         s = x_v[-1]
         assert (s.x, s.y, s.theta, s.v) == pytest.approx((1.0, 0.0, math.pi / 2, 0.2), abs=1e-9)
         assert s.header.valid and s.header.frame == "world"
-        # standing there for TURN_WINDOW: the π/2 between the two x_imu is no turn at the p_obj's time
-        time.sleep(0.25)
-        pub_imu.publish(x=p[0], y=p[1], theta=p[2], v=0.0, w=0.0)
         # An object 2 m ahead of the robot lies at world (1, 2); it is published once min_obs (3)
         # detections confirm it, not after the first.
         pub_pobj.publish(objects=[m.ObjectPosition(x=2.0, y=0.0), m.ObjectPosition(x=0.0, y=0.0)])
