@@ -39,9 +39,9 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    has dropped him), and checks where a translating command takes the robot until it has stopped against each
    one's growing disc too, and, for a command that does not (standing or turning in place), whether a disc
    reaches the robot where it stands within look_ahead (not persons behind the robot who do not walk towards
-   it: it drives away from them), unless the command, judged as step 3 judges its no-pass candidates, keeps
-   further from the disc than standing would (evading a walker turns him out of sight; turning back to look
-   put the robot in his way again).  If so, the robot looks instead ("look"): it stands and turns towards the
+   it: it drives away from them), unless he was walking at the robot and the command, judged as step 3 judges
+   its no-pass candidates, keeps further from the disc than standing would (evading a walker turns him out of
+   sight; turning back to look put the robot in his way again).  If so, the robot looks instead ("look"): it stands and turns towards the
    disc's centre (at robot.w_max; standing still once the centre is within half the field of view) until
    Mapping sees him again (his memory restarts from the new detection) or the centre has been in view for
    look_wait with nobody there (he is not where he could have gone: forgotten).  Turning in place sweeps
@@ -217,6 +217,12 @@ class UnseenPerson:
         dt = max(0.0, t - self.t_seen)
         return self.x + self.vx * dt, self.y + self.vy * dt
 
+    def approach_speed(self, now: float, pose) -> float:
+        """His tracked speed towards the robot at `pose` [m/s] (negative: walking away from it)."""
+        cx, cy = self.centre(now)
+        dx, dy = pose[0] - cx, pose[1] - cy
+        return (self.vx * dx + self.vy * dy) / max(1e-9, math.hypot(dx, dy))
+
     def disc(self, now: float, accel: float, speed: float, horizon: float) -> SupervisedObject:
         """Where he can be, as a SupervisedObject, times from now (centre moving on his track, radius growing)."""
         (x0, y0), (x1, y1) = self.centre(now), self.centre(now + horizon)
@@ -310,8 +316,7 @@ class SafetySupervisor:
                 cx, cy = h.centre(now)
                 dx, dy = pose[0] - cx, pose[1] - cy
                 behind = dx * math.cos(pose[2]) + dy * math.sin(pose[2]) > 0.0
-                towards = (h.vx * dx + h.vy * dy) / max(1e-9, math.hypot(dx, dy)) > APPROACH_MIN
-                if behind and not towards:
+                if behind and not h.approach_speed(now, pose) > APPROACH_MIN:
                     continue
             out.append(h.disc(now, p.person_accel_unseen, p.person_speed_unseen, p.look_ahead))
         return out
@@ -440,12 +445,13 @@ class SafetySupervisor:
             else:               # where it stands, until look_ahead
                 tr = stopping_trajectory(pose, 0.0, 0.0, 0.0, 0.0, p.decel, p.look_ahead)
             hc, _, hid = self._min_clearance(tr, discs)
-            if hc < p.margin and v != 0.0:
-                # a move that, kept up, takes the robot further from where he can be than standing would
-                # (evading him: turning away from a walker puts him out of sight) is not turned back towards
-                # him; both judged as step 3 judges its no-pass candidates (kept up until look_ahead, then
-                # standing while he walks on, until EVADE_HOLD × look_ahead: stepping off his line gains little
-                # within look_ahead, and its stop alone is the same as standing's)
+            if hc < p.margin and v != 0.0 and self.persons[hid].approach_speed(now, pose) > APPROACH_MIN:
+                # a move that, kept up, takes the robot further from where a walker coming at it can be than
+                # standing would (evading him: turning away from him puts him out of sight) is not turned back
+                # towards him; both judged as step 3 judges its no-pass candidates (kept up until look_ahead,
+                # then standing while he walks on, until EVADE_HOLD × look_ahead: stepping off his line gains
+                # little within look_ahead, and its stop alone is the same as standing's).  Not for one who
+                # stood or walked elsewhere when last seen: where he is now is unknown, and looking tells
                 hold = EVADE_HOLD * p.look_ahead
                 moving = self._min_clearance(stopping_trajectory(pose, v, w, v_now, p.look_ahead, p.decel, hold),
                                              discs, extrapolate=True)[0]

@@ -260,6 +260,13 @@ def test_evading_a_walker_out_of_sight_is_not_turned_back_towards_him():
     towards = (0.0, 0.0, 1.2)                               # heading left, across his line: he is out of view
     d = sup.update(0.25, 0.0, state(pose=towards, v=0.25), [], late, 0.05)
     assert d.action == "look" and d.v == 0.0
+    # one who stood when last seen may have set off anywhere: driving away from his place is no evasion, look
+    aside = (0.0, 0.0, -0.6)                                # he is 1.25 rad to the left, in front of the axle
+    for vx, action in ((-0.3, "limit_unseen"), (0.0, "look")):
+        sup, t0 = warmed()
+        sup.observe_persons([person_seen(4, 1.2, 0.9, t0, vx=vx)], t0, (0.0, 0.0, 0.0))
+        sup.observe_persons([], t0 + 1.5, aside)
+        assert sup.update(0.25, 0.0, state(pose=aside, v=0.25), [], t0 + 1.5, 0.05).action == action
 
 
 def test_a_person_out_of_sight_is_forgotten_when_looked_for_and_not_there():
