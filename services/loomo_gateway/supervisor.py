@@ -54,7 +54,7 @@ Decisions are published on `safety` (every command) and logged when the action c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -446,17 +446,21 @@ class SafetySupervisor:
                 tr = stopping_trajectory(pose, 0.0, 0.0, 0.0, 0.0, p.decel, p.look_ahead)
             hc, _, hid = self._min_clearance(tr, discs)
             if hc < p.margin and v != 0.0 and self.persons[hid].approach_speed(now, pose) > APPROACH_MIN:
-                # a move that, kept up, takes the robot further from where a walker coming at it can be than
+                # a move that, kept up, keeps the robot further from the track of a walker coming at it than
                 # standing would (evading him: turning away from him puts him out of sight) is not turned back
                 # towards him; both judged as step 3 judges its no-pass candidates (kept up until look_ahead,
                 # then standing while he walks on, until EVADE_HOLD × look_ahead: stepping off his line gains
-                # little within look_ahead, and its stop alone is the same as standing's).  Not for one who
-                # stood or walked elsewhere when last seen: where he is now is unknown, and looking tells
+                # little within look_ahead, and its stop alone is the same as standing's), against his track
+                # (his body on it, not the growing disc, whose growth the end of that time would decide).  A
+                # crossing walker timed to meet the robot also comes at it, but driving on meets him and
+                # standing lets him pass: that one is looked for.  Not for one who stood when last seen: where
+                # he is now is unknown, and looking tells
                 hold = EVADE_HOLD * p.look_ahead
+                tracks = [replace(d, reach=None) for d in discs]
                 moving = self._min_clearance(stopping_trajectory(pose, v, w, v_now, p.look_ahead, p.decel, hold),
-                                             discs, extrapolate=True)[0]
+                                             tracks, extrapolate=True)[0]
                 standing = self._min_clearance(stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, hold),
-                                               discs, extrapolate=True)[0]
+                                               tracks, extrapolate=True)[0]
                 if moving >= standing + AWAY_MIN:
                     hc = math.inf
             if hc < p.margin:

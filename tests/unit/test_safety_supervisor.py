@@ -269,6 +269,18 @@ def test_evading_a_walker_out_of_sight_is_not_turned_back_towards_him():
         assert sup.update(0.25, 0.0, state(pose=aside, v=0.25), [], t0 + 1.5, 0.05).action == action
 
 
+def test_a_crossing_walker_out_of_sight_timed_to_meet_the_robot_is_looked_for():
+    """He comes at the robot too (a constant bearing, 58° to the left, out of view), but driving on meets him
+    where standing lets him pass in front: the supervisor looks rather than driving on."""
+    sup, now = warmed()
+    sup.observe_persons([person_seen(5, 1.0, 1.6, now, vy=-0.4)], now, (0.0, 0.0, 0.0))
+    late = now + 1.0
+    sup.observe_persons([], late, (0.0, 0.0, 0.0))
+    assert sup.persons[5].approach_speed(late, (0.0, 0.0, 0.0)) > 0.1
+    d = sup.update(0.25, 0.0, state(v=0.25), [], late, 0.05)
+    assert d.action == "look" and d.v == 0.0 and d.w > 0.0
+
+
 def test_a_person_out_of_sight_is_forgotten_when_looked_for_and_not_there():
     sup, now = warmed()
     sup.observe_persons([person_seen(3, 1.0, -1.25, now)], now, (0.0, 0.0, 0.0))
