@@ -68,6 +68,7 @@ SCALES = (0.75, 0.5, 0.25)          # v, w scalings tried when a command fails t
 STEP_S = 0.03                        # [s] time step of the stopping trajectory
 APPROACH_EPS = 1e-3                  # [m] "not getting closer" tolerance for a robot already inside the margin
 EVADE_HOLD = 2.0                     # the no-pass candidates (step 3) are judged until this × look_ahead
+EVADE_STICK = 0.05                   # [m] clearance advantage of the no-pass candidate chosen last time
 AWAY_MIN = 0.02                      # [m] a move beats standing (step 4) by at least this clearance to a disc
 
 
@@ -84,6 +85,7 @@ class SupervisedObject:
     y: np.ndarray
     reach: tuple[float, float, float] | None = None   # (age at t = 0 [s], accel [m/s²], speed [m/s]): a person
     #                                               out of sight, whose circle grows by reach_distance(age + t)
+    predicted: bool = False          # the trajectory is Prediction's (t_obj), not the supervisor's own fit
 
     def radius_at(self, t: np.ndarray):
         if self.reach is None:
@@ -212,6 +214,7 @@ class UnseenPerson:
     vy: float
     radius: float
     in_view_since: float | None = None   # since when the centre of his disc has been in the camera's view
+    predicted: bool = False              # the velocity is Prediction's (t_obj), not the supervisor's own fit
 
     def centre(self, t: float) -> tuple[float, float]:
         dt = max(0.0, t - self.t_seen)
@@ -252,6 +255,7 @@ class SafetySupervisor:
         self.persons: dict[int, UnseenPerson] = {}                           # step 4's memory, by map id
         self._scan: list[float] | None = None      # step 1b: headings still to look at (None: not begun)
         self.scan_done = p.scan_angle <= 0.0
+        self._evading: tuple[float, float] | None = None   # step 3's last no-pass choice (EVADE_STICK)
 
     def observe_persons(self, persons: list[UnseenPerson], now: float, pose=None) -> None:
         """Step 4's memory: `persons` are the mapped persons now (UnseenPerson with their last detection);
@@ -403,6 +407,7 @@ class SafetySupervisor:
 
         traj, clearance, start, oid = check(v, w)
         passing_found = True
+        evading, self._evading = self._evading, None
         if not self._passes(clearance, start):
             first_clearance, first_id = clearance, oid
             # v and w scaled together (same arc, shorter stop), then the turn alone (a round footprint turning
@@ -412,6 +417,7 @@ class SafetySupervisor:
             tried = [(k, *check(cv, cw)) for k, (cv, cw) in enumerate(options)]
             passing = [c for c in tried if self._passes(c[2], c[3])]
             passing_found = bool(passing)
+            self._evading = evading
             if not passing:
                 # a person reaches the robot wherever it stops: step out of his way, judged as kept up until
                 # look_ahead (the check runs again at the next command), backing off at v_back included (control's
@@ -420,16 +426,24 @@ class SafetySupervisor:
                 back = [(-p.v_back, 0.0), (-p.v_back, 0.5 * p.w_look), (-p.v_back, -0.5 * p.w_look)]
                 options = options[:-2] + back + options[-2:]
 
+                # kept up until look_ahead, then standing while the walkers walk on (EVADE_HOLD): backing off
+                # along a walker's line keeps its distance only as long as it backs off.  Only on Prediction's
+                # trajectories: the supervisor's own 1-s fit (MapPersonVelocity), extrapolated that far, made the
+                # robot dither in front of a head-on walker with Prediction off (RRT* 17/20 runs with a collision)
+                ahead = any(ob.predicted for ob in objects if len(ob.t) > 1)
+                hold = EVADE_HOLD * p.look_ahead if ahead else p.look_ahead
+
                 def kept(cv, cw):
-                    # kept up until look_ahead, then standing while the walkers walk on (EVADE_HOLD): backing
-                    # off along a walker's line keeps its distance only as long as it backs off
-                    tr = stopping_trajectory(pose, cv, cw, v_now, p.look_ahead, p.decel, EVADE_HOLD * p.look_ahead)
-                    return (tr, *self._min_clearance(tr, objects, extrapolate=True))
+                    tr = stopping_trajectory(pose, cv, cw, v_now, p.look_ahead, p.decel, hold)
+                    return (tr, *self._min_clearance(tr, objects, extrapolate=ahead))
 
                 tried = [(k, *kept(cv, cw)) for k, (cv, cw) in enumerate(options)]
-            k, traj, clearance, start, oid = passing[0] if passing else max(tried, key=lambda c: (round(c[2], 3),
-                                                                                                  c[0]))
+            # the evasion chosen last time keeps EVADE_STICK of advantage: alternating arcs to the left and to the
+            # right back off straight, along the walker's line (seen with Prediction off)
+            k, traj, clearance, start, oid = passing[0] if passing else max(tried, key=lambda c: (
+                round(c[2] + (EVADE_STICK if options[c[0]] == self._evading else 0.0), 3), c[0]))
             v, w = options[k]
+            self._evading = None if passing else (v, w)
             action = "slow" if (v, w) != (0.0, 0.0) else "stop"
             label = next((ob.label for ob in objects if ob.id == first_id), "object")
             reason = (f"{label} {first_id}: {first_clearance:.2f} m from the footprint at the stop "
@@ -445,7 +459,8 @@ class SafetySupervisor:
             else:               # where it stands, until look_ahead
                 tr = stopping_trajectory(pose, 0.0, 0.0, 0.0, 0.0, p.decel, p.look_ahead)
             hc, _, hid = self._min_clearance(tr, discs)
-            if hc < p.margin and v != 0.0 and self.persons[hid].approach_speed(now, pose) > APPROACH_MIN:
+            h = self.persons[hid]
+            if hc < p.margin and v != 0.0 and h.predicted and h.approach_speed(now, pose) > APPROACH_MIN:
                 # a move that, kept up, keeps the robot further from the track of a walker coming at it than
                 # standing would (evading him: turning away from him puts him out of sight) is not turned back
                 # towards him; both judged as step 3 judges its no-pass candidates (kept up until look_ahead,
@@ -551,7 +566,8 @@ def objects_from_t_obj(msg, params: SupervisorParams, now: float) -> list[Superv
         t = np.array([q.t for q in pts]) - age
         keep = np.concatenate([[True], np.diff(t) > 1e-9])
         out.append(SupervisedObject(tr.id, tr.label, _radius(params, tr.label, tr.radius), t[keep],
-                                    np.array([q.x for q in pts])[keep], np.array([q.y for q in pts])[keep]))
+                                    np.array([q.x for q in pts])[keep], np.array([q.y for q in pts])[keep],
+                                    predicted=True))
     return out
 
 
@@ -575,7 +591,7 @@ def persons_from_map_obj(msg, t_obj, params: SupervisorParams,
             vel[tr.id] = ((pts[1].x - pts[0].x) / dt, (pts[1].y - pts[0].y) / dt)
     own = velocity.velocity if velocity is not None else (lambda _id: (0.0, 0.0))
     return [UnseenPerson(o.id, float(o.last_seen), float(o.x), float(o.y), *vel.get(o.id, own(o.id)),
-                         _radius(params, o.label, o.radius))
+                         _radius(params, o.label, o.radius), predicted=o.id in vel)
             for o in msg.objects if o.label == "person"]
 
 

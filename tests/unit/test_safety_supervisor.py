@@ -172,9 +172,23 @@ def test_steps_off_a_slow_walkers_line_rather_than_backing_off_along_it():
     walking on, and picks one that leaves his line (a turning one)."""
     sup, now = warmed()
     t = np.linspace(0.0, 4.0, 9)
-    person = SupervisedObject(9, "person", 0.25, t, 1.2 - 0.3 * t, np.zeros_like(t))
+    person = SupervisedObject(9, "person", 0.25, t, 1.2 - 0.3 * t, np.zeros_like(t), predicted=True)
     d = sup.update(0.3, 0.0, state(), [person], now, 0.05)
     assert d.action == "slow" and d.w != 0.0
+
+
+def test_the_evasion_chosen_keeps_being_chosen_while_nothing_passes():
+    """Alternating arcs to the left and right back off straight along the walker's line: from one command to
+    the next, the no-pass choice holds unless another beats it by EVADE_STICK."""
+    sup, now = warmed()
+    t = np.linspace(0.0, 4.0, 9)
+    person = SupervisedObject(9, "person", 0.25, t, 1.2 - 0.3 * t, 0.01 + np.zeros_like(t))
+    first = sup.update(0.3, 0.0, state(), [person], now, 0.05)
+    assert first.action == "slow"
+    # the next command, with the mirror image of the scene: the other arc is as good, the first one is kept
+    mirrored = SupervisedObject(9, "person", 0.25, t, 1.2 - 0.3 * t, -0.01 + np.zeros_like(t))
+    second = sup.update(0.3, 0.0, state(), [mirrored], now + 0.05, 0.05)
+    assert (second.v, second.w) == (first.v, first.w)
 
 
 def test_too_close_to_advance_it_may_still_turn_away():
@@ -217,8 +231,8 @@ def test_reach_grows_with_the_square_then_at_the_speed_limit():
     assert reach_distance(3.0, 0.0, 1.0) == 0.0
 
 
-def person_seen(id_, x, y, t_seen, vx=0.0, vy=0.0):
-    return UnseenPerson(id_, t_seen, x, y, vx, vy, 0.25)
+def person_seen(id_, x, y, t_seen, vx=0.0, vy=0.0, predicted=True):
+    return UnseenPerson(id_, t_seen, x, y, vx, vy, 0.25, predicted=predicted)
 
 
 def test_a_person_out_of_sight_is_looked_for_before_driving_where_he_could_be():
