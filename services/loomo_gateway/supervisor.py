@@ -407,7 +407,6 @@ class SafetySupervisor:
 
         traj, clearance, start, oid = check(v, w)
         passing_found = True
-        evading, self._evading = self._evading, None
         if not self._passes(clearance, start):
             first_clearance, first_id = clearance, oid
             # v and w scaled together (same arc, shorter stop), then the turn alone (a round footprint turning
@@ -417,7 +416,6 @@ class SafetySupervisor:
             tried = [(k, *check(cv, cw)) for k, (cv, cw) in enumerate(options)]
             passing = [c for c in tried if self._passes(c[2], c[3])]
             passing_found = bool(passing)
-            self._evading = evading
             if not passing:
                 # a person reaches the robot wherever it stops: step out of his way, judged as kept up until
                 # look_ahead (the check runs again at the next command), backing off at v_back included (control's
@@ -443,12 +441,12 @@ class SafetySupervisor:
             k, traj, clearance, start, oid = passing[0] if passing else max(tried, key=lambda c: (
                 round(c[2] + (EVADE_STICK if options[c[0]] == self._evading else 0.0), 3), c[0]))
             v, w = options[k]
-            self._evading = None if passing else (v, w)
             action = "slow" if (v, w) != (0.0, 0.0) else "stop"
             label = next((ob.label for ob in objects if ob.id == first_id), "object")
             reason = (f"{label} {first_id}: {first_clearance:.2f} m from the footprint at the stop "
                       f"(margin {p.margin:.2f} m)" + ("" if passing else "; no command keeps it: the one with "
                                                       f"the most clearance ({clearance:.2f} m)"))
+        self._evading = None if passing_found else (v, w)
         # 4: persons out of sight: look instead of driving into where one can be, or, standing (turning in place
         # included), instead of waiting where one could walk into the robot (not while stepping out of the way of
         # one it sees: step 3's evasion comes first)
@@ -479,7 +477,6 @@ class SafetySupervisor:
                 if moving >= standing + AWAY_MIN:
                     hc = math.inf
             if hc < p.margin:
-                h = self.persons[hid]
                 cx, cy = h.centre(now)
                 bearing = wrap(math.atan2(cy - pose[1], cx - pose[0]) - pose[2])
                 # turn towards him (a turn in place sweeps nothing), stand once he would be well in view
