@@ -40,7 +40,10 @@ class BlockedWatch:
     blocked_for(now): pipeline seconds for which the planner has reported no_path without a break (messages at
     most PATH_GAP_MAX apart, the newest at most PATH_GAP_MAX old) while the estimated state said the robot
     stands still (|v| < V_STILL, |w| < W_STILL); 0 when not blocked.  Only a hint to stop: the outcome is
-    decided afterwards from the recording and truth.json (pillars.system.artifacts.run_outcome)."""
+    decided afterwards from the recording and truth.json (pillars.system.artifacts.run_outcome).
+
+    moving_for(now): pipeline seconds for which every x_v said "moving" (for killing a process while the robot
+    drives, whatever the start-up took)."""
 
     def __init__(self):
         self._lock = threading.Lock()
@@ -48,6 +51,7 @@ class BlockedWatch:
         self._last_path: float | None = None         # stamp of the newest path message
         self._still_since: float | None = None       # stamp from which every x_v said "still"
         self._last_xv: float | None = None
+        self._moving_since: float | None = None      # stamp from which every x_v said "not still"
 
     def on_path(self, msg: m.Path) -> None:
         t = msg.header.stamp
@@ -68,9 +72,19 @@ class BlockedWatch:
             still = msg.header.valid and abs(msg.v) < V_STILL and abs(msg.w) < W_STILL
             if not still:
                 self._still_since = None
-            elif self._still_since is None:
-                self._still_since = t
+                if self._moving_since is None:
+                    self._moving_since = t
+            else:
+                self._moving_since = None
+                if self._still_since is None:
+                    self._still_since = t
             self._last_xv = t
+
+    def moving_for(self, now: float) -> float:
+        with self._lock:
+            if self._moving_since is None or now - self._last_xv > PATH_GAP_MAX:
+                return 0.0
+            return max(0.0, now - self._moving_since)
 
     def blocked_for(self, now: float) -> float:
         with self._lock:
@@ -202,11 +216,14 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
                  config_path: str | None = None, echo: bool = False, overrides: dict | None = None,
                  figure: Callable[..., Path] | None = None, kill_after: dict[str, float] | None = None,
                  scenario_overrides: dict | None = None, record: Path | str | None = None,
-                 record_keys: list[str] | None = None, stop_when_blocked: bool = True) -> RunResult:
+                 record_keys: list[str] | None = None, stop_when_blocked: bool = True,
+                 kill_after_moving: dict[str, float] | None = None) -> RunResult:
     """Run one scenario headless through every process and return its outcome (RunSummary: from truth.json and
     the recording, pillars.system.artifacts.run_outcome).
 
     kill_after: {process name: pipeline seconds} kills that process mid-run (robustness tests).
+    kill_after_moving: {process name: pipeline seconds} kills it once the robot has moved (x_v) that long
+    without a pause: a kill while driving, however long the start-up took on a loaded machine.
     scenario_overrides: merged into the scenario (e.g. {"duration_max": 20}); the run folder keeps the
     scenario exactly as run, so the run can be repeated.
     figure: draws the run figure, figure(png, truth, series, work_area, title, duration=, outcome=) -> png (`pillars run`
@@ -265,18 +282,22 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
         sim = launcher.children["loomo_sim"]
         t_start = clock.now()
         wall_limit = time.monotonic() + (scn.duration_max + 30.0) / rate + STARTUP_TIMEOUT
-        if stop_when_blocked:
+        if stop_when_blocked or kill_after_moving:
             watch_bus, watch = _open_watch(cfg, clock, endpoint)
+            if kill_after_moving and watch is None:
+                raise RuntimeError("kill_after_moving needs the bus watch, which could not be opened")
         while sim.alive() and time.monotonic() < wall_limit:
             time.sleep(0.25)
             cpu.update(launcher.cpu_report())
-            if watch is not None and watch.blocked_for(clock.now()) >= EARLY_STOP_AFTER:
+            if stop_when_blocked and watch is not None and watch.blocked_for(clock.now()) >= EARLY_STOP_AFTER:
                 log.warning("blocked for %.0f s (no path, robot still): ending the run", EARLY_STOP_AFTER)
                 stopped_early = True
                 launcher.stop("loomo_sim")      # SIGTERM: the simulator writes truth.json and exits
                 break
-            for name, after in (kill_after or {}).items():
-                if name not in killed and clock.now() - t_start >= after:
+            due = [n for n, after in (kill_after or {}).items() if clock.now() - t_start >= after]
+            due += [n for n, after in (kill_after_moving or {}).items() if watch.moving_for(clock.now()) >= after]
+            for name in due:
+                if name not in killed:
                     killed[name] = clock.now()
                     c = launcher.children.get(name)
                     if c:

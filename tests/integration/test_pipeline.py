@@ -36,9 +36,11 @@ def test_static_objects_reaches_goal_without_collision(tmp_path):
 
 def test_killing_control_stops_robot_and_spares_the_others(tmp_path):
     """Kill the controller mid-run: the gateway's deadline stops the robot; no other process crashes."""
-    # killed at 14 s: after the perception warm-up, during or after the look-around before the first drive
+    # killed once the robot has moved 1 s without a pause (the look-around or the drive): a kill at a fixed
+    # time once came before a loaded CI machine had the robot moving
     res = run_scenario("scenarios/no_detections.yaml", tmp_path / "run", rate=2.0,
-                       kill_after={"control": 14.0}, scenario_overrides={"duration_max": 21.0})
+                       kill_after_moving={"control": 1.0}, scenario_overrides={"duration_max": 30.0})
+    assert "control" in res.killed, "the robot never moved for 1 s: " + _logs(res)
     assert res.outcome == "timeout"
     assert res.died == [], _logs(res)
     t_kill = res.killed["control"] - res.truth.t0_pipeline         # in the simulator's time

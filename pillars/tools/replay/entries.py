@@ -6,8 +6,8 @@ only what the general machinery (schedule.py, service.py) cannot know:
 * references: the recorded input each output names, and the rule that tells (schedule.pin places the tick
   between that input and the next one on the same key):
   x_v <- x_imu (stamp), bboxes <- camera (image_stamp), control_cmds <- path (path_seq) and x_v
-  (predicted[0] is the state the MPC started from), path <- x_v (points[0] is the robot position) and
-  map_obj (its obstacles are the map's objects), map_obj <- p_obj (the newest last_seen).
+  (predicted[0] is the state the MPC started from, heading included), path <- x_v (points[0] is the robot
+  position) and map_obj (its obstacles are the map's objects), map_obj <- p_obj (the newest last_seen).
 * not_a_tick: recorded outputs that no loop tick published (control's shutdown command).
 * stamped_by_input: outputs whose header.stamp is that of their input, not the tick's time (x_v: the
   x_imu's), so the tick time is estimated from the loop's grid.
@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Callable, NamedTuple
 
 from common.config import PillarsConfig
+from common.geometry import wrap
 from pillars.system.processes import ProcessSpec, process
 from pillars.system.record import Recording
 from pillars.tools.replay.compare import ENVELOPE_FIELDS
@@ -80,6 +81,12 @@ def _pos_matches(point: dict, x_v: dict) -> bool:
     return _close(point["x"], x_v["x"]) and _close(point["y"], x_v["y"])
 
 
+def _pose_matches(state: dict, x_v: dict) -> bool:
+    """Position and heading: while the robot turns in place, successive x_v share x and y (seen: a control tick
+    pinned to the x_v before its own, 0.05 rad off, and 48 commands differed after it)."""
+    return _pos_matches(state, x_v) and _close(wrap(float(state["theta"]) - float(x_v["theta"])), 0.0)
+
+
 def _map_used(path: dict, map_obj: dict) -> bool | None:
     """Did the plan use this map?  Every mapped object is among the plan's obstacles (by id), and the ones
     that are single static points there (not replaced by a prediction of the same id) sit where the map has
@@ -131,7 +138,7 @@ ENTRIES: tuple[ReplayEntry, ...] = (
             # path_seq -1: the tick came before any path arrived
             Reference("path", lambda o, i: NONE_YET if o.get("path_seq", -1) < 0
                       else i["header"]["seq"] == o["path_seq"]),
-            Reference("x_v", lambda o, i: _pos_matches(o["predicted"][0], i) if o.get("predicted") else None))},
+            Reference("x_v", lambda o, i: _pose_matches(o["predicted"][0], i) if o.get("predicted") else None))},
         not_a_tick={"control_cmds": lambda o: o.get("solver_status") == "shutdown"}),
 )
 
