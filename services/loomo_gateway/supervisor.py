@@ -27,8 +27,9 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    largest of SCALES that passes, then the turn alone (0, w), then braking (0, 0); if none passes (a person walking at the
    robot reaches it even where it brakes), the candidate with the most clearance if kept up until look_ahead, and
    standing after that while the persons walk on (until EVADE_HOLD × look_ahead, their predictions extrapolated)
-   is sent, backing off at v_back (straight or turning) among them: moving aside beats standing in his way, and
-   leaving his line beats backing off along it, which keeps the distance only while it lasts.
+   is sent, backing off at v_back (straight or turning) and turning in place to one of EVADE_HEADINGS headings
+   and driving off (escape_trajectory) among them: moving aside beats standing in his way, and leaving his line
+   beats backing off along it, which keeps the distance only while it lasts.
 4. Persons out of sight.  A person the map held and the camera no longer sees (not detected for seen_time: he
    walked out of the ±fov_half cone, or the robot turned away) is not gone: he is where his tracked velocity
    (t_obj) takes him, give or take what a change of velocity (at up to person_accel_unseen, by up to
@@ -41,7 +42,10 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    reaches the robot where it stands within look_ahead (not persons behind the robot who do not walk towards
    it: it drives away from them), unless he was walking at the robot and the command, judged as step 3 judges
    its no-pass candidates, keeps further from the disc than standing would (evading a walker turns him out of
-   sight; turning back to look put the robot in his way again).  If so, the robot looks instead ("look"): it stands and turns towards the
+   sight; turning back to look put the robot in his way again), or his track runs through where the robot
+   stands and one of step 3's no-pass candidates keeps further from it than standing (a walker hidden behind
+   another person: standing to look let him walk into the robot); that candidate is sent.  Otherwise the robot
+   looks instead ("look"): it stands and turns towards the
    disc's centre (at robot.w_max; standing still once the centre is within half the field of view) until
    Mapping sees him again (his memory restarts from the new detection) or the centre has been in view for
    look_wait with nobody there (he is not where he could have gone: forgotten).  Turning in place sweeps
@@ -69,6 +73,7 @@ STEP_S = 0.03                        # [s] time step of the stopping trajectory
 APPROACH_EPS = 1e-3                  # [m] "not getting closer" tolerance for a robot already inside the margin
 EVADE_HOLD = 2.0                     # the no-pass candidates (step 3) are judged until this × look_ahead
 EVADE_STICK = 0.05                   # [m] clearance advantage of the no-pass candidate chosen last time
+EVADE_HEADINGS = 12                  # turn-then-drive escapes (step 3): world headings k·360°/12
 AWAY_MIN = 0.02                      # [m] a move beats standing (step 4) by at least this clearance to a disc
 
 
@@ -155,6 +160,7 @@ class SupervisorParams:
     v_back: float = _SAFETY.v_back
     scan_angle: float = _SAFETY.scan_angle
     w_look: float = RobotConfig().w_max
+    v_evade: float = RobotConfig().v_max        # driving out of a walker's way (step 3's turn-then-drive escapes)
     default_radius: dict[str, float] = field(default_factory=lambda: {"object": 0.12, "person": 0.25})
 
     @classmethod
@@ -164,7 +170,7 @@ class SupervisorParams:
         default_radius = {"object": pc.safety_radius_object - pc.margin_object - fp,
                           "person": pc.safety_radius_person - pc.margin_person - fp}
         return cls(footprint=fp, fov_half=cfg.robot.camera_fov_half, default_radius=default_radius,
-                   w_look=cfg.robot.w_max,
+                   w_look=cfg.robot.w_max, v_evade=cfg.robot.v_max,
                    **cfg.safety.model_dump(exclude={"active"}))
 
 
@@ -192,6 +198,32 @@ def stopping_trajectory(pose, v: float, w: float, v_now: float, latency: float, 
     theta = pose[2] + np.cumsum(omega * dt)
     x = pose[0] + np.cumsum(speed * np.cos(theta - 0.5 * omega * dt) * dt)
     y = pose[1] + np.cumsum(speed * np.sin(theta - 0.5 * omega * dt) * dt)
+    return t, x, y, theta
+
+
+def escape_trajectory(pose, heading: float, v_now: float, p: "SupervisorParams", drive_for: float,
+                      hold_until: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, x, y, theta) of a turn-then-drive escape (step 3): the robot keeps its speed for `latency` and brakes
+    at `decel` on its heading, meanwhile turning in place towards `heading` at w_look; once facing it, it drives
+    forwards at v_unseen for seen_time (step 2: the camera has not seen that ground yet) and then at v_evade,
+    for `drive_for`; then it brakes and stands until `hold_until`."""
+    err = wrap(heading - pose[2])
+    t_face = p.latency + abs(err) / p.w_look
+    t_fast = t_face + p.seen_time
+    t_stop = t_face + drive_for
+    v_top = max(p.v_evade, p.v_unseen)
+    t_end = max(hold_until, t_stop + v_top / p.decel)
+    t = np.arange(0.0, t_end + STEP_S, STEP_S)
+    v0 = abs(v_now)
+    brake0 = np.maximum(0.0, v0 - p.decel * np.maximum(0.0, t - p.latency)) * math.copysign(1.0, v_now or 1.0)
+    drive = np.where(t < t_face, 0.0, np.where(t < t_fast, p.v_unseen, v_top))
+    drive = np.where(t <= t_stop, drive, np.maximum(0.0, np.minimum(drive, v_top - p.decel * (t - t_stop))))
+    speed = np.where(t < t_face, brake0, drive)
+    omega = np.where((t > p.latency) & (t <= t_face), math.copysign(p.w_look, err), 0.0)
+    dt = np.diff(t, prepend=0.0)
+    theta = pose[2] + np.cumsum(omega * dt)
+    x = pose[0] + np.cumsum(speed * np.cos(theta) * dt)
+    y = pose[1] + np.cumsum(speed * np.sin(theta) * dt)
     return t, x, y, theta
 
 
@@ -255,7 +287,7 @@ class SafetySupervisor:
         self.persons: dict[int, UnseenPerson] = {}                           # step 4's memory, by map id
         self._scan: list[float] | None = None      # step 1b: headings still to look at (None: not begun)
         self.scan_done = p.scan_angle <= 0.0
-        self._evading: tuple[float, float] | None = None   # step 3's last no-pass choice (EVADE_STICK)
+        self._evading: tuple | None = None   # step 3's last no-pass choice (EVADE_STICK): ("arc", v, w) or ("escape", heading)
 
     def observe_persons(self, persons: list[UnseenPerson], now: float, pose=None) -> None:
         """Step 4's memory: `persons` are the mapped persons now (UnseenPerson with their last detection);
@@ -349,6 +381,62 @@ class SafetySupervisor:
                 best, best_id, start = g, ob.id, float(gap[0])
         return best, start, best_id
 
+    def _ground_seen(self, pose, v: float, w: float, v_now: float, latency: float, now: float) -> bool:
+        """Step 2: the point where (v, w) would have the robot stand after braking was in the camera's view now
+        and seen_time ago."""
+        p = self.p
+        _, x, y, _ = stopping_trajectory(pose, v, w, v_now, latency, p.decel)
+        before = self._pose_seen_time_ago(now)
+        end = (float(x[-1]), float(y[-1]))
+        return (before is not None and _in_view(pose, *end, p.fov_half, p.see_range)
+                and _in_view(before, *end, p.fov_half, p.see_range))
+
+    def _escape_command(self, pose, heading: float, v_now: float, latency: float, now: float) -> tuple[float, float]:
+        """The command of a turn-then-drive escape now: turn in place until facing `heading` (slower over the last
+        part, as the look-around), then forwards at v_evade, or v_unseen towards ground not seen (step 2)."""
+        p = self.p
+        err = wrap(heading - pose[2])
+        if abs(err) > SCAN_TOLERANCE:
+            return 0.0, math.copysign(min(p.w_look, max(0.3, 2.0 * abs(err))), err)
+        w = max(-p.w_look, min(p.w_look, 2.0 * err))
+        v = p.v_evade if self._ground_seen(pose, p.v_evade, w, v_now, latency, now) else p.v_unseen
+        return v, w
+
+    def _evasion(self, pose, v: float, w: float, v_now: float, objects: list[SupervisedObject], ahead: bool):
+        """Step 3's choice when no command passes (a person reaches the robot wherever it stops): the candidate
+        with the most clearance, (candidate, trajectory, clearance, clearance at the start, object id); a
+        candidate is ("arc", v, w) or ("escape", heading).  Each is judged as kept up until look_ahead (the check
+        runs again at the next command), then standing while the walkers walk on, until EVADE_HOLD × look_ahead
+        when some are `ahead` (Prediction's trajectories, extrapolated): backing off along a walker's line keeps
+        its distance only as long as it backs off.  Not on the supervisor's own 1-s fit (MapPersonVelocity):
+        extrapolated that far, it made the robot dither in front of a head-on walker with Prediction off (RRT*
+        17/20 runs with a collision).  The candidates: (v, w) and its scalings, turn-then-drive escapes to every
+        side (escape_trajectory: an arc from the current heading only curls, and the way out of a walker's line
+        may lie across it; seen: backing off 0.3 m beside the line of a walker coming at 0.8 m/s), backing off
+        at v_back, straight or turning (control's MPC drives forwards only, and the way out is often behind the
+        robot, on the ground it has just driven over), the turn alone, braking.  Ties, to the millimetre: the
+        more cautious, later candidate; the one chosen last time keeps EVADE_STICK of advantage (alternating arcs
+        to the left and to the right backed off straight along the walker's line, with Prediction off)."""
+        p = self.p
+        hold = EVADE_HOLD * p.look_ahead if ahead else p.look_ahead
+        cands = ([("arc", v, w)] + [("arc", v * s, w * s) for s in SCALES]
+                 + [("escape", 2.0 * math.pi * j / EVADE_HEADINGS) for j in range(EVADE_HEADINGS)]
+                 + [("arc", -p.v_back, 0.0), ("arc", -p.v_back, 0.5 * p.w_look), ("arc", -p.v_back, -0.5 * p.w_look),
+                    ("arc", 0.0, w), ("arc", 0.0, 0.0)])
+
+        def kept(c):
+            tr = (stopping_trajectory(pose, c[1], c[2], v_now, p.look_ahead, p.decel, hold) if c[0] == "arc"
+                  else escape_trajectory(pose, c[1], v_now, p, p.look_ahead - p.latency, hold))
+            return (tr, *self._min_clearance(tr, objects, extrapolate=ahead))
+
+        tried = [(k, *kept(c)) for k, c in enumerate(cands)]
+        k, traj, clearance, start, oid = max(tried, key=lambda c: (
+            round(c[2] + (EVADE_STICK if cands[c[0]] == self._evading else 0.0), 3), c[0]))
+        return cands[k], traj, clearance, start, oid
+
+    def _command(self, cand: tuple, pose, v_now: float, latency: float, now: float) -> tuple[float, float]:
+        return cand[1:] if cand[0] == "arc" else self._escape_command(pose, cand[1], v_now, latency, now)
+
     def _passes(self, clearance: float, start: float) -> bool:
         return clearance >= self.p.margin or clearance >= start - APPROACH_EPS
 
@@ -390,12 +478,7 @@ class SafetySupervisor:
         v, w = float(cmd_v), float(cmd_w)
         # 2: unseen ground
         if abs(v) > p.v_unseen:
-            _, x, y, _ = stopping_trajectory(pose, v, w, v_now, latency, p.decel)
-            before = self._pose_seen_time_ago(now)
-            end = (float(x[-1]), float(y[-1]))
-            seen = (before is not None and _in_view(pose, *end, p.fov_half, p.see_range)
-                    and _in_view(before, *end, p.fov_half, p.see_range))
-            if not seen:
+            if not self._ground_seen(pose, v, w, v_now, latency, now):
                 v = math.copysign(p.v_unseen, v)
                 action, reason = "limit_unseen", "the ground ahead was not in the camera's view " \
                                                  f"{p.seen_time:.1f} s ago"
@@ -416,37 +499,20 @@ class SafetySupervisor:
             tried = [(k, *check(cv, cw)) for k, (cv, cw) in enumerate(options)]
             passing = [c for c in tried if self._passes(c[2], c[3])]
             passing_found = bool(passing)
-            if not passing:
-                # a person reaches the robot wherever it stops: step out of his way, judged as kept up until
-                # look_ahead (the check runs again at the next command), backing off at v_back included (control's
-                # MPC drives forwards only, and the way out of a walker's line is often behind the robot, on the
-                # ground it has just driven over); ties, to the millimetre: the more cautious, later option
-                back = [(-p.v_back, 0.0), (-p.v_back, 0.5 * p.w_look), (-p.v_back, -0.5 * p.w_look)]
-                options = options[:-2] + back + options[-2:]
-
-                # kept up until look_ahead, then standing while the walkers walk on (EVADE_HOLD): backing off
-                # along a walker's line keeps its distance only as long as it backs off.  Only on Prediction's
-                # trajectories: the supervisor's own 1-s fit (MapPersonVelocity), extrapolated that far, made the
-                # robot dither in front of a head-on walker with Prediction off (RRT* 17/20 runs with a collision)
+            if passing:
+                k, traj, clearance, start, oid = passing[0]
+                chosen = ("arc", *options[k])
+            else:       # a person reaches the robot wherever it stops: step out of his way
                 ahead = any(ob.predicted for ob in objects if len(ob.t) > 1)
-                hold = EVADE_HOLD * p.look_ahead if ahead else p.look_ahead
-
-                def kept(cv, cw):
-                    tr = stopping_trajectory(pose, cv, cw, v_now, p.look_ahead, p.decel, hold)
-                    return (tr, *self._min_clearance(tr, objects, extrapolate=ahead))
-
-                tried = [(k, *kept(cv, cw)) for k, (cv, cw) in enumerate(options)]
-            # the evasion chosen last time keeps EVADE_STICK of advantage: alternating arcs to the left and to the
-            # right back off straight, along the walker's line (seen with Prediction off)
-            k, traj, clearance, start, oid = passing[0] if passing else max(tried, key=lambda c: (
-                round(c[2] + (EVADE_STICK if options[c[0]] == self._evading else 0.0), 3), c[0]))
-            v, w = options[k]
+                chosen, traj, clearance, start, oid = self._evasion(pose, v, w, v_now, objects, ahead)
+            v, w = self._command(chosen, pose, v_now, latency, now)
             action = "slow" if (v, w) != (0.0, 0.0) else "stop"
             label = next((ob.label for ob in objects if ob.id == first_id), "object")
+            escape = f", escaping towards {math.degrees(wrap(chosen[1])):+.0f}°" if chosen[0] == "escape" else ""
             reason = (f"{label} {first_id}: {first_clearance:.2f} m from the footprint at the stop "
                       f"(margin {p.margin:.2f} m)" + ("" if passing else "; no command keeps it: the one with "
-                                                      f"the most clearance ({clearance:.2f} m)"))
-        self._evading = None if passing_found else (v, w)
+                                                      f"the most clearance ({clearance:.2f} m){escape}"))
+        self._evading = None if passing_found else chosen
         # 4: persons out of sight: look instead of driving into where one can be, or, standing (turning in place
         # included), instead of waiting where one could walk into the robot (not while stepping out of the way of
         # one it sees: step 3's evasion comes first)
@@ -458,7 +524,7 @@ class SafetySupervisor:
                 tr = stopping_trajectory(pose, 0.0, 0.0, 0.0, 0.0, p.decel, p.look_ahead)
             hc, _, hid = self._min_clearance(tr, discs)
             h = self.persons[hid]
-            if hc < p.margin and v != 0.0 and h.predicted and h.approach_speed(now, pose) > APPROACH_MIN:
+            if hc < p.margin and h.predicted and h.approach_speed(now, pose) > APPROACH_MIN:
                 # a move that, kept up, keeps the robot further from the track of a walker coming at it than
                 # standing would (evading him: turning away from him puts him out of sight) is not turned back
                 # towards him; both judged as step 3 judges its no-pass candidates (kept up until look_ahead,
@@ -468,14 +534,27 @@ class SafetySupervisor:
                 # crossing walker timed to meet the robot also comes at it, but driving on meets him and
                 # standing lets him pass: that one is looked for.  Not for one who stood when last seen: where
                 # he is now is unknown, and looking tells
+                # he is looked for only if neither that move nor a step out of his way (step 3's candidates, against
+                # the objects and his track) keeps further from him than standing: standing to look for a walker
+                # hidden behind another person let him walk into the robot
                 hold = EVADE_HOLD * p.look_ahead
                 tracks = [replace(d, reach=None) for d in discs]
-                moving = self._min_clearance(stopping_trajectory(pose, v, w, v_now, p.look_ahead, p.decel, hold),
-                                             tracks, extrapolate=True)[0]
-                standing = self._min_clearance(stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, hold),
-                                               tracks, extrapolate=True)[0]
-                if moving >= standing + AWAY_MIN:
+                stand = stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, hold)
+                standing = self._min_clearance(stand, tracks, extrapolate=True)[0]
+                if v != 0.0 and self._min_clearance(
+                        stopping_trajectory(pose, v, w, v_now, p.look_ahead, p.decel, hold), tracks,
+                        extrapolate=True)[0] >= standing + AWAY_MIN:
                     hc = math.inf
+                elif standing < p.margin:       # his track runs through where the robot stands
+                    cand, e_traj, e_clear, _, _ = self._evasion(pose, v, w, v_now, objects + tracks, True)
+                    if e_clear >= self._min_clearance(stand, objects + tracks, extrapolate=True)[0] + AWAY_MIN:
+                        hc, traj, clearance, oid, action = math.inf, e_traj, e_clear, hid, "slow"
+                        v, w = self._command(cand, pose, v_now, latency, now)
+                        self._evading = cand
+                        reason = (f"person {hid} out of sight for {now - h.t_seen:.1f} s walks at the robot: "
+                                  f"stepping out of his way ({e_clear:.2f} m"
+                                  + (f", towards {math.degrees(wrap(cand[1])):+.0f}°)" if cand[0] == "escape"
+                                     else ")"))
             if hc < p.margin:
                 cx, cy = h.centre(now)
                 bearing = wrap(math.atan2(cy - pose[1], cx - pose[0]) - pose[2])

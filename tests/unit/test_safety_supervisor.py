@@ -10,7 +10,8 @@ from common import messages as m
 from common.config import PillarsConfig
 from services.loomo_gateway.supervisor import (SafetySupervisor, SupervisedObject, SupervisorParams, UnseenPerson,
                                                objects_from_map_obj, objects_from_t_obj, persons_from_map_obj,
-                                               reach_distance, stopping_trajectory)
+                                               escape_trajectory, reach_distance, stopping_trajectory)
+from services.loomo_gateway.supervisor import EVADE_HOLD
 
 CFG = PillarsConfig()
 P_DEFAULT = SupervisorParams.from_config(CFG)
@@ -191,6 +192,35 @@ def test_the_evasion_chosen_keeps_being_chosen_while_nothing_passes():
     assert (second.v, second.w) == (first.v, first.w)
 
 
+def test_escapes_across_a_walkers_line_by_turning_then_driving():
+    """A walker 2.6 m ahead comes at 0.8 m/s along the robot's axis, markers stand right behind it: nothing passes
+    the stopping check, and backing off (straight or turning) drives into a marker.  The supervisor turns in place
+    towards a heading across his line (step 3's turn-then-drive escapes), and once facing it, drives off at the
+    speed that unseen ground allows."""
+    sup, now = warmed()
+    t = np.linspace(0.0, 4.0, 9)
+    walker = SupervisedObject(9, "person", 0.25, t, 2.6 - 0.8 * t, np.zeros_like(t), predicted=True)
+    behind = [static(1, -0.55, 0.0), static(2, -0.5, 0.35), static(3, -0.5, -0.35)]
+    d = sup.update(0.3, 0.0, state(), [walker, *behind], now, 0.05)
+    assert d.action == "slow" and d.v == 0.0 and abs(d.w) > 0.5, d
+    heading = math.radians(float(d.reason.rsplit("escaping towards ", 1)[1].rstrip("°")))
+    assert 0.25 * math.pi <= abs(heading) <= 0.75 * math.pi        # across his line, not along it
+    assert math.copysign(1.0, d.w) == math.copysign(1.0, heading)
+    # judged as kept up, the escape keeps 0.3 m more from his body than standing in his way
+    hold = EVADE_HOLD * P.look_ahead
+    gaps = []
+    for tt, x, y, _ in (escape_trajectory((0.0, 0.0, 0.0), heading, 0.0, P, P.look_ahead - P.latency, hold),
+                        stopping_trajectory((0.0, 0.0, 0.0), 0.0, 0.0, 0.0, P.latency, P.decel, hold)):
+        ox, oy = walker.position(tt, extrapolate=True)
+        gaps.append(float(np.min(np.hypot(x - ox, y - oy) - 0.25 - P.footprint)))
+    assert gaps[0] > gaps[1] + 0.3, gaps
+    # facing it 1.8 s later, the walker 1.44 m nearer: it drives across his line (forwards at v_unseen, that
+    # ground was not seen before, or backing off, which now also leaves his line)
+    later = SupervisedObject(9, "person", 0.25, t, 1.16 - 0.8 * t, np.zeros_like(t), predicted=True)
+    go = sup.update(0.3, 0.0, state((0.0, 0.0, heading)), [later, *behind], now + 1.8, 0.05)
+    assert go.action == "slow" and abs(go.v) >= P.v_unseen - 1e-9 and abs(go.w) <= 0.5 * P.w_look, go
+
+
 def test_too_close_to_advance_it_may_still_turn_away():
     """0.02 m from a marker ahead, the controller asks for an arc that passes closer first: the advance is
     refused but the turn goes through, so the robot can face away (a full stop left it pushing against the
@@ -281,6 +311,25 @@ def test_evading_a_walker_out_of_sight_is_not_turned_back_towards_him():
         sup.observe_persons([person_seen(4, 1.2, 0.9, t0, vx=vx)], t0, (0.0, 0.0, 0.0))
         sup.observe_persons([], t0 + 1.5, aside)
         assert sup.update(0.25, 0.0, state(pose=aside, v=0.25), [], t0 + 1.5, 0.05).action == action
+
+
+def test_a_hidden_walker_coming_at_the_standing_robot_is_stepped_away_from_not_waited_for():
+    """A walker 3 m ahead came at 0.8 m/s and has been out of sight for 0.7 s (hidden behind another person, in
+    front of the robot).  Standing to look for him leaves the robot on his track: it steps out of his way,
+    whatever control asks (here: stand), and does not turn back to look the tick after."""
+    sup, now = warmed()
+    sup.observe_persons([person_seen(3, 3.0, 0.05, now, vx=-0.8)], now, (0.0, 0.0, 0.0))
+    late = now + 0.7
+    sup.observe_persons([], late, (0.0, 0.0, 0.0))
+    d = sup.update(0.0, 0.0, state(), [], late, 0.05)
+    assert d.action == "slow" and (d.v, d.w) != (0.0, 0.0) and "out of his way" in d.reason, d
+    again = sup.update(0.0, 0.0, state(), [], late + 0.05, 0.05)
+    assert again.action == "slow" and (again.v, again.w) == (d.v, d.w), again
+    # one who stood when last seen is looked for (where he is now is unknown)
+    sup, now = warmed()
+    sup.observe_persons([person_seen(3, 1.0, 0.05, now)], now, (0.0, 0.0, 0.0))
+    sup.observe_persons([], now + 0.7, (0.0, 0.0, 0.0))
+    assert sup.update(0.0, 0.0, state(), [], now + 0.7, 0.05).action == "look"
 
 
 def test_a_crossing_walker_out_of_sight_timed_to_meet_the_robot_is_looked_for():
