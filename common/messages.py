@@ -146,6 +146,11 @@ class MappedObject(_Model):
     last_seen: NonNeg
     n_obs: int = Field(ge=1)
     radius: NonNeg = 0.0          # estimated radius [m], fused from p_obj's (0: not estimated)
+    # A tracked person's velocity at last_seen [m/s], world frame, and its 1-σ error per axis (the larger of
+    # the two); v_std 0: not tracked (static objects, the "simple" map), and vx, vy are 0 then.
+    vx: Finite = 0.0
+    vy: Finite = 0.0
+    v_std: NonNeg = 0.0
 
 
 class MapObj(Message):

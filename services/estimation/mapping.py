@@ -263,6 +263,11 @@ class PersonTrack:
     def velocity(self) -> tuple[float, float]:
         return float(self.s[2]), float(self.s[3])
 
+    @property
+    def velocity_std(self) -> float:
+        """1-σ of the velocity estimate, the larger of the two axes [m/s]."""
+        return float(math.sqrt(max(self.P[2, 2], self.P[3, 3], 0.0)))
+
 
 class TrackingMapping(SimpleMapping):
     """"tracking": Simple Mapping for static objects, and a constant-velocity Kalman filter per person.
@@ -273,8 +278,8 @@ class TrackingMapping(SimpleMapping):
     person entry is a PersonTrack: a detection is expected at the track's position predicted to the detection
     time, within motion_max plus 3 σ of that prediction (capped at person_speed_max × the time since he was
     seen), and it updates the filter instead of the moving average.  The published position is the filtered
-    one at last_seen, so map_obj keeps its meaning (where the object was at last_seen) and Prediction's
-    velocity fit over map_obj positions sees the filtered track.  Static objects are associated as in
+    one at last_seen, so map_obj keeps its meaning (where the object was at last_seen), with the filter's
+    velocity and its 1-σ (vx, vy, v_std), which Prediction takes instead of its own fit.  Static objects are associated as in
     "simple", but their position is the running mean of their detections (gain down to STATIC_ALPHA_MIN), not
     the moving average the simple map needs for the persons it also holds."""
 
@@ -295,6 +300,19 @@ class TrackingMapping(SimpleMapping):
         return super().from_config(c, robot_cfg, person_meas_std=c.person_meas_std,
                                    person_accel_std=c.person_accel_std, person_speed0_std=c.person_speed0_std,
                                    person_speed_max=c.person_speed_max)
+
+    @property
+    def objects(self) -> list[MappedObject]:
+        """The confirmed objects; a person's with his filter's velocity and its 1-σ (map_obj vx, vy, v_std)."""
+        keys = {e.id: k for k, e in self._objects.items() if e.id is not None}
+        out = []
+        for o in super().objects:
+            tr = self._tracks.get(keys[o.id])
+            if tr is not None:
+                vx, vy = tr.velocity
+                o = o.model_copy(update={"vx": vx, "vy": vy, "v_std": tr.velocity_std})
+            out.append(o)
+        return out
 
     def velocity(self, id_: int) -> tuple[float, float] | None:
         """The tracked velocity (world frame, m/s) of the published person `id_`; None for other ids."""

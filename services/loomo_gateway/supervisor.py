@@ -39,8 +39,8 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    remembers every mapped person (UnseenPerson, for unseen_memory after his last detection, also after the map
    has dropped him), and checks where a translating command takes the robot until it has stopped against each
    one's growing disc too, and, for a command that does not (standing or turning in place), whether a disc
-   reaches the robot where it stands within look_ahead (not persons behind the robot who do not walk towards
-   it: it drives away from them), unless he was walking at the robot and the command, judged as step 3 judges
+   reaches the robot where it stands within look_ahead (not persons behind the robot, behind its axle and on
+   the way it came, who do not walk towards it: it drives away from them), unless he was walking at the robot and the command, judged as step 3 judges
    its no-pass candidates, keeps further from the disc than standing would (evading a walker turns him out of
    sight; turning back to look put the robot in his way again), or his track runs through where the robot
    stands and one of step 3's no-pass candidates keeps further from it than standing (a walker hidden behind
@@ -50,14 +50,15 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    Mapping sees him again (his memory restarts from the new detection) or the centre has been in view for
    look_wait with nobody there (he is not where he could have gone: forgotten).  Turning in place sweeps
    nothing, so looking is always safe.  With Mapping off (p_obj) there are no person ids and no memory.
-   Persons' velocities: t_obj's; with Prediction off (or for a person it has no trajectory for) the
-   supervisor's own least-squares fit over map_obj's positions of the last second (MapPersonVelocity), for
-   steps 3 and 4.
+   Persons' velocities: t_obj's; with Prediction off (or for a person it has no trajectory for) map_obj's
+   (the tracking map's filter), or else the supervisor's own least-squares fit over map_obj's positions of
+   the last second (MapPersonVelocity), for steps 3 and 4.
 Decisions are published on `safety` (every command) and logged when the action changes.
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -74,6 +75,8 @@ APPROACH_EPS = 1e-3                  # [m] "not getting closer" tolerance for a 
 EVADE_HOLD = 2.0                     # the no-pass candidates (step 3) are judged until this × look_ahead
 EVADE_STICK = 0.05                   # [m] clearance advantage of the no-pass candidate chosen last time
 EVADE_HEADINGS = 12                  # turn-then-drive escapes (step 3): world headings k·360°/12
+TRAVEL_WINDOW = 3.0                  # [s] the robot's way behind it (step 4's "behind") is its displacement over this
+TRAVEL_MIN = 0.3                     # [m] ... if at least this long
 AWAY_MIN = 0.02                      # [m] a move beats standing (step 4) by at least this clearance to a disc
 
 
@@ -284,6 +287,7 @@ class SafetySupervisor:
                              "look_wait and w_look > 0")
         self.p = p
         self._poses: list[tuple[float, tuple[float, float, float]]] = []    # (time, pose), oldest first
+        self._way: deque[tuple[float, float, float]] = deque()               # (time, x, y) over TRAVEL_WINDOW
         self.persons: dict[int, UnseenPerson] = {}                           # step 4's memory, by map id
         self._scan: list[float] | None = None      # step 1b: headings still to look at (None: not begun)
         self.scan_done = p.scan_angle <= 0.0
@@ -342,9 +346,13 @@ class SafetySupervisor:
     def unseen_discs(self, now: float, pose=None) -> list[SupervisedObject]:
         """The discs of the persons out of sight (not detected for seen_time), for step 4; with the robot's `pose`,
         not those behind it (centre behind its axle) who are not walking towards it (APPROACH_MIN): the robot
-        drives away from them, and looking back at everyone it has passed kept it turning on the spot."""
+        drives away from them, and looking back at everyone it has passed kept it turning on the spot.  Behind
+        its axle and behind it on the way it has come (its displacement over TRAVEL_WINDOW, if at least TRAVEL_MIN):
+        a heading that swings on the way back to the path put a standing person beside the way behind the axle,
+        and he set off unseen."""
         p = self.p
         out = []
+        travel = self._travel(pose) if pose is not None else None
         for h in self.persons.values():
             if now - h.t_seen < p.seen_time:
                 continue
@@ -352,6 +360,8 @@ class SafetySupervisor:
                 cx, cy = h.centre(now)
                 dx, dy = pose[0] - cx, pose[1] - cy
                 behind = dx * math.cos(pose[2]) + dy * math.sin(pose[2]) > 0.0
+                if travel is not None:
+                    behind = behind and dx * travel[0] + dy * travel[1] > 0.0
                 if behind and not h.approach_speed(now, pose) > APPROACH_MIN:
                     continue
             out.append(h.disc(now, p.person_accel_unseen, p.person_speed_unseen, p.look_ahead))
@@ -362,6 +372,17 @@ class SafetySupervisor:
         # keep one pose older than seen_time (the reference), drop the rest of the old ones
         while len(self._poses) > 2 and self._poses[1][0] <= now - self.p.seen_time:
             self._poses.pop(0)
+        self._way.append((now, pose[0], pose[1]))
+        while len(self._way) > 2 and self._way[1][0] <= now - TRAVEL_WINDOW:
+            self._way.popleft()
+
+    def _travel(self, pose) -> tuple[float, float] | None:
+        """The unit vector of the robot's displacement over the last TRAVEL_WINDOW; None if under TRAVEL_MIN."""
+        if not self._way:
+            return None
+        _, x0, y0 = self._way[0]
+        d = math.hypot(pose[0] - x0, pose[1] - y0)
+        return None if d < TRAVEL_MIN else ((pose[0] - x0) / d, (pose[1] - y0) / d)
 
     def _pose_seen_time_ago(self, now: float):
         if self._poses and self._poses[0][0] <= now - self.p.seen_time:
@@ -584,13 +605,15 @@ class MapPersonVelocity:
     """The velocity of each person map_obj holds, from his own positions (least-squares slope over the detections
     of the last `window` seconds, at least MIN_SAMPLES spanning MIN_SPAN): what the supervisor predicts persons
     with when Prediction is off or has no trajectory for one (the last check must not depend on an optional
-    pillar).  Written here, not taken from services.prediction: a pillar does not import another."""
+    pillar).  Written here, not taken from services.prediction: a pillar does not import another.  A person the
+    map tracks (map_obj v_std > 0: the tracking map's Kalman filter) has the map's velocity instead."""
     MIN_SAMPLES = 3
     MIN_SPAN = 0.3            # [s]
 
     def __init__(self, window: float = 1.0):
         self.window = float(window)
         self._hist: dict[int, list[tuple[float, float, float]]] = {}     # id -> (last_seen, x, y), oldest first
+        self._tracked: dict[int, tuple[float, float]] = {}                # id -> the map's (vx, vy)
 
     def update(self, msg) -> None:
         ids = set()
@@ -603,10 +626,17 @@ class MapPersonVelocity:
                 h.append((float(o.last_seen), float(o.x), float(o.y)))
             while h and h[0][0] < h[-1][0] - self.window:
                 h.pop(0)
+            if getattr(o, "v_std", 0.0) > 0.0:
+                self._tracked[o.id] = (float(o.vx), float(o.vy))
+            else:
+                self._tracked.pop(o.id, None)
         for id_ in [i for i in self._hist if i not in ids]:
             del self._hist[id_]
+            self._tracked.pop(id_, None)
 
     def velocity(self, id_: int) -> tuple[float, float]:
+        if id_ in self._tracked:
+            return self._tracked[id_]
         h = self._hist.get(id_, [])
         if len(h) < self.MIN_SAMPLES or h[-1][0] - h[0][0] < self.MIN_SPAN:
             return 0.0, 0.0

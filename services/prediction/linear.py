@@ -5,7 +5,11 @@
   time is newer than the id's last one (a map re-publishing an unchanged object adds nothing);
 * velocity = least-squares slope of x(t) and y(t) over those observations with their real stamps (not an
   assumed Δt_perc; with two observations this is exactly Eq. 8).  One observation: zero velocity.
-  No acceleration term (paper: position noise makes it run away);
+  No acceleration term (paper: position noise makes it run away).  When the newest observation carries the
+  map's tracked velocity (map_obj vx, vy with v_std > 0: the tracking map's Kalman filter), that one is taken,
+  with σ_v = max(sigma_v_min, v_std): the filter gates the outliers that bend a fit over a few points (seen: a
+  0.45 m outlier turned a standing person's fitted velocity into 0.53 m/s away from the robot's path, while the
+  filter said 0.02 m/s);
 * trajectory: points at τ = linspace(0, horizon, n_pred + 1) after `now` (the current point plus n_pred
   predictions), x(τ) = x_k + v·(now − t_k + τ) with (t_k, x_k) the newest observation: Eq. 9, carried
   from the observation's time to the publishing time so the point times are real;
@@ -39,6 +43,9 @@ class Observation:
     y: float
     label: str = "object"
     radius: float = 0.0   # estimated object radius [m] (0: not estimated), passed on to t_obj
+    vx: float = 0.0       # the map's tracked velocity [m/s] (map_obj), world frame ...
+    vy: float = 0.0
+    v_std: float = 0.0    # ... and its 1-σ; 0: not tracked (the fit over the observations decides)
 
 
 def ls_velocity(t: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -83,6 +90,7 @@ class ConstantVelocityPredictor:
         self._hist: dict[int, deque] = {}
         self._label: dict[int, str] = {}
         self._radius: dict[int, float] = {}
+        self._map_v: dict[int, tuple[float, float, float]] = {}   # id -> the newest (vx, vy, v_std) of the map
 
     @classmethod
     def from_config(cls, prediction_cfg) -> "ConstantVelocityPredictor":
@@ -106,6 +114,10 @@ class ConstantVelocityPredictor:
                 continue                       # not newer than what we have
             h.append((float(o.t), float(o.x), float(o.y)))
             self._label[o.id] = o.label
+            if o.v_std > 0:
+                self._map_v[o.id] = (float(o.vx), float(o.vy), float(o.v_std))
+            else:
+                self._map_v.pop(o.id, None)
             if o.radius > 0:
                 self._radius[o.id] = float(o.radius)
 
@@ -119,12 +131,16 @@ class ConstantVelocityPredictor:
                 del self._hist[id_]
                 self._label.pop(id_, None)
                 self._radius.pop(id_, None)
+                self._map_v.pop(id_, None)
                 continue
             arr = np.asarray(h)
             if self._label.get(id_, "object") in STATIC_LABELS:
                 # a marker does not walk: the velocity fitted to its depth noise (a few cm/s, in any direction)
                 # made the planner see markers drift and grow; predicted where it is, with sigma_p
                 v, sigma_v = np.zeros(2), 0.0
+            elif id_ in self._map_v:
+                mvx, mvy, mstd = self._map_v[id_]
+                v, sigma_v = np.array([mvx, mvy]), max(self.sigma_v_min, mstd)
             else:
                 v, v_err = ls_velocity_with_error(arr[:, 0], arr[:, 1:3])
                 if len(arr) < 2 or not math.isfinite(v_err):

@@ -2,7 +2,8 @@
 
 Input, chosen by estimation.mapping.active:
 * mapping on: map_obj (world frame, ids from the map); each object's last_seen is its observation time,
-  so an object the map did not see again adds no observation;
+  so an object the map did not see again adds no observation; a tracked person's velocity (vx, vy, v_std)
+  comes with it;
 * mapping off: p_obj (base_link) placed in the world with the x_v interpolated at the p_obj stamp (never
   robot-frame positions published as global, bug §f.8), ids from a short-memory nearest-neighbour tracker
   (tracker.py: Mapping's one-to-one association, raw positions, forgotten after prediction.track_memory s
@@ -25,7 +26,7 @@ POSE_WAIT = 0.2           # how long a p_obj may wait for an x_v covering its st
 
 
 def map_observations(map_msg) -> list[Observation]:
-    return [Observation(o.id, o.last_seen, o.x, o.y, o.label, o.radius) for o in map_msg.objects]
+    return [Observation(o.id, o.last_seen, o.x, o.y, o.label, o.radius, o.vx, o.vy, o.v_std) for o in map_msg.objects]
 
 
 def run(ctx: ServiceContext) -> None:

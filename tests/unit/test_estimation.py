@@ -317,6 +317,18 @@ def test_tracking_keeps_a_walker_through_a_detection_gap_where_simple_mapping_lo
     vx, vy = mp.velocity(1)
     assert math.hypot(vx - v[0], vy - v[1]) < 0.06
     assert mp.velocity(99) is None
+    # map_obj carries it, with its 1-σ (below the filter's start, 0.7 m/s, after 5 s of detections)
+    (o,) = mp.objects
+    assert (o.vx, o.vy) == (vx, vy) and 0.0 < o.v_std < 0.2
+
+
+def test_the_map_publishes_no_velocity_for_static_objects():
+    mp = TrackingMapping(10.0, 0.5, 30.0, min_obs=2)
+    for k in range(5):
+        objs = mp.update([det(1.5, 0.2), det(2.5, -0.4, "person")], (0.0, 0.0, 0.0), 0.2 * k)
+    marker, person = sorted(objs, key=lambda o: o.label)
+    assert (marker.vx, marker.vy, marker.v_std) == (0.0, 0.0, 0.0)
+    assert person.v_std > 0.0 and math.hypot(person.vx, person.vy) < 0.05      # he stands
 
 
 def test_a_walker_seen_by_boxes_cut_by_the_image_side_keeps_his_track_across_the_ray():

@@ -53,6 +53,23 @@ def test_least_squares_averages_noise():
     assert traj.vx == pytest.approx(0.5, abs=0.03) and traj.vy == pytest.approx(0.0, abs=0.03)
 
 
+def test_the_maps_tracked_velocity_is_taken_over_the_fit_an_outlier_bends():
+    """A standing person, one observation 0.45 m off: the 5-point fit is bent by it, the map's filter is not."""
+    xs = [2.0, 2.0, 2.0, 2.0, 2.45]
+    fit, tracked = predictor(n_past=5), predictor(n_past=5)
+    for k, x in enumerate(xs):
+        fit.observe([Observation(1, 0.2 * k, x, 0.0, "person")])
+        tracked.observe([Observation(1, 0.2 * k, x, 0.0, "person", vx=0.02, vy=0.0, v_std=0.15)])
+    (bent,), (kept,) = fit.predict(0.8), tracked.predict(0.8)
+    assert bent.vx > 0.3
+    assert (kept.vx, kept.vy) == (0.02, 0.0)
+    # its σ_v is the map's (above sigma_v_min): the points' uncertainty grows with it
+    assert kept.points[-1].sigma == pytest.approx(math.hypot(0.05, 0.15 * 2.0))
+    # without the map's velocity (v_std 0), the fit again
+    tracked.observe([Observation(1, 1.0, 2.45, 0.0, "person")])
+    assert tracked.predict(1.0)[0].vx != 0.02
+
+
 def test_a_marker_is_predicted_where_it_is_whatever_its_depth_noise():
     """Class "object" (a static marker) does not move: its noisy positions give no velocity (they made markers
     drift and grow in the planner's view)."""

@@ -392,6 +392,21 @@ def test_a_person_out_of_sight_behind_the_robot_matters_only_if_he_walks_at_it()
     d = sup.update(0.0, 0.0, state(), [], late, 0.05)
     assert d.action == "look" and d.object_id == 6 and abs(d.w) > 0.0
 
+def test_behind_is_judged_by_the_way_the_robot_came_as_well_as_by_its_heading():
+    """The robot drove 0.75 m along x and its heading swung to 0.95 rad on the way back to its path: a standing
+    person out of sight at its right front, beside the way ahead, is behind its axle but not behind it on its
+    way, and is looked for; one beside the way it has come is not."""
+    for px, looked_for in ((0.95, True), (0.3, False)):
+        sup = SafetySupervisor(P)
+        for k in range(61):                                  # 3 s at 0.25 m/s along x
+            sup.update(0.0, 0.0, state((0.0125 * k, 0.0, 0.0), v=0.25), [], 0.05 * k, 0.0)
+        now = 3.0
+        pose = (0.75, 0.0, 0.95)
+        sup.observe_persons([person_seen(4, px, -0.6, now)], now, pose)
+        sup.observe_persons([], now + 0.7, pose)
+        assert bool(sup.unseen_discs(now + 0.7, pose)) == looked_for, px
+
+
 def test_the_look_around_once_begun_goes_on_while_control_lives_and_stops_when_it_dies():
     """Control's (0, 0) (its plan went away) does not leave the robot halfway round; a dead controller (the
     gateway's deadline passed) stops it."""
@@ -430,3 +445,21 @@ def test_with_prediction_off_map_persons_move_on_at_their_own_velocity():
     assert (q.vx, q.vy) == pytest.approx((0.5, 0.0))
     vel.update(m.MapObj(header=m.Header(stamp=11.0, seq=0, source="t", frame="world"), objects=[]))
     assert vel.velocity(4) == (0.0, 0.0)                      # forgotten with the map's entry
+
+
+def test_with_prediction_off_a_person_the_map_tracks_has_the_maps_velocity():
+    """map_obj carries the tracking map's velocity (v_std > 0): the supervisor takes it rather than its own fit,
+    which an outlier bends (a standing person, one position 0.45 m off)."""
+    from services.loomo_gateway.supervisor import MapPersonVelocity
+
+    def map_at(t, x, tracked):
+        extra = {"vx": 0.02, "vy": 0.0, "v_std": 0.1} if tracked else {}
+        return m.MapObj(header=m.Header(stamp=t, seq=0, source="t", frame="world"), objects=[
+            m.MappedObject(id=4, x=x, y=0.0, label="person", first_seen=0, last_seen=t, n_obs=3, **extra)])
+
+    for tracked in (False, True):
+        vel = MapPersonVelocity()
+        for k, x in enumerate((2.0, 2.0, 2.0, 2.0, 2.45)):
+            vel.update(map_at(10.0 + 0.2 * k, x, tracked))
+        vx, _ = vel.velocity(4)
+        assert (vx == 0.02) if tracked else (vx > 0.3), vx

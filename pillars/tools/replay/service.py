@@ -98,6 +98,16 @@ def parse_sets(sets: list[str]) -> dict:
     return out
 
 
+def _in_current_schema(name: str, msg: dict) -> dict:
+    """A message as the current schema decodes it: a field added since a recording was made takes its default
+    (docs/wire-format.md: old messages decode with it), so a replay compares values, not schema versions; a
+    message the schema refuses is compared as it is."""
+    try:
+        return TOPICS[name].model.model_validate(msg).model_dump(mode="python")
+    except Exception:
+        return msg
+
+
 def replay_service(rec_path: str | Path, service: str, atol: float = 1e-6, rtol: float = 1e-6,
                    pace: str = "lockstep", speed: float = 1.0, sets: list[str] | None = None,
                    keep_budget: bool = False, work_dir: Path | None = None, echo: bool = False) -> ReplayResult:
@@ -205,7 +215,8 @@ def replay_service(rec_path: str | Path, service: str, atol: float = 1e-6, rtol:
                 tr.lines.append(f"{name} #{tr.recorded - 1} (t={stamp:.3f}): no output in the replay")
             continue
         tr.compared += 1
-        diffs = compare(tk.output.msg, mine[0], atol, rtol, ignored=ent.compare_ignores)
+        diffs = compare(_in_current_schema(name, tk.output.msg), _in_current_schema(name, mine[0]), atol, rtol,
+                        ignored=ent.compare_ignores)
         if len(mine) > 1:
             diffs.append(f"{len(mine)} messages replayed for this tick")
         if diffs:
