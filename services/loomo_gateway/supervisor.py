@@ -77,6 +77,7 @@ EVADE_STICK = 0.05                   # [m] clearance advantage of the no-pass ca
 EVADE_HEADINGS = 12                  # turn-then-drive escapes (step 3): world headings k·360°/12
 TRAVEL_WINDOW = 3.0                  # [s] the robot's way behind it (step 4's "behind") is its displacement over this
 TRAVEL_MIN = 0.3                     # [m] ... if at least this long
+BEHIND_COS = 0.5                     # "behind" (step 4): within acos(0.5) = 60° of straight behind the robot
 AWAY_MIN = 0.02                      # [m] a move beats standing (step 4) by at least this clearance to a disc
 
 
@@ -345,11 +346,12 @@ class SafetySupervisor:
 
     def unseen_discs(self, now: float, pose=None) -> list[SupervisedObject]:
         """The discs of the persons out of sight (not detected for seen_time), for step 4; with the robot's `pose`,
-        not those behind it (centre behind its axle) who are not walking towards it (APPROACH_MIN): the robot
-        drives away from them, and looking back at everyone it has passed kept it turning on the spot.  Behind
-        its axle and behind it on the way it has come (its displacement over TRAVEL_WINDOW, if at least TRAVEL_MIN):
-        a heading that swings on the way back to the path put a standing person beside the way behind the axle,
-        and he set off unseen."""
+        not those behind it who are not walking towards it (APPROACH_MIN): the robot drives away from them, and
+        looking back at everyone it has passed kept it turning on the spot.  Behind: within 60° of straight
+        behind (BEHIND_COS), both by its heading and by the way it has come (its displacement over TRAVEL_WINDOW,
+        if at least TRAVEL_MIN).  Not a person abeam: behind the axle by 0.05 m at 2.6 m to the right, a standing
+        person was not looked for and set off unseen into the robot's way; nor one a swinging heading puts
+        behind the axle beside the way ahead."""
         p = self.p
         out = []
         travel = self._travel(pose) if pose is not None else None
@@ -359,9 +361,10 @@ class SafetySupervisor:
             if pose is not None:
                 cx, cy = h.centre(now)
                 dx, dy = pose[0] - cx, pose[1] - cy
-                behind = dx * math.cos(pose[2]) + dy * math.sin(pose[2]) > 0.0
+                reach = BEHIND_COS * math.hypot(dx, dy)
+                behind = dx * math.cos(pose[2]) + dy * math.sin(pose[2]) > reach
                 if travel is not None:
-                    behind = behind and dx * travel[0] + dy * travel[1] > 0.0
+                    behind = behind and dx * travel[0] + dy * travel[1] > reach
                 if behind and not h.approach_speed(now, pose) > APPROACH_MIN:
                     continue
             out.append(h.disc(now, p.person_accel_unseen, p.person_speed_unseen, p.look_ahead))

@@ -392,6 +392,16 @@ def test_a_person_out_of_sight_behind_the_robot_matters_only_if_he_walks_at_it()
     d = sup.update(0.0, 0.0, state(), [], late, 0.05)
     assert d.action == "look" and d.object_id == 6 and abs(d.w) > 0.0
 
+def test_a_standing_person_abeam_is_looked_for_one_well_behind_is_not():
+    """Out of sight 2.6 m to the right and a little behind the axle (2°): not behind, looked for; 1 m straight
+    behind: not."""
+    for (px, py), looked_for in (((-0.09, -2.6), True), ((-1.0, 0.0), False)):
+        sup, now = warmed()
+        sup.observe_persons([person_seen(4, px, py, now)], now, (0.0, 0.0, 0.0))
+        sup.observe_persons([], now + 0.7, (0.0, 0.0, 0.0))
+        assert bool(sup.unseen_discs(now + 0.7, (0.0, 0.0, 0.0))) == looked_for, (px, py)
+
+
 def test_behind_is_judged_by_the_way_the_robot_came_as_well_as_by_its_heading():
     """The robot drove 0.75 m along x and its heading swung to 0.95 rad on the way back to its path: a standing
     person out of sight at its right front, beside the way ahead, is behind its axle but not behind it on its
