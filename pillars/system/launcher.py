@@ -28,15 +28,28 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
         pass
 
 
+def _ephemeral_ports() -> tuple[int, int]:
+    """The range the kernel takes outgoing connections' local ports from (Linux; its default elsewhere)."""
+    try:
+        lo, hi = (int(v) for v in open("/proc/sys/net/ipv4/ip_local_port_range").read().split()[:2])
+        return lo, hi
+    except (OSError, ValueError):
+        return 32768, 60999
+
+
 def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A free port on 127.0.0.1 to listen on."""
+    return free_port_block(1)
 
 
-def free_port_block(n: int, start: int = 20000, stop: int = 60000) -> int:
-    """First port p such that p .. p+n-1 are all free on 127.0.0.1 (the robot needs 6 in a row)."""
+def free_port_block(n: int, start: int = 10000, stop: int | None = None) -> int:
+    """A port p such that p .. p+n-1 are all free on 127.0.0.1 (the robot needs 6 in a row), below the kernel's
+    ephemeral range: a port picked inside it, free when checked, was taken by some outgoing connection (a Zenoh
+    session's, of a run in parallel) before the simulated Loomo listened on it ("Address already in use")."""
     import random
+    if stop is None:
+        lo, hi = _ephemeral_ports()
+        stop = lo if lo - start > 1000 else 65536        # an ephemeral range reaching down to `start`: all ports
     for _ in range(200):
         base = random.randrange(start, stop - n)
         socks = []
