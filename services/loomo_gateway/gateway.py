@@ -22,7 +22,8 @@ from collections import deque
 from common import loomo as lp
 from common import messages as m
 from common.clock import Clock
-from common.geometry import wrap
+from common.geometry import body_to_world, world_to_body, wrap
+from common.pose_history import PoseHistory
 
 from .command_gate import CommandGate
 from .supervisor import (MapPersonVelocity, SafetySupervisor, SupervisorParams, merge_objects, objects_from_map_obj,
@@ -66,6 +67,30 @@ def extent_width(box: lp.Box, image_w: float) -> float:
     if box.cx - 0.5 * box.w <= BORDER_PX or box.cx + 0.5 * box.w >= image_w - BORDER_PX:
         return 0.0
     return box.w
+
+
+DEPTH_SHIFT_MAX = 0.5   # a slot is dropped when its object moved more than this fraction of its box's width in the
+#                        image between the boxes' frame and the robot's depth frame (depth_frame_mismatch)
+
+
+def depth_frame_mismatch(p: tuple[float, float], pose_image, pose_depth, box_w_px: float, fx_px: float) -> bool:
+    """True when the robot's depth lookup of one slot cannot have hit the object its box was drawn around.
+
+    The robot looks every box frame up in the newest depth image it has sent (original-system.md §c.1), not in
+    the image the boxes were found in: while the robot turns at 1 rad/s, one camera period (0.1 s) moves a
+    marker 31 px across the image, more than its box is wide, and the lookup measures the floor or the wall
+    behind: the answer is a phantom on the box's bearing at a wrong range (seen here as two phantom markers
+    after a turn in place, one 0.3 m from the goal, which blocked the run for good).  p: the answered point
+    (body frame at pose_image, the boxes' image time); pose_image, pose_depth: the odometry poses at the
+    two frames' times.  The object's column moves by fx·|y/x − y'/x'| (p' = p seen from pose_depth); more
+    than DEPTH_SHIFT_MAX of the box's width leaves less than half the box on it."""
+    if box_w_px <= 0.0 or fx_px <= 0.0 or p[0] <= 0.0:
+        return False
+    wx, wy = body_to_world(pose_image, p[0], p[1])
+    x2, y2 = world_to_body(pose_depth, wx, wy)
+    if x2 <= 0.0:
+        return True
+    return fx_px * abs(p[1] / p[0] - y2 / x2) > DEPTH_SHIFT_MAX * box_w_px
 
 
 def positions_to_objects(slots: list[tuple[float, float] | None], labels: list[str] | None = None,
@@ -112,10 +137,14 @@ class LoomoGateway:
         self._positions = lp.FrameValidator("positions (+3)", lp.decode_positions, self.log)
         self._positions_pred = lp.FrameValidator("positions (+4)", lp.decode_positions, self.log)
         self.counts = {"camera": 0, "x_imu": 0, "p_obj": 0, "bboxes_sent": 0, "cmds_sent": 0, "bboxes_refused": 0}
-        # (image stamp, box labels, box widths [robot px] by slot) of box frames sent and not yet answered (FIFO;
-        # cleared when either port reconnects): the answer's positions get the stamp, the labels and the
-        # extents of the boxes they come from
-        self._box_stamps: deque[tuple[float, list[str], list[float]]] = deque(maxlen=8)
+        # (image stamp, box labels, extent widths, box widths [robot px] by slot, stamp of the newest camera frame
+        # when sent) of box frames sent and not yet answered (FIFO; cleared when either port reconnects): the
+        # answer's positions get the stamp, the labels and the extents of the boxes they come from, and the
+        # last stamp tells which depth image the robot looked them up in (depth_frame_mismatch)
+        self._box_stamps: deque[tuple[float, list[str], list[float], list[float], float | None]] = deque(maxlen=8)
+        self._newest_image: float | None = None
+        self._odom = PoseHistory(horizon=3.0, tolerance=0.25)      # x_imu poses, for depth_frame_mismatch
+        self._mismatch_logged = -1e9
         self._box_lock = threading.Lock()
         g = cfg.gateway
         handlers = {lp.PORT_IMAGE: self._on_image, lp.PORT_STATE: self._on_state,
@@ -255,19 +284,47 @@ class LoomoGateway:
             if self.clients[lp.PORT_BOXES].send(frame):
                 self.counts["bboxes_sent"] += 1
                 self._box_stamps.append((msg.image_stamp, [b.label for b in msg.boxes[:lp.N_SLOTS]],
-                                         [extent_width(b, self.width) for b in boxes]))
+                                         [extent_width(b, self.width) for b in boxes], [b.w for b in boxes],
+                                         self._newest_image))
 
     # -- robot -> pipeline ------------------------------------------------------------------------------------
     def _on_image(self, frame: bytes) -> None:
-        self._pub_camera.publish(stamp=self.clock.now(), width=self.width, height=self.height, encoding="bgr8",
-                                 data=frame)
+        now = self.clock.now()
+        self._pub_camera.publish(stamp=now, width=self.width, height=self.height, encoding="bgr8", data=frame)
+        self._newest_image = now
         self.counts["camera"] += 1
+
+    def _drop_mismatched(self, slots, image_stamp: float, depth_stamp: float | None, box_w: list[float]):
+        """Slots whose depth lookup missed their object (depth_frame_mismatch) -> None (no detection), counted in
+        counts["p_obj_mismatched"] and logged at most once per LOG_EVERY.  Kept as they are when either pose
+        is unknown: no evidence of a mismatch."""
+        if depth_stamp is None or depth_stamp <= image_stamp:
+            return slots
+        pose_image, pose_depth = self._odom.at(image_stamp), self._odom.at(depth_stamp)
+        if pose_image is None or pose_depth is None:
+            return slots
+        out, dropped = list(slots), 0
+        for i, p in enumerate(slots):
+            if p is not None and i < len(box_w) and depth_frame_mismatch(p, pose_image, pose_depth, box_w[i],
+                                                                         self.fx):
+                out[i], dropped = None, dropped + 1
+        if dropped:
+            self.counts["p_obj_mismatched"] = self.counts.get("p_obj_mismatched", 0) + dropped
+            now = self.clock.now()
+            if now - self._mismatch_logged >= LOG_EVERY:
+                self._mismatch_logged = now
+                self.log.info("p_obj: %d slot(s) dropped: the robot turned %.1f° between the boxes' image and its "
+                              "depth image, the lookup missed them (%d so far)", dropped,
+                              math.degrees(abs(wrap(pose_depth[2] - pose_image[2]))), self.counts["p_obj_mismatched"])
+        return out
 
     def _on_state(self, frame: bytes) -> None:
         s = self._state(frame)
         if s is None:
             return
-        self._pub_x_imu.publish(stamp=self.clock.now(), x=s.x, y=s.y, theta=wrap(s.theta), v=s.v, w=s.w)
+        now = self.clock.now()
+        self._pub_x_imu.publish(stamp=now, x=s.x, y=s.y, theta=wrap(s.theta), v=s.v, w=s.w)
+        self._odom.add(now, (s.x, s.y, s.theta))
         self.counts["x_imu"] += 1
 
     def _on_positions(self, frame: bytes) -> None:
@@ -275,6 +332,8 @@ class LoomoGateway:
         if slots is None:
             return
         with self._box_lock:
-            stamp, labels, widths = self._box_stamps.popleft() if self._box_stamps else (self.clock.now(), [], [])
+            stamp, labels, widths, box_w, depth_stamp = (self._box_stamps.popleft() if self._box_stamps
+                                                         else (self.clock.now(), [], [], [], None))
+        slots = self._drop_mismatched(slots, stamp, depth_stamp, box_w)
         self._pub_p_obj.publish(stamp=stamp, objects=positions_to_objects(slots, labels, widths, self.fx))
         self.counts["p_obj"] += 1

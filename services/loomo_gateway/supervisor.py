@@ -597,11 +597,20 @@ class SafetySupervisor:
 
 # ---- the supervisor's view of the pipeline's messages ------------------------------------------------------
 def _radius(params: SupervisorParams, label: str, extent: float) -> float:
-    """An object's own radius: its estimate, but never less than what the planner assumes for its class
-    (a box cut by the image border underestimates it)."""
+    """An object's own radius, by the planner's rule (services.planning.obstacles.safety_radius less the robot's
+    footprint and margin): a static object's estimate when there is one, else what the planner assumes for its
+    class; a person's body radius under his box's width, never less than the default (his box is his widest
+    pose's, arms and legs change it frame by frame).  The two must agree: the planner's fallback plans keep a
+    floor of this supervisor's margin plus the controller's tracking error from the contact radius, and with a
+    0.12 m floor here for a 0.09 m marker, a fallback plan past it left 0.03 m instead of 0.06 m; the robot
+    tracking it was pinned against the marker for good (mixed_sizes, blocked).  A box cut by the image's side
+    carries no extent (the gateway's extent_width), and the map shrinks an estimate only slowly."""
     default = params.default_radius.get(label, params.default_radius.get("object", 0.12))
-    body = float(extent) / (PERSON_WIDTH_RATIO if label == "person" else 1.0) if extent > 0 else 0.0
-    return max(default, body)
+    if not (extent > 0 and math.isfinite(extent)):
+        return default
+    if label == "person":
+        return max(default, float(extent) / PERSON_WIDTH_RATIO)
+    return float(extent)
 
 
 class MapPersonVelocity:

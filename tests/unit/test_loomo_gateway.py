@@ -6,7 +6,7 @@ import pytest
 from common import loomo as lp
 from common import messages as m
 from services.loomo_gateway.command_gate import CommandGate
-from services.loomo_gateway.gateway import bboxes_to_boxes, positions_to_objects
+from services.loomo_gateway.gateway import bboxes_to_boxes, depth_frame_mismatch, positions_to_objects
 
 
 def hdr(valid=True, stamp=1.0):
@@ -56,3 +56,22 @@ def test_bboxes_rescaled_to_robot_image_and_capped():
 def test_positions_to_objects_keeps_non_empty_slots():
     objs = positions_to_objects([(1.0, 0.0), None, (0.0, 0.5), None, None])
     assert [(o.x, o.y, o.label) for o in objs] == [(1.0, 0.0, "object"), (0.0, 0.5, "object")]
+
+
+def test_depth_frame_mismatch_drops_a_slot_the_turn_moved_off_its_box():
+    """The robot looks boxes up in its newest depth image: a turn between the boxes' image and that one moves the
+    object across the image; more than half its box's width and the lookup measured something else."""
+    fx = lp.focal_length_px(1)
+    p = (2.0, 0.3)                                   # a marker 2 m ahead, 0.3 m to the left
+    pose = (0.0, 0.0, 0.0)
+    # 0.1 s at 1 rad/s: the column moves fx * (tan 8.5° − tan(8.5° − 5.7°)) ≈ 31 px, more than half a 20-px box
+    assert depth_frame_mismatch(p, pose, (0.0, 0.0, 0.1), 20.0, fx)
+    assert not depth_frame_mismatch(p, pose, (0.0, 0.0, 0.1), 80.0, fx)      # a wide box still covers it
+    # 0.1 s at 0.1 rad/s: 3 px, kept
+    assert not depth_frame_mismatch(p, pose, (0.0, 0.0, 0.01), 20.0, fx)
+    # driving straight at 0.5 m/s for 0.1 s barely moves an object 2 m ahead
+    assert not depth_frame_mismatch(p, pose, (0.05, 0.0, 0.0), 20.0, fx)
+    # behind the camera in the depth frame: nothing of it can be in the lookup
+    assert depth_frame_mismatch((0.5, 0.0), pose, (0.0, 0.0, 2.0), 200.0, fx)
+    # no width or no focal length: no evidence, kept
+    assert not depth_frame_mismatch(p, pose, (0.0, 0.0, 0.5), 0.0, fx)

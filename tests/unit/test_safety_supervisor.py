@@ -473,3 +473,18 @@ def test_with_prediction_off_a_person_the_map_tracks_has_the_maps_velocity():
             vel.update(map_at(10.0 + 0.2 * k, x, tracked))
         vx, _ = vel.velocity(4)
         assert (vx == 0.02) if tracked else (vx > 0.3), vx
+
+
+@pytest.mark.parametrize("label,extent", [("object", 0.0), ("object", 0.05), ("object", 0.09), ("object", 0.4),
+                                          ("person", 0.0), ("person", 0.2), ("person", 0.45)])
+def test_object_radius_agrees_with_the_planners_contact_radius(label, extent):
+    """The planner's fallback plans keep the supervisor's margin plus the tracking error from the contact radius:
+    the supervisor must measure clearance from the same circle (a 0.12-m floor for a 0.09-m marker here pinned
+    the robot against it in mixed_sizes)."""
+    from services.planning.obstacles import safety_radius
+    _, contact = safety_radius(CFG.planning, label, extent, CFG.robot.footprint_radius)
+    msg = m.MapObj(header=m.Header(stamp=0.0, seq=0, source="t", frame="world"),
+                   objects=[m.MappedObject(id=1, x=1.0, y=0.0, label=label, first_seen=0.0, last_seen=0.0, n_obs=3,
+                                            radius=extent)])
+    ob, = objects_from_map_obj(msg, P_DEFAULT)
+    assert ob.radius + P_DEFAULT.footprint == pytest.approx(contact, abs=1e-9)
