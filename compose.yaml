@@ -67,6 +67,7 @@ services:
     - services.loomo_gateway
     environment:
       PILLARS_ROUTER: tcp/router:7447
+      PILLARS_STATE_DIR: /tmp/pillars-state
       PILLARS_ROBOT_HOST: loomo_sim
     depends_on:
       router:
@@ -95,6 +96,7 @@ services:
     - services.perception
     environment:
       PILLARS_ROUTER: tcp/router:7447
+      PILLARS_STATE_DIR: /tmp/pillars-state
     depends_on:
       router:
         condition: service_healthy
@@ -120,6 +122,7 @@ services:
     - services.estimation
     environment:
       PILLARS_ROUTER: tcp/router:7447
+      PILLARS_STATE_DIR: /tmp/pillars-state
     depends_on:
       router:
         condition: service_healthy
@@ -145,6 +148,7 @@ services:
     - services.prediction
     environment:
       PILLARS_ROUTER: tcp/router:7447
+      PILLARS_STATE_DIR: /tmp/pillars-state
     depends_on:
       router:
         condition: service_healthy
@@ -170,6 +174,7 @@ services:
     - services.planning
     environment:
       PILLARS_ROUTER: tcp/router:7447
+      PILLARS_STATE_DIR: /tmp/pillars-state
     depends_on:
       router:
         condition: service_healthy
@@ -195,6 +200,7 @@ services:
     - services.control
     environment:
       PILLARS_ROUTER: tcp/router:7447
+      PILLARS_STATE_DIR: /tmp/pillars-state
     depends_on:
       router:
         condition: service_healthy

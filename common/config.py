@@ -45,6 +45,10 @@ class RobotConfig(_Section):
     base_port: int = Field(8080, ge=1, le=65530)         # protocol ports are base_port .. base_port+5
     image_downscale: int = Field(2, ge=1, le=16)         # IMG_DOWNSCALE: images are 640/ds x 480/ds
     camera_fov_half: float = Field(0.47, gt=0, lt=1.6)   # depth camera half field of view [rad] (~27°, §e.8)
+    # The robot side's own watchdog: no command frame on +0 for this long and the robot stops (the simulated Loomo;
+    # for the real app: docs/wire-format.md, "The Loomo socket protocol").  The gateway sends one every
+    # gateway.command_period.
+    command_timeout: float = Field(0.5, gt=0)
 
     @model_validator(mode="after")
     def _caps(self):
@@ -284,6 +288,9 @@ class PillarsConfig(_Section):
         if self.planning.horizon < self.control.horizon:
             # Paper §3.4: the path planning horizon must exceed the control horizon.
             raise ValueError("planning.horizon must be >= control.horizon")
+        if self.robot.command_timeout < 2.0 * self.gateway.command_period:
+            # one late frame must not stop the robot
+            raise ValueError("robot.command_timeout must be >= 2 × gateway.command_period")
         return self
 
 

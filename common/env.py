@@ -4,6 +4,8 @@ every algorithm parameter comes from the configuration file.
 PILLARS_ROUTER   Zenoh endpoint every service connects to, e.g. tcp/10.0.0.2:7447 (overrides transport.connect)
 PILLARS_CONFIG   path of the configuration file (overridden by --config)
 PILLARS_ROBOT_HOST  address of the Loomo (or simulated Loomo) for the gateway (overrides robot.host)
+PILLARS_STATE_DIR   directory where a pillar keeps what must survive its restart (estimation's world origin);
+                    unset: nothing is kept (`pillars run` and `pillars up` set a fresh one per session)
 """
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ ENV_VARS = {
     "PILLARS_ROUTER": "Zenoh endpoint to connect to (overrides transport.connect)",
     "PILLARS_CONFIG": "configuration file path (overridden by --config)",
     "PILLARS_ROBOT_HOST": "robot address for the gateway (overrides robot.host)",
+    "PILLARS_STATE_DIR": "directory for state that survives a pillar's restart (unset: none kept)",
 }
 
 

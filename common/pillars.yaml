@@ -15,6 +15,7 @@ robot:
   base_port: 8080
   image_downscale: 2
   camera_fov_half: 0.47
+  command_timeout: 0.5             # the robot side stops on its own when no command frame comes for this long [s]
 clock:
   rate: 1.0
   epoch: 0.0

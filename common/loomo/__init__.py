@@ -5,7 +5,7 @@
 """
 from common.loomo.frames import (BOXES, CMD, DECODERS, N_SLOTS, PORT_BOXES, PORT_CMD, PORT_IMAGE, PORT_POS_MAP,
                                  PORT_POS_PRED, PORT_STATE, PORTS, POSITIONS, STATE, Box, FrameReader,
-                                 FrameValidator, OdomState, PortSpec, ProtocolError, decode_boxes, decode_cmd,
+                                 FrameValidator, OdomState, PortSpec, ProtocolError, StatePlausibility, decode_boxes, decode_cmd,
                                  decode_image, decode_positions, decode_state, encode_boxes, encode_cmd,
                                  encode_image, encode_positions, encode_state, focal_length_px, image_size)
 from common.loomo.link import ProtocolClient, ProtocolServer
@@ -14,4 +14,4 @@ __all__ = ["BOXES", "CMD", "DECODERS", "N_SLOTS", "PORT_BOXES", "PORT_CMD", "POR
            "PORT_POS_PRED", "PORT_STATE", "PORTS", "POSITIONS", "STATE", "Box", "FrameReader", "FrameValidator",
            "OdomState", "PortSpec", "ProtocolError", "decode_boxes", "decode_cmd", "decode_image",
            "decode_positions", "decode_state", "encode_boxes", "encode_cmd", "encode_image", "encode_positions",
-           "encode_state", "focal_length_px", "image_size", "ProtocolClient", "ProtocolServer"]
+           "encode_state", "focal_length_px", "image_size", "ProtocolClient", "ProtocolServer", "StatePlausibility"]

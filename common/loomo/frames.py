@@ -31,6 +31,7 @@ partially used.
 """
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import struct
@@ -233,30 +234,84 @@ DECODERS: dict[int, Callable] = {PORT_CMD: decode_cmd, PORT_STATE: decode_state,
 
 
 # ---- framing -------------------------------------------------------------------------------------------------
+LOG_EVERY_S = 10.0    # [s] a flood of implausible frames logs its first five, then one line per this
+RESYNC_AFTER = 3      # implausible frames in a row that make a checking FrameReader look for the frame boundary
+
+
 class FrameReader:
     """Accumulates a byte stream and yields whole fixed-size frames only.
 
     A partial frame is kept until the rest arrives (never dropped mid-connection).  Call reset() when a new
-    connection starts: bytes of a dead connection must not be glued to the next one."""
+    connection starts: bytes of a dead connection must not be glued to the next one.
 
-    def __init__(self, frame_size: int):
+    With `check(frame) -> bool` (plausibility: finite, within physical bounds, continuous with what came before;
+    called once per frame, in order), frames that fail it are never yielded (counted in `rejected`), and after
+    RESYNC_AFTER of them in a row the reader resynchronises: the protocol has no frame markers, so one stray or
+    lost byte misaligns every later frame (measured: one stray byte on the odometry port turned all later odometry
+    into v = −1.07e8 m/s).  It tries every byte offset of the bytes held (the failed frames and what follows) and
+    moves the boundary to the first at which RESYNC_AFTER frames in a row follow each other and the last good frame
+    by `check_pair(a, b)` (pure: b plausible and consistent with a), counted in `resyncs`; none found, it searches
+    again after RESYNC_AFTER more failed frames (it keeps 2 × RESYNC_AFTER of them, so every boundary is tried)."""
+
+    def __init__(self, frame_size: int, check: Callable[[bytes], bool] | None = None,
+                 check_pair: Callable[[bytes, bytes], bool] | None = None):
         if frame_size <= 0:
             raise ValueError("frame size must be > 0")
+        if check_pair is not None and check is None:
+            raise ValueError("check_pair needs check")
         self.frame_size = frame_size
+        self.check, self.check_pair = check, check_pair
         self._buf = bytearray()
+        self._failed = bytearray()     # the implausible frames in a row (at most 2 × RESYNC_AFTER)
+        self._since_search = 0         # rejected frames since the last search (one search per RESYNC_AFTER)
+        self._last_good: bytes | None = None
         self.frames = 0
+        self.rejected = 0
+        self.resyncs = 0
+        self.skipped_bytes = 0         # bytes dropped to move the frame boundary
 
     def feed(self, data: bytes) -> list[bytes]:
         self._buf += data
-        n = len(self._buf) // self.frame_size
-        if n == 0:
-            return []
-        end = n * self.frame_size
-        chunk = bytes(self._buf[:end])
-        del self._buf[:end]
-        self.frames += n
         fs = self.frame_size
-        return [chunk[i * fs:(i + 1) * fs] for i in range(n)]
+        out: list[bytes] = []
+        while True:
+            if (self.check_pair is not None and self._since_search >= RESYNC_AFTER
+                    and len(self._failed) >= RESYNC_AFTER * fs):
+                self._since_search = 0
+                if self._resync():
+                    continue
+            if len(self._buf) < fs:
+                return out
+            frame = bytes(self._buf[:fs])
+            del self._buf[:fs]
+            if self.check is None or self.check(frame):
+                self._failed.clear()
+                self._since_search = 0
+                self._last_good = frame
+                self.frames += 1
+                out.append(frame)
+                continue
+            self.rejected += 1
+            self._since_search += 1
+            self._failed += frame
+            if len(self._failed) > 2 * RESYNC_AFTER * fs:
+                del self._failed[:fs]
+
+    def _resync(self) -> bool:
+        """Move the frame boundary to where RESYNC_AFTER frames in a row check out; True if it moved."""
+        fs, n = self.frame_size, RESYNC_AFTER
+        data = bytes(self._failed) + bytes(self._buf)
+        # boundaries within the failed frames (and one frame beyond): the frames after them are in the data held
+        for off in range(1, min(len(data) - n * fs, len(self._failed) + fs) + 1):
+            frames = [data[off + i * fs:off + (i + 1) * fs] for i in range(n)]
+            chain = ([self._last_good] if self._last_good is not None else []) + frames
+            if all(self.check_pair(a, b) for a, b in zip(chain, chain[1:])):
+                self.resyncs += 1
+                self.skipped_bytes += off
+                self._failed.clear()
+                self._buf = bytearray(data[off:])
+                return True
+        return False
 
     @property
     def pending(self) -> int:
@@ -265,6 +320,113 @@ class FrameReader:
 
     def reset(self) -> None:
         self._buf.clear()
+        self._failed.clear()
+        self._since_search = 0
+        self._last_good = None
+
+
+TINY = 1e-12
+
+
+@functools.lru_cache(maxsize=1024)      # the resynchronisation search decodes each candidate several times
+def _bounded_state(frame: bytes, v_limit: float, w_limit: float, pose_limit: float, theta_limit: float
+                   ) -> OdomState | None:
+    try:
+        s = decode_state(frame)
+    except ProtocolError:
+        return None
+    ok = (abs(s.x) <= pose_limit and abs(s.y) <= pose_limit and abs(s.theta) <= theta_limit
+          and abs(s.v) <= v_limit and abs(s.w) <= w_limit
+          # a nonzero float32 under TINY is no measurement: the exponent byte of a misaligned frame (random bytes
+          # decoded as "a robot at rest at the origin" 2.7 % of the time without this)
+          and not any(0.0 < abs(c) < TINY for c in s))
+    return s if ok else None
+
+
+class StatePlausibility:
+    """The odometry port's (+2) frame check for FrameReader: `check(frame)` (stateful, in order), `pair(a, b)`
+    (pure) and `reset()` (a new connection: a restarted robot may start its odometry anywhere).
+
+    A frame is plausible when it decodes (finite), lies within physical bounds (|v| <= v_limit, |w| <= w_limit,
+    |x|, |y| <= POSE_LIMIT, |theta| <= THETA_LIMIT) and is continuous with the last accepted one: moved at most
+    v_limit·dt + STEP_SLACK and turned at most w_limit·dt + TURN_SLACK in the dt since (measured: three frames of
+    x = 1e38 shifted the world frame, and the goal was missed by 0.42 m).  A new connection's reference is the first
+    of START_AFTER frames in a row that follow each other (random bytes on the port had become 8,200 "valid"
+    odometry frames per second).  Odometry that really jumped (an app that reset it) is taken as the new reference
+    after REANCHOR_AFTER frames in a row that agree with each other, and logged: without it the robot would stop
+    for good."""
+
+    POSE_LIMIT = 1.0e4        # [m]
+    THETA_LIMIT = 1.0e4       # [rad] (the robot may report its heading unwrapped)
+    STEP_SLACK = 0.05         # [m] odometry noise and receipt jitter
+    TURN_SLACK = 0.05         # [rad]
+    PAIR_DT = 0.25            # [s] the longest time between two frames `pair` allows for (5 periods)
+    REANCHOR_AFTER = 20       # 1 s of frames at 20 Hz
+    START_AFTER = 3           # a new connection's first reference: frames in a row that follow each other
+
+    def __init__(self, v_limit: float, w_limit: float, logger: logging.Logger | None = None,
+                 clock: Callable[[], float] | None = None):
+        import time
+        self.v_limit, self.w_limit = float(v_limit), float(w_limit)
+        self.log = logger or log
+        self.clock = clock or time.monotonic
+        self._last: tuple[float, OdomState] | None = None       # (receipt time, state) of the last accepted
+        self._run: tuple[OdomState, int] | None = None          # bounded frames in a row off the last accepted
+        self.rejected = {"bounds": 0, "jump": 0, "start": 0}
+        self.reanchors = 0
+        self._logged = -math.inf
+
+    def _decode(self, frame: bytes) -> OdomState | None:
+        return _bounded_state(frame, self.v_limit, self.w_limit, self.POSE_LIMIT, self.THETA_LIMIT)
+
+    def _follows(self, a: OdomState, b: OdomState, dt: float) -> bool:
+        turn = abs(math.remainder(b.theta - a.theta, 2.0 * math.pi))
+        return (math.hypot(b.x - a.x, b.y - a.y) <= self.v_limit * dt + self.STEP_SLACK
+                and turn <= self.w_limit * dt + self.TURN_SLACK)
+
+    def pair(self, a: bytes, b: bytes) -> bool:
+        sa, sb = self._decode(a), self._decode(b)
+        return sa is not None and sb is not None and self._follows(sa, sb, self.PAIR_DT)
+
+    def __call__(self, frame: bytes) -> bool:
+        now = self.clock()
+        s = self._decode(frame)
+        if s is None:
+            self._reject("bounds", frame)
+            return False
+        if self._last is not None and self._follows(self._last[1], s, max(0.0, now - self._last[0])):
+            self._last, self._run = (now, s), None
+            return True
+        # no reference yet (a new connection), a torn frame, or odometry that really jumped: a run of frames that
+        # follow each other decides
+        run = 1 if self._run is None or not self._follows(self._run[0], s, self.PAIR_DT) else self._run[1] + 1
+        self._run = (s, run)
+        if run >= (self.START_AFTER if self._last is None else self.REANCHOR_AFTER):
+            if self._last is not None:
+                self.reanchors += 1
+                self.log.warning("odometry jumped from (%.2f, %.2f, %.2f) to (%.2f, %.2f, %.2f) and stayed there for "
+                                 "%d frames: taken as the new reference", self._last[1].x, self._last[1].y,
+                                 self._last[1].theta, s.x, s.y, s.theta, run)
+            self._last, self._run = (now, s), None
+            return True
+        if self._last is None:
+            self.rejected["start"] += 1       # the first frames of a connection: not an error
+        else:
+            self._reject("jump", frame)
+        return False
+
+    def _reject(self, why: str, frame: bytes) -> None:
+        self.rejected[why] += 1
+        n = self.rejected["bounds"] + self.rejected["jump"]
+        now = self.clock()
+        if n <= 5 or now - self._logged >= LOG_EVERY_S:
+            self._logged = now
+            self.log.error("odometry (+2): implausible frame #%d (%s) not published: %s", n,
+                           "beyond physical bounds or not finite" if why == "bounds" else
+                           "not continuous with the last accepted one", frame.hex())
+
+    def reset(self) -> None:
+        self._last = self._run = None
 
 
 class FrameValidator:

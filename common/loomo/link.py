@@ -46,7 +46,8 @@ class ProtocolClient:
                  on_frame: Callable[[bytes], None] | None = None,
                  on_connect: Callable[[], None] | None = None,
                  reconnect_min: float = 0.2, reconnect_max: float = 5.0,
-                 connect_timeout: float = 2.0, io_timeout: float = 1.0, logger: logging.Logger | None = None):
+                 connect_timeout: float = 2.0, io_timeout: float = 1.0, logger: logging.Logger | None = None,
+                 frame_check=None):
         if reconnect_min <= 0 or reconnect_max < reconnect_min:
             raise ValueError("need 0 < reconnect_min <= reconnect_max")
         self.host, self.port, self.name = host, port, name
@@ -57,7 +58,12 @@ class ProtocolClient:
         self.connects = 0
         self.disconnects = 0
         self.unexpected_bytes = 0
-        self._reader = FrameReader(frame_size) if frame_size else None
+        # frame_check: a plausibility check with __call__(frame), pair(a, b) and reset() (frames.StatePlausibility):
+        # implausible frames are dropped and the frame boundary found again (FrameReader)
+        self.frame_check = frame_check
+        self._reader = (FrameReader(frame_size, frame_check, frame_check.pair if frame_check else None)
+                        if frame_size else None)
+        self._resyncs_logged = 0
         self._sock: socket.socket | None = None
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
@@ -71,6 +77,11 @@ class ProtocolClient:
     @property
     def connected(self) -> bool:
         return self._connected.is_set()
+
+    @property
+    def resyncs(self) -> int:
+        """Times the frame boundary was found again after implausible frames (frame_check)."""
+        return self._reader.resyncs if self._reader is not None else 0
 
     def wait_connected(self, timeout: float) -> bool:
         return self._connected.wait(timeout)
@@ -131,6 +142,8 @@ class ProtocolClient:
             _configure(sock, self.io_timeout)
             if self._reader is not None:
                 self._reader.reset()          # framing starts afresh on every connection
+            if self.frame_check is not None:
+                self.frame_check.reset()
             with self._send_lock:
                 self._sock = sock
             self.connects += 1
@@ -173,7 +186,13 @@ class ProtocolClient:
             if self._reader is None:
                 self.unexpected_bytes += len(data)
                 continue
-            for frame in self._reader.feed(data):
+            frames = self._reader.feed(data)
+            if self._reader.resyncs > self._resyncs_logged:
+                self._resyncs_logged = self._reader.resyncs
+                self.log.warning("%s: frame boundary lost (%d implausible frames dropped so far): resynchronised, "
+                                 "%d bytes skipped (resync %d)", self.name, self._reader.rejected,
+                                 self._reader.skipped_bytes, self._reader.resyncs)
+            for frame in frames:
                 if self.on_frame is not None:
                     try:
                         self.on_frame(frame)

@@ -10,7 +10,8 @@ date, validates them with the real Compose binary and checks every command in th
 * compose.robot.yaml: an override that drops the simulator and points the gateway at a real Loomo:
   `LOOMO_HOST=<robot address> docker compose -f compose.yaml -f compose.robot.yaml up`.
 
-Every container gets the router endpoint from PILLARS_ROUTER (common.env), restarts unless stopped and has
+Every container gets the router endpoint from PILLARS_ROUTER (common.env), a state directory (PILLARS_STATE_DIR, in
+the container: kept over its restarts, gone with `docker compose down`), restarts unless stopped and has
 a real liveness check (pillars.system.health): the router must answer a Zenoh session, each pillar and the gateway
 must hold its liveliness token, and the simulated Loomo must listen on its command port.
 """
@@ -37,6 +38,7 @@ SIM_SCENARIO = "scenarios/static_objects.yaml"      # the world `docker compose 
 SIM_HOST = "loomo_sim"                              # the simulator's service name = its host name
 ROBOT_HOST_VAR = "LOOMO_HOST"                       # compose variable: the real Loomo's address
 IMAGE = "pillars:latest"
+STATE_DIR = "/tmp/pillars-state"                    # PILLARS_STATE_DIR in every pillar's container
 HEALTH = {"interval": "10s", "timeout": "5s", "retries": 3, "start_period": "30s"}
 
 
@@ -99,7 +101,8 @@ def _service(p: ProcessSpec, cfg: PillarsConfig) -> dict:
                                                    "--quiet"))
         return svc
     svc["command"] = _python(p.module)
-    svc["environment"] = {"PILLARS_ROUTER": ROUTER}
+    # in the container's own filesystem: it survives the restart policy's restarts, not `docker compose down`
+    svc["environment"] = {"PILLARS_ROUTER": ROUTER, "PILLARS_STATE_DIR": STATE_DIR}
     svc["depends_on"] = {"router": {"condition": "service_healthy"}}
     if p.role == "gateway":
         svc["environment"]["PILLARS_ROBOT_HOST"] = SIM_HOST

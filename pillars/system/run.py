@@ -173,11 +173,13 @@ def _start_stack(launcher: Launcher, cfg: PillarsConfig, cfg_file: Path, sim_arg
             raise RuntimeError("the simulated Loomo did not start:\n" + "\n".join(s.lines[-20:]))
     if on_started:
         on_started()
+    # what a pillar keeps across its own restart (estimation's world frame) lives in the session's folder
+    state = {"PILLARS_STATE_DIR": str(cfg_file.parent / "state")}
     for spec in enabled_processes(cfg, with_sim=False):
         if spec.role == "router":
             continue
         extra = gateway_args if spec.role == "gateway" else []
-        launcher.start(spec, ["--config", str(cfg_file), *extra])
+        launcher.start(spec, ["--config", str(cfg_file), *extra], env=state)
 
 
 def up(config_path: str | None = None, robot_host: str | None = None, scenario: str = "static_objects",

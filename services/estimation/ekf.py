@@ -110,6 +110,12 @@ class EKFRobotStateEstimator:
     def restarts(self) -> int:
         return self.calibration.restarts
 
+    def snapshot(self) -> dict | None:
+        return self.calibration.snapshot()
+
+    def restore(self, snap: dict) -> None:
+        self.calibration.restore(snap)
+
     @property
     def initialised(self) -> bool:
         return self._t is not None

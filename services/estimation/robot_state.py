@@ -14,6 +14,13 @@ On a restart a new X0 is chosen (and a warning logged).  With `on_restart="conti
 chosen so that x_v continues from its last value: the world frame, the goal and the map stay valid (the
 robot is assumed not to have moved during the gap, which is short and without commands).  With
 `on_restart="reset"` the new first message becomes X0, as at start-up (x_v jumps back to (0, 0, 0)).
+
+Restart of the estimator itself (the process was killed and started again): `snapshot()` gives what defines the
+world frame (X0, the last x_imu and x_v), `restore(snapshot)` takes it back before the first x_imu.  Restarting
+without it took the mid-run pose as the new origin: the markers were mapped 0.9 m off and the robot stopped 1 m
+from its goal, reporting it reached.  While estimation is down the gateway's supervisor stops the robot (no x_v),
+so the first x_imu after a restore must lie within RESTORE_JUMP / RESTORE_TURN of the last one saved, whatever
+the time since; further off, the odometry restarted too, and the restart rule above applies.
 """
 from __future__ import annotations
 
@@ -23,6 +30,9 @@ from dataclasses import dataclass
 from common.geometry import compose, relative, wrap
 
 log = logging.getLogger("estimation.robot_state")
+
+RESTORE_JUMP = 0.5      # [m] the robot stands while estimation is down (no x_v: the supervisor stops it)
+RESTORE_TURN = 0.5      # [rad]
 
 
 @dataclass(frozen=True)
@@ -58,6 +68,7 @@ class RobotStateEstimator:
         self.restarts = 0
         self._last_imu = None          # (stamp, seq, x, y, theta) of the previous x_imu
         self._last: RobotState | None = None
+        self._restored = False         # the next x_imu is the first after restore()
 
     @classmethod
     def from_config(cls, estimation_cfg, robot_cfg=None) -> "RobotStateEstimator":
@@ -69,8 +80,34 @@ class RobotStateEstimator:
     def initialised(self) -> bool:
         return self.x0 is not None
 
+    def snapshot(self) -> dict | None:
+        """What defines the world frame now (JSON-able), None before the first x_imu."""
+        if self.x0 is None or self._last is None:
+            return None
+        return {"x0": list(self.x0), "last_imu": list(self._last_imu), "restarts": self.restarts,
+                "last_x_v": [self._last.stamp, self._last.x, self._last.y, self._last.theta]}
+
+    def restore(self, snap: dict) -> None:
+        """Take back a snapshot() before the first x_imu (raises ValueError on a malformed one)."""
+        try:
+            x0 = tuple(float(v) for v in snap["x0"])
+            last_imu = tuple(float(v) for v in snap["last_imu"])
+            t, x, y, th = (float(v) for v in snap["last_x_v"])
+            restarts = int(snap.get("restarts", 0))
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(f"malformed estimation snapshot: {e!r}") from None
+        if len(x0) != 3 or len(last_imu) != 5:
+            raise ValueError("malformed estimation snapshot: x0 needs 3 values, last_imu 5")
+        self.x0, self.restarts = x0, restarts
+        self._last_imu = (last_imu[0], int(last_imu[1]), *last_imu[2:])
+        self._last = RobotState(t, x, y, th, 0.0, 0.0)
+        self._restored = True
+
     def _is_restart(self, stamp: float, seq: int, p: tuple[float, float, float]) -> bool:
         t_prev, seq_prev, x_prev, y_prev, th_prev = self._last_imu
+        if self._restored:
+            jump = ((p[0] - x_prev) ** 2 + (p[1] - y_prev) ** 2) ** 0.5
+            return jump > RESTORE_JUMP or abs(wrap(p[2] - th_prev)) > RESTORE_TURN
         if seq < seq_prev:
             log.info("x_imu seq went back %d -> %d: its publisher restarted", seq_prev, seq)
         dt = max(0.0, stamp - t_prev)
@@ -97,6 +134,10 @@ class RobotStateEstimator:
                 self.x0 = p
             log.warning("odometry restart detected (x_imu jumped to (%.2f, %.2f, %.2f)); new X0 = "
                         "(%.3f, %.3f, %.3f), mode %s", *p, *self.x0, self.on_restart)
+        if self._restored:
+            self._restored = False
+            log.info("world frame continued from the snapshot: X0 = (%.3f, %.3f, %.3f)%s", *self.x0,
+                     " (odometry restarted meanwhile)" if restarted else "")
         self._last_imu = (stamp, seq, *p)
         x, y, th = relative(self.x0, p)                   # Eq. 4-5
         self._last = RobotState(stamp, x, y, th, float(x_imu.v), float(x_imu.w), restarted)

@@ -9,6 +9,9 @@ p_obj + x_v history -> map_obj (every estimation.mapping.dt).
   stamp, once the pose history covers that stamp (or POSE_WAIT after it, holding the newest pose).
   map_obj carries the confirmed objects only (estimation.mapping.min_obs detections within confirm_window).
   With mapping off this part is not started at all.
+* The world frame survives a restart of this process: with $PILLARS_STATE_DIR set (`pillars run` and `up` set it),
+  the estimator's snapshot (X0 and the last pose) is saved there every SAVE_EVERY and whenever X0 changes, and
+  restored at start-up when it is at most RESTORE_MAX_AGE old (older: another session's, ignored and said so).
 """
 from __future__ import annotations
 
@@ -19,12 +22,15 @@ import numpy as np
 
 from common.clock import Rate
 from common.messages import MAX_MAP_OBJECTS
+from common.persist import load_state, save_state, state_path
 from common.pose_history import PoseHistory
 from common.runtime import ServiceContext, service_main
 
 from .algorithms import MAPPING_ALGOS, ROBOT_STATE_ALGOS
 
 POSE_WAIT = 0.2           # how long a p_obj may wait for the x_imu that covers its stamp [s]
+SAVE_EVERY = 0.5          # [s] pipeline time between two saves of the world frame
+RESTORE_MAX_AGE = 60.0    # [s] a saved world frame older than this belongs to another session
 
 
 def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
@@ -66,6 +72,25 @@ def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
         pub.publish(objects=objects)
 
 
+def restore_world_frame(estimator, path, now: float, log) -> bool:
+    """Restore the estimator's world frame from the state file at `path` if it is this session's."""
+    snap = load_state(path, log) if path is not None else None
+    if snap is None:
+        return False
+    try:
+        age = now - float(snap["last_x_v"][0])
+        if not 0.0 <= age <= RESTORE_MAX_AGE:
+            log.info("estimation: the saved world frame in %s is %.0f s old: another session's, not used", path, age)
+            return False
+        estimator.restore(snap)
+    except (KeyError, TypeError, ValueError, IndexError) as e:
+        log.error("estimation: saved world frame in %s not used: %s", path, e)
+        return False
+    log.warning("estimation: restarted; world frame restored from %s (saved %.1f s ago, X0 = (%.3f, %.3f, %.3f))",
+                path, age, *estimator.x0)
+    return True
+
+
 def run(ctx: ServiceContext) -> None:
     cfg = ctx.cfg.estimation
     estimator = ROBOT_STATE_ALGOS.make(cfg.algo, cfg, ctx.cfg.robot)
@@ -73,6 +98,23 @@ def run(ctx: ServiceContext) -> None:
     lock = threading.Lock()
     newest = {"state": None}
     warn = ctx.warn.ready             # throttled on the pipeline clock (common.runtime)
+    path = state_path("estimation")
+    restore_world_frame(estimator, path, ctx.clock.now(), ctx.log)
+    saved = {"t": -np.inf, "x0": None}
+
+    def save(now: float) -> None:
+        if path is None or (now - saved["t"] < SAVE_EVERY and estimator.x0 == saved["x0"]):
+            return
+        snap = estimator.snapshot()
+        if snap is None:
+            return
+        try:
+            save_state(path, snap)
+        except OSError as e:
+            if warn("save"):
+                ctx.log.error("estimation: cannot save the world frame to %s: %s", path, e)
+            return
+        saved["t"], saved["x0"] = now, estimator.x0
 
     def on_x_imu(msg) -> None:
         with lock:
@@ -83,6 +125,7 @@ def run(ctx: ServiceContext) -> None:
                     ctx.log.error("estimation: x_imu seq %d rejected: %s", msg.header.seq, e)
                 return
             newest["state"] = state
+            save(ctx.clock.now())
         history.add(state.stamp, state.pose)
 
     ctx.bus.subscribe("x_imu", on_x_imu)

@@ -24,6 +24,7 @@ from common import messages as m
 from common.clock import Clock
 from common.geometry import body_to_world, world_to_body, wrap
 from common.pose_history import PoseHistory
+from common.topics import topic
 
 from .command_gate import CommandGate
 from .supervisor import (MapPersonVelocity, SafetySupervisor, SupervisorParams, merge_objects, objects_from_map_obj,
@@ -119,9 +120,11 @@ class LoomoGateway:
         self.ds = cfg.robot.image_downscale
         self.width, self.height = lp.image_size(self.ds)
         self.fx = lp.focal_length_px(self.ds)
-        # physical limits: v_max, and w_max of a differential drive whose wheels both reach v_max
-        self.gate = CommandGate(cfg.gateway.command_deadline, self.log, v_limit=cfg.robot.v_max_physical,
-                                w_limit=2.0 * cfg.robot.v_max_physical / cfg.robot.wheelbase)
+        # the configured operational limits (control's MPC keeps within them; the supervisor only ever lowers a
+        # command), and only control's messages (the topic table's publisher and frame)
+        cmds = topic("control_cmds")
+        self.gate = CommandGate(cfg.gateway.command_deadline, self.log, v_limit=cfg.robot.v_max,
+                                w_limit=cfg.robot.w_max, source=cmds.publisher, frame=cmds.frame)
         self._pub_camera = bus.publisher("camera")
         self._pub_x_imu = bus.publisher("x_imu")
         self._pub_p_obj = bus.publisher("p_obj")
@@ -156,6 +159,12 @@ class LoomoGateway:
                 kw["on_connect"] = self._forget_box_stamps
             if not spec.to_robot:
                 kw = dict(frame_size=spec.frame_size(self.ds), on_frame=handlers[spec.offset])
+            if spec.offset == lp.PORT_STATE:
+                # odometry must be physically possible and continuous, or it is a torn frame (resynchronised)
+                # (on the pipeline clock: at a clock rate above 1 the robot covers more per wall second)
+                kw["frame_check"] = self.state_check = lp.StatePlausibility(
+                    1.5 * cfg.robot.v_max_physical, 1.5 * 2.0 * cfg.robot.v_max_physical / cfg.robot.wheelbase,
+                    self.log, clock=self.clock.now)
             self.clients[spec.offset] = lp.ProtocolClient(
                 host, spec.port(cfg.robot.base_port), f"{spec.name} (+{spec.offset})",
                 reconnect_min=g.reconnect_min, reconnect_max=max(g.reconnect_max, g.reconnect_min),
@@ -193,9 +202,11 @@ class LoomoGateway:
         for off, c in self.clients.items():
             if off != lp.PORT_CMD:
                 c.close()
-        self.log.info("gateway counts: %s; rejected frames: state %d, positions %d/%d; commands refused %d; "
-                      "safety decisions %s", self.counts, self._state.rejected, self._positions.rejected,
-                      self._positions_pred.rejected, self.gate.rejected, self.safety_counts or "(supervisor off)")
+        self.log.info("gateway counts: %s; rejected frames: state %d (implausible %s, resyncs %d, re-anchored %d), "
+                      "positions %d/%d; commands refused %d %s; safety decisions %s", self.counts,
+                      self._state.rejected, self.state_check.rejected, self.clients[lp.PORT_STATE].resyncs,
+                      self.state_check.reanchors, self._positions.rejected, self._positions_pred.rejected,
+                      self.gate.rejected, self.gate.refused, self.safety_counts or "(supervisor off)")
 
     # -- pipeline -> robot ------------------------------------------------------------------------------------
     def on_control_cmds(self, msg: m.ControlCmds) -> None:

@@ -5,7 +5,9 @@ base_port+0..+5, streams the image (+1, every 0.1 s) and odometry (+2, every 0.0
 box frame (+5) with the five positions on +3 and +4, and applies the newest (v, w) from +0.  Unlike the
 paper-era app it never blocks on the PC: physics runs at 100 Hz of pipeline time whatever the clients do
 (each client has its own threads; a slow image reader loses frames, never gets a torn one).  As on the real
-robot, losing the +0 client stops the robot (v = w = 0).
+robot, losing the +0 client stops the robot (v = w = 0), and so does a client that stops sending: no command
+frame for robot.command_timeout and the robot stands (v = w = 0) until the next one (a gateway frozen with SIGSTOP
+kept its connection open, and the robot drove its last command on for 3 s and 0.74 m).
 """
 from __future__ import annotations
 
@@ -69,6 +71,10 @@ class SimRobot:
         self.goal = GoalMonitor(tuple(cfg.planning.goal), cfg.planning.arrive_tolerance + 0.05)
         self._cmd_lock = threading.Lock()
         self._cmd = (0.0, 0.0)                 # newest (v, w) received on +0
+        self._cmd_at: float | None = None      # pipeline time of its receipt
+        self.cmd_timeout = float(cfg.robot.command_timeout)
+        self._cmd_timed_out = False
+        self.cmd_timeouts = 0                  # times the watchdog stopped the robot
         self.cmd_frames = 0
         self.box_frames = 0
         self._depth: np.ndarray | None = None  # depth image of the newest sent frame
@@ -115,15 +121,28 @@ class SimRobot:
 
     @property
     def command(self) -> tuple[float, float]:
+        """The (v, w) the base executes now: the newest command, or (0, 0) once it is command_timeout old."""
+        now = self.clock.now()
         with self._cmd_lock:
-            return self._cmd
+            if self._cmd_at is None or now - self._cmd_at <= self.cmd_timeout:
+                return self._cmd
+            if not self._cmd_timed_out:
+                self._cmd_timed_out = True
+                if self._cmd != (0.0, 0.0):         # counted when it stops a moving robot
+                    self.cmd_timeouts += 1
+                    self.log.warning("no command frame for %.2f s (timeout %.2f s): robot stops", now - self._cmd_at,
+                                     self.cmd_timeout)
+            return 0.0, 0.0
 
     def _on_cmd_frame(self, frame: bytes) -> None:
         cmd = self._cmd_validator(frame)
         if cmd is None:
             return
         with self._cmd_lock:
-            self._cmd = cmd
+            if self._cmd_timed_out:
+                self._cmd_timed_out = False
+                self.log.info("command frames resumed")
+            self._cmd, self._cmd_at = cmd, self.clock.now()
             self.cmd_frames += 1
 
     def _on_cmd_disconnect(self, reason: str) -> None:
@@ -236,7 +255,7 @@ class SimRobot:
         return self.outcome
 
     def stats(self) -> dict:
-        out = {"cmd_frames": self.cmd_frames, "box_frames": self.box_frames,
+        out = {"cmd_frames": self.cmd_frames, "cmd_timeouts": self.cmd_timeouts, "box_frames": self.box_frames,
                "cmd_rejected": self._cmd_validator.rejected, "box_rejected": self._box_validator.rejected}
         for off, srv in self.servers.items():
             out[f"port{off}_accepts"] = srv.accepts

@@ -282,18 +282,67 @@ def test_path_control(path, age):
 
 # ---- 9. control_cmds -> loomo_gateway -------------------------------------------------------------------------
 @SETTINGS
-@given(msg=messages("control_cmds", now=NOW))
-def test_control_cmds_gateway(msg):
+@given(msg=messages("control_cmds", now=NOW), from_control=st.booleans())
+def test_control_cmds_gateway(msg, from_control):
+    """Only a valid command from control (the topic table's publisher and frame), fresh, within robot.v_max and
+    robot.w_max reaches the robot; anything else makes it stop."""
     gw, frames = make_gateway()
+    if from_control:               # as control sends it: its source and frame, stamped now
+        msg = msg.model_copy(update={"header": msg.header.model_copy(update={
+            "source": "control", "frame": "world", "stamp": gw.clock.now()})})
     gw.on_control_cmds(msg)
     v, w = gw.tick()
     (frame,) = frames[lp.PORT_CMD]
     assert lp.decode_cmd(frame) == pytest.approx((v, w), rel=1e-6, abs=1e-6)
-    within_limits = abs(msg.v) <= gw.gate.v_limit and abs(msg.w) <= gw.gate.w_limit
-    if msg.header.valid and within_limits:
+    h = msg.header
+    passes = (h.valid and h.source == "control" and h.frame == "world"
+              and abs(msg.v) <= CFG.robot.v_max and abs(msg.w) <= CFG.robot.w_max
+              and abs(gw.clock.now() - h.stamp) <= CFG.gateway.command_deadline)
+    if passes:
         assert (v, w) == (msg.v, msg.w)
-    else:                          # invalid, or beyond what the robot can physically do: stop
+    else:                          # invalid, someone else's, stale, or beyond the configured limits: stop
         assert (v, w) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("case", ["beyond v_max", "beyond w_max", "other source", "x_imu payload", "stale",
+                                  "from the future"])
+def test_control_cmds_gateway_refuses(case):
+    """Issue 12: a stray client's 0.9 m/s (under the physical 2 m/s, over v_max 0.5) was executed, and so was an
+    x_imu payload published on control_cmds."""
+    gw, frames = make_gateway()
+    now = gw.clock.now()
+    hdr = dict(stamp=now, seq=1, source="control", frame="world")
+    v, w = 0.2, 0.1
+    if case == "beyond v_max":
+        v = CFG.robot.v_max + 0.4
+    elif case == "beyond w_max":
+        w = -(CFG.robot.w_max + 0.1)
+    elif case == "other source":
+        hdr["source"] = "teleop"
+    elif case == "x_imu payload":          # what the gateway itself publishes on x_imu, decoded as control_cmds
+        xi = m.XImu(header=m.Header(stamp=now, seq=1, source="loomo_gateway", frame="odom"), x=0.3, y=0.2,
+                    theta=0.1, v=0.4, w=0.5)
+        msg = m.ControlCmds.model_validate(xi.model_dump())
+        assert (msg.v, msg.w) == (0.4, 0.5)                   # it decodes: only its header tells
+        hdr = msg.header.model_dump()
+        v, w = msg.v, msg.w
+    elif case == "stale":
+        hdr["stamp"] = now - CFG.gateway.command_deadline - 0.1
+    elif case == "from the future":
+        hdr["stamp"] = now + CFG.gateway.command_deadline + 0.1
+    gw.on_control_cmds(m.ControlCmds(header=m.Header(**hdr), v=v, w=w))
+    assert gw.tick() == (0.0, 0.0)
+    assert frames[lp.PORT_CMD] == [lp.encode_cmd(0.0, 0.0)]
+    expected = {"beyond v_max": "limits", "beyond w_max": "limits", "stale": "stale", "from the future": "stale"}
+    assert gw.gate.refused == {expected.get(case, "source"): 1}
+    # the same command from control, fresh and within limits, passes
+    gw.on_control_cmds(m.ControlCmds(header=m.Header(stamp=gw.clock.now(), seq=2, source="control", frame="world"),
+                                     v=0.2, w=0.1))
+    assert gw.tick() == pytest.approx((0.2, 0.1))
+
+
+def control_header(stamp):
+    return m.Header(stamp=stamp, seq=1, source="control", frame="world")
 
 
 def test_control_cmds_gateway_supervised():
@@ -303,7 +352,7 @@ def test_control_cmds_gateway_supervised():
     gw, frames = make_gateway(safety=True)
     assert gw.supervisor is not None
     clock = gw.clock
-    gw.on_control_cmds(m.ControlCmds(header=header(clock.now()), v=0.1, w=0.0))
+    gw.on_control_cmds(m.ControlCmds(header=control_header(clock.now()), v=0.1, w=0.0))
     assert gw.tick() == (0.0, 0.0)                           # no x_v yet: stop
     x_v, map_obj = Latest(), Latest()
     gw._latest.update({"x_v": x_v, "map_obj": map_obj})
@@ -333,7 +382,7 @@ F32_MAX = float(np.finfo(np.float32).max)
 def test_control_cmds_gateway_beyond_physical_limits():
     """Beyond what the robot can do (and beyond float32): refused, the robot is told to stop."""
     gw, frames = make_gateway()
-    gw.on_control_cmds(m.ControlCmds(header=header(Clock().now()), v=0.0, w=1e39))
+    gw.on_control_cmds(m.ControlCmds(header=control_header(Clock().now()), v=0.0, w=1e39))
     gw.tick()
     assert frames[lp.PORT_CMD] == [lp.encode_cmd(0.0, 0.0)]     # refused: the robot is told to stop
 

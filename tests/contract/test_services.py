@@ -131,6 +131,7 @@ class Service:
     out: dict = field(default_factory=lambda: defaultdict(list))       # key -> decoded messages
     raw: dict = field(default_factory=lambda: defaultdict(list))       # key -> payloads (last 50)
     expected_drops: dict = field(default_factory=lambda: defaultdict(int))
+    foreign: dict = field(default_factory=dict)                         # (key, source) -> publisher
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -140,6 +141,13 @@ class Service:
 
     def pub(self, key):
         return self.bus.publisher(key)
+
+    def pub_as(self, key, source):
+        """A publisher whose messages carry header.source `source` (the gateway passes control_cmds only from
+        control)."""
+        if (key, source) not in self.foreign:
+            self.foreign[key, source] = Bus(self.bus.session, self.ns, source, self.bus.clock).publisher(key)
+        return self.foreign[key, source]
 
 
 class Stack:
@@ -309,7 +317,7 @@ class ControlCmdsGateway(Case):
         svc.pub("x_v").publish(x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0)
         svc.pub("map_obj").publish(objects=[])
         svc.pub("bboxes").publish(image_width=320, image_height=240, image_stamp=0.0, boxes=[])
-        svc.pub("control_cmds").publish(v=v, w=w)
+        svc.pub_as("control_cmds", "control").publish(v=v, w=w)
 
     def used(self, st, svc, k):
         return st.sim.command == pytest.approx(self.CMDS[k], abs=1e-6)

@@ -1,7 +1,8 @@
 """Gateway (subprocess, real CLI) against the simulated Loomo (in-process) over TCP, and Zenoh (in-process router).
 
 Checks: camera and x_imu reach Zenoh; boxes published on bboxes come back as p_obj at the marker's position;
-control_cmds move the robot; after gateway.command_deadline without commands the robot gets (0, 0); an invalid
+control_cmds move the robot; a frozen gateway (SIGSTOP) is stopped by the robot's own command watchdog
+(robot.command_timeout); after gateway.command_deadline without commands the robot gets (0, 0); an invalid
 command never reaches the robot; killing and restarting the robot makes the gateway reconnect; SIGTERM makes the
 gateway send (0, 0) and exit 0.
 """
@@ -88,7 +89,9 @@ def test_gateway_against_simulated_loomo(tmp_path):
     got = {"camera": [], "x_imu": [], "p_obj": []}
     for name in got:
         bus.subscribe(name, got[name].append)
-    pub_cmd, pub_box = bus.publisher("control_cmds"), bus.publisher("bboxes")
+    pub_box = bus.publisher("bboxes")
+    # the gateway passes control_cmds only from control (header.source): the commands come from a bus named so
+    pub_cmd = Bus(bus.session, "loomo", "control", Clock()).publisher("control_cmds")
     try:
         # --- robot -> Zenoh ---------------------------------------------------------------------------------
         assert wait_for(lambda: got["camera"] and got["x_imu"], 15), log_path.read_text()
@@ -118,6 +121,22 @@ def test_gateway_against_simulated_loomo(tmp_path):
             time.sleep(0.1)
         assert robot.command == pytest.approx((0.3, 0.0), abs=1e-6)
         assert robot.world.robot.pose[0] - x_start > 0.25      # ~1.5 s at 0.3 m/s minus lag and start-up
+        # --- a frozen gateway (SIGSTOP: its sockets stay open, no frames come): the robot's own watchdog stops it -
+        timeouts0, x_frozen = robot.cmd_timeouts, robot.world.robot.pose[0]
+        gw.send_signal(signal.SIGSTOP)
+        try:
+            t_frozen = time.monotonic()
+            assert wait_for(lambda: robot.command == (0.0, 0.0), 2.0)
+            stopped_after = time.monotonic() - t_frozen
+            time.sleep(1.0)
+            assert robot.servers[0].connected                  # not a disconnect: the watchdog did it
+            assert abs(robot.world.robot.v) < 0.02
+        finally:
+            gw.send_signal(signal.SIGCONT)
+        assert stopped_after < cfg.robot.command_timeout + 0.2
+        assert robot.cmd_timeouts == timeouts0 + 1
+        # 0.3 m/s for at most the timeout, then the base's braking: before the watchdog it drove on for 0.74 m
+        assert robot.world.robot.pose[0] - x_frozen < 0.3 * (cfg.robot.command_timeout + 0.2) + 0.1
         # --- deadline: no fresh commands -> (0, 0), while the command port stays connected ---------------------
         time.sleep(0.6 + 0.3)
         assert robot.command == (0.0, 0.0)

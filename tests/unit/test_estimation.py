@@ -78,6 +78,44 @@ def test_odometry_restart_reinitialises_and_keeps_the_world_frame():
     assert (s.x, s.y, s.theta) == pytest.approx((1.3, 0.0, 0.0), abs=1e-9)
 
 
+@pytest.mark.parametrize("algo", ["default", "ekf"])
+def test_a_restarted_estimator_restored_from_its_snapshot_keeps_the_world_frame(algo):
+    """Issue 12: a restarted estimation process took the mid-run pose as its origin."""
+    cfg = PillarsConfig()
+    est = ROBOT_STATE_ALGOS.make(algo, cfg.estimation.model_copy(update={"algo": algo}), cfg.robot)
+    states = _drive(est, X0, 21)                     # 1.0 m along the start heading
+    snap = est.snapshot()
+    fresh = ROBOT_STATE_ALGOS.make(algo, cfg.estimation.model_copy(update={"algo": algo}), cfg.robot)
+    fresh.restore(snap)
+    # 5 s later (estimation was down, the robot stood): the same odometry pose is the same world pose
+    odom = compose(X0, (1.0, 0.0, 0.0))
+    s = fresh.update(imu(*odom, stamp=2.0 + 5.0, seq=40))
+    assert not s.restarted and fresh.x0 == pytest.approx(X0)
+    assert (s.x, s.y) == pytest.approx((states[-1].x, states[-1].y), abs=1e-6)
+    # without the snapshot: a new origin where it stands, the world moved by a metre
+    other = ROBOT_STATE_ALGOS.make(algo, cfg.estimation.model_copy(update={"algo": algo}), cfg.robot)
+    assert (other.update(imu(*odom, stamp=7.0, seq=40)).x, other.x0) == (pytest.approx(0.0), pytest.approx(odom))
+
+
+def test_a_restored_estimator_meeting_restarted_odometry_continues_from_the_last_pose():
+    est = RobotStateEstimator()
+    _drive(est, X0, 21)
+    fresh = RobotStateEstimator()
+    fresh.restore(est.snapshot())
+    # the robot app restarted too while estimation was down: its odometry begins at (0, 0, 0); 30 s passed, so the
+    # time-scaled jump rule alone (max(1 m, 4 m/s × 30 s)) would have let 1.2 m pass as driving
+    s = fresh.update(imu(0.0, 0.0, 0.0, stamp=32.0, seq=0))
+    assert s.restarted
+    assert (s.x, s.y) == pytest.approx((1.0, 0.0), abs=1e-6)
+
+
+def test_a_malformed_snapshot_is_refused():
+    for bad in ({}, {"x0": [1, 2], "last_imu": [0, 0, 0, 0, 0], "last_x_v": [0, 0, 0, 0]},
+                {"x0": [0, 0, 0], "last_imu": [0, 0, 0, 0, 0], "last_x_v": ["a", 0, 0, 0]}):
+        with pytest.raises(ValueError):
+            RobotStateEstimator().restore(bad)
+
+
 def test_odometry_restart_reset_mode_takes_a_fresh_x0():
     est = RobotStateEstimator(on_restart="reset")
     _drive(est, X0, 11)

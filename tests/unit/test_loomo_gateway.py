@@ -16,20 +16,34 @@ def hdr(valid=True, stamp=1.0):
 def test_command_gate_deadline_on_receipt_time(caplog):
     gate = CommandGate(0.6)
     assert gate.command(0.0) == (0.0, 0.0)                 # nothing received yet
-    # the stamp is old but receipt (pipeline clock) is what counts
-    assert gate.accept(m.ControlCmds(header=hdr(stamp=0.0), v=0.3, w=-0.1), received=10.0)
+    # the deadline runs from receipt (pipeline clock), not from the stamp
+    assert gate.accept(m.ControlCmds(header=hdr(stamp=9.5), v=0.3, w=-0.1), received=10.0)
     assert gate.command(10.5) == (0.3, -0.1)
     with caplog.at_level(logging.INFO, logger="loomo_gateway"):
         assert gate.command(10.61) == (0.0, 0.0)
         assert gate.command(10.7) == (0.0, 0.0)
         assert gate.command(11.0) == (0.0, 0.0)
     assert sum("no fresh control_cmds" in r.message for r in caplog.records) == 1   # logged once
-    gate.accept(m.ControlCmds(header=hdr(), v=0.2, w=0.0), received=12.0)
+    gate.accept(m.ControlCmds(header=hdr(stamp=12.0), v=0.2, w=0.0), received=12.0)
     caplog.clear()
     with caplog.at_level(logging.INFO, logger="loomo_gateway"):
         assert gate.command(12.05) == (0.2, 0.0)
         assert gate.command(12.1) == (0.2, 0.0)
     assert sum("resumed" in r.message for r in caplog.records) == 1
+
+
+def test_command_gate_refuses_invalid_foreign_stale_and_over_the_limits():
+    gate = CommandGate(0.6, v_limit=0.5, w_limit=1.0, source="control", frame="world")
+    ok = m.Header(stamp=5.0, seq=0, source="control", frame="world")
+    assert gate.accept(m.ControlCmds(header=ok, v=0.5, w=-1.0), received=5.0)             # at the limits: passes
+    for h, v, w, reason in [(ok, 0.51, 0.0, "limits"), (ok, 0.0, 1.01, "limits"),
+                            (ok.model_copy(update={"source": "teleop"}), 0.1, 0.0, "source"),
+                            (ok.model_copy(update={"frame": "odom"}), 0.1, 0.0, "source"),
+                            (ok.model_copy(update={"stamp": 4.3}), 0.1, 0.0, "stale"),
+                            (ok.model_copy(update={"stamp": 5.7}), 0.1, 0.0, "stale")]:
+        assert not gate.accept(m.ControlCmds(header=h, v=v, w=w), received=5.0), reason
+    assert gate.refused == {"limits": 2, "source": 2, "stale": 2}
+    assert gate.command(5.1) == (0.5, -1.0)                # the refused ones changed nothing
 
 
 def test_command_gate_refuses_invalid():

@@ -226,3 +226,96 @@ def test_slow_reader_gets_whole_image_frames_only():
         s.close()
     finally:
         server.close()
+
+
+# ---- odometry plausibility and resynchronisation (issue 12) --------------------------------------------------
+class _Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def _walk(n, x0=2.0, v=0.4, dt=0.05):
+    """n odometry frames of a robot driving along x at v, one per dt."""
+    return [lp.encode_state(x0 + v * dt * k, -1.5, 0.6, v, 0.0) for k in range(n)]
+
+
+def _reader():
+    clock = _Clock()
+    check = lp.StatePlausibility(3.0, 10.0, clock=clock)
+    return lp.FrameReader(lp.STATE.size, check, check.pair), check, clock
+
+
+def _feed(reader, clock, chunks, dt=0.05):
+    out = []
+    for c in chunks:
+        out += [lp.decode_state(f) for f in reader.feed(c)]
+        clock.t += dt
+    return out
+
+
+def test_stray_byte_on_odometry_is_resynchronised_and_nothing_torn_is_published():
+    reader, check, clock = _reader()
+    frames = _walk(60)
+    stream = frames[:20] + [b"\x7f" + frames[20]] + frames[21:]       # one stray byte before frame 20
+    got = _feed(reader, clock, stream)
+    assert reader.resyncs == 1
+    assert all(abs(s.v - 0.4) < 1e-6 and abs(s.y + 1.5) < 1e-6 for s in got)    # only real frames
+    xs = [s.x for s in got]
+    assert xs == sorted(xs) and len(got) >= 60 - 2 - lp.frames.RESYNC_AFTER - 2   # lost: the start-up, the torn
+    assert got[-1].x == pytest.approx(2.0 + 0.4 * 0.05 * 59, abs=1e-5)
+
+
+def test_implausible_odometry_is_dropped_and_the_stream_goes_on():
+    reader, check, clock = _reader()
+    frames = _walk(30)
+    frames[10] = lp.encode_state(1e38, -1.5, 0.6, 0.4, 0.0)              # beyond bounds
+    frames[11] = lp.encode_state(2.5, -1.5, 0.6, -1.07e8, 0.0)          # impossible speed
+    frames[12] = lp.encode_state(9.0, -1.5, 0.6, 0.4, 0.0)              # 7 m in 50 ms: a jump
+    got = _feed(reader, clock, frames)
+    assert all(s.x < 3.0 and abs(s.v) < 1.0 for s in got)
+    assert len(got) == 30 - 2 - 3                                       # start-up (2) and the three bad ones
+    assert check.rejected["bounds"] == 2 and check.rejected["jump"] == 1 and reader.resyncs == 0
+
+
+def test_random_bytes_on_odometry_publish_nothing():
+    rng = np.random.default_rng(7)
+    reader, check, clock = _reader()
+    got = _feed(reader, clock, [rng.integers(0, 256, 2000, dtype=np.uint8).tobytes() for _ in range(20)])
+    assert got == []                              # 2,000 frames' worth of noise (was: every one decoded)
+    assert check.rejected["bounds"] > 1900
+
+
+def test_odometry_that_really_jumped_becomes_the_new_reference():
+    reader, check, clock = _reader()
+    got = _feed(reader, clock, _walk(20) + _walk(40, x0=-3.0))           # the app reset its odometry
+    assert check.reanchors == 1
+    assert got[-1].x == pytest.approx(-3.0 + 0.4 * 0.05 * 39, abs=1e-5)
+    assert sum(1 for s in got if s.x < 0) >= 40 - lp.StatePlausibility.REANCHOR_AFTER
+
+
+def test_client_resynchronises_torn_odometry_over_tcp():
+    """A robot whose odometry stream gets one stray byte: the client's frame check drops what is torn, finds the
+    boundary again, and hands on only real frames (before: every later frame misaligned, published as odometry)."""
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+    got = []
+    check = lp.StatePlausibility(3.0, 10.0)
+    client = lp.ProtocolClient("127.0.0.1", port, "state (+2)", frame_size=20, on_frame=got.append,
+                               reconnect_min=0.05, reconnect_max=0.2, frame_check=check).start()
+    try:
+        conn, _ = listener.accept()
+        frames = _walk(80, v=0.4)
+        for k, f in enumerate(frames):
+            conn.sendall((b"\x01" if k == 30 else b"") + f)
+            time.sleep(0.01)
+        assert _wait(lambda: got and abs(lp.decode_state(got[-1]).x - (2.0 + 0.02 * 79)) < 1e-5)
+        states = [lp.decode_state(f) for f in got]
+        assert all(abs(s.y + 1.5) < 1e-6 and abs(s.v - 0.4) < 1e-6 for s in states)
+        assert client.resyncs == 1 and len(states) >= 80 - 2 - 5
+        conn.close()
+    finally:
+        client.close()
+        listener.close()
