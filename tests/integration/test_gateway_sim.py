@@ -169,6 +169,9 @@ def test_gateway_against_simulated_loomo(tmp_path):
         log = log_path.read_text()
         assert "reconnected" in log and "sent (0, 0) to the robot" in log
         assert "no fresh control_cmds" in log and "control_cmds resumed" in log
+        # a real robot's odometry (driving, braking, standing) is never taken for a torn frame (a rule against tiny
+        # floats once dropped w = 9e-13 rad/s of a base at rest, for seconds)
+        assert "implausible frame" not in log and "resynchronised" not in log
     finally:
         if gw.poll() is None:
             gw.kill()

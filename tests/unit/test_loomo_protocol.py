@@ -284,8 +284,18 @@ def test_random_bytes_on_odometry_publish_nothing():
     rng = np.random.default_rng(7)
     reader, check, clock = _reader()
     got = _feed(reader, clock, [rng.integers(0, 256, 2000, dtype=np.uint8).tobytes() for _ in range(20)])
-    assert got == []                              # 2,000 frames' worth of noise (was: every one decoded)
-    assert check.rejected["bounds"] > 1900
+    # 2,000 frames' worth of noise (was: every one decoded, v = 1e8 m/s among them): what passes (2 %) is what
+    # random floats near zero make, a robot near the odometry origin, never a jump nor an impossible speed
+    assert len(got) < 0.05 * 2000 and check.rejected["bounds"] > 1500
+    assert all(abs(s.x) < 0.1 and abs(s.y) < 0.1 and abs(s.v) <= 3.0 and abs(s.w) <= 10.0 for s in got)
+
+
+def test_a_base_at_rest_reporting_tiny_rates_is_plausible():
+    """w = 9e-13 rad/s: what a simulated base slowing down reports (a rule against tiny floats had dropped such
+    odometry for seconds and left the robot without a state)."""
+    reader, check, clock = _reader()
+    frames = [lp.encode_state(2.29, -1.44, -0.035, 2.19e-10, 9.0e-13) for _ in range(20)]
+    assert len(_feed(reader, clock, frames)) == 20 - 2 and check.rejected["bounds"] == 0
 
 
 def test_odometry_that_really_jumped_becomes_the_new_reference():
