@@ -26,6 +26,8 @@ For each p_obj message (every slot is read, unlike the original's 4 of 5, bug §
    association, so their later detections count.  A confirmed object gets the next id 1, 2, 3, ... at its
    confirmation (tentative entries take none, so the ids consumers see have no gaps; never reused).
    min_obs = 1 confirms every detection at once.
+3c. Overlap: a static entry whose centre lies inside another's extent is part of it and is merged into it
+   (`_merge_inside`).
 4. Forgetting: an object is dropped when it has not been seen for forget_after seconds *while it should
    have been visible*: only updates in which the object lay inside the camera's view (range <= range_max
    and |bearing| <= fov_half_angle from the robot's heading) add to its unseen time, and every match
@@ -204,7 +206,31 @@ class SimpleMapping:
                 self._objects[e.key] = e
                 self._next_key += 1
                 self._confirm(e)
+        self._merge_inside()
         return self.objects
+
+    def _merge_inside(self) -> None:
+        """3c: two solid bodies cannot overlap, so a static entry whose centre lies inside another's extent (the
+        distance between them under the larger radius) is a part of it, not an object of its own: a second box on
+        one face of a 0.3-m crate was mapped as a 0.05-m object on its surface and closed the passage beside it
+        (the run ended blocked).  The entry of the smaller radius goes, its detections counted into the other's;
+        the one that stays keeps its id.  An entry of unknown extent (radius 0) inside one of known extent goes too.
+        Persons move, and are left alone."""
+        statics = [e for e in self._objects.values() if e.label != "person"]
+        gone: set[int] = set()
+        for a in sorted(statics, key=lambda e: e.radius, reverse=True):
+            if a.key in gone or a.radius <= 0.0 or a.id is None:     # only a confirmed object absorbs others
+                continue
+            for b in statics:
+                if b.key == a.key or b.key in gone or b.radius > a.radius:
+                    continue
+                if math.hypot(a.x - b.x, a.y - b.y) < a.radius:
+                    gone.add(b.key)
+                    a.n_obs += b.n_obs
+                    a.last_seen = max(a.last_seen, b.last_seen)
+                    self._confirm(a)
+        for k in gone:
+            del self._objects[k]
 
     # -- the parts a tracking map replaces ----------------------------------------------------------------
     def _expected(self, e: _Entry, stamp: float) -> tuple[float, float, float]:

@@ -203,6 +203,23 @@ def test_two_close_objects_stay_two():
     assert a.y == pytest.approx(-0.1, abs=0.01) and b.y == pytest.approx(0.22, abs=0.01)
 
 
+@pytest.mark.parametrize("algo", ["simple", "tracking"])
+def test_an_object_inside_another_is_part_of_it(algo):
+    """Two solid bodies cannot overlap: a second box on a 0.3-m crate's face, mapped as a 0.05-m object on its
+    surface, closed the passage beside the crate.  Touching objects stay two."""
+    mp = MAPPING_ALGOS.make(algo, PillarsConfig().estimation.mapping.model_copy(update={"min_obs": 1}))
+    for k in range(4):
+        t = 0.2 * k
+        objs = mp.update([m.ObjectPosition(x=2.0, y=0.0, radius=0.3),
+                          m.ObjectPosition(x=1.95, y=-0.26, radius=0.05),         # inside the crate
+                          m.ObjectPosition(x=2.1, y=0.2, radius=0.0),             # inside, extent unknown
+                          m.ObjectPosition(x=2.0, y=0.75, radius=0.12),           # beside it, 0.33 m off its face
+                          m.ObjectPosition(x=2.0, y=0.99, radius=0.12)], (0, 0, 0), t)  # touching that one
+    assert [(round(o.x, 2), round(o.y, 2)) for o in objs] == [(2.0, 0.0), (2.0, 0.75), (2.0, 0.99)]
+    crate = objs[0]
+    assert crate.id == 1 and crate.radius == pytest.approx(0.3) and crate.n_obs == 12  # its parts' detections too
+
+
 def test_labels_are_not_mixed():
     mp = mapping()
     mp.update([det(3.0, 0.0, "object")], (0, 0, 0), 0.0)
