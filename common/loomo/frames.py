@@ -35,6 +35,7 @@ import functools
 import logging
 import math
 import struct
+import time
 from dataclasses import dataclass
 from typing import Callable, NamedTuple, Sequence
 
@@ -361,7 +362,6 @@ class StatePlausibility:
 
     def __init__(self, v_limit: float, w_limit: float, logger: logging.Logger | None = None,
                  clock: Callable[[], float] | None = None):
-        import time
         self.v_limit, self.w_limit = float(v_limit), float(w_limit)
         self.log = logger or log
         self.clock = clock or time.monotonic

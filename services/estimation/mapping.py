@@ -228,7 +228,6 @@ class SimpleMapping:
                     gone.add(b.key)
                     a.n_obs += b.n_obs
                     a.last_seen = max(a.last_seen, b.last_seen)
-                    self._confirm(a)
         for k in gone:
             del self._objects[k]
 
