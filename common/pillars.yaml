@@ -97,6 +97,7 @@ planning:
   d_max: 0.2
   psi_max: 0.8
   max_iter: 700
+  max_iter_unfound: 4000       # nothing in the goal region after max_iter: search on, within time_budget, up to this
   goal_sample_rate: 0.05
   rewire_gamma: 3.0
   rewire_max: 0.4

@@ -51,6 +51,7 @@ log = logging.getLogger("planning")
 
 STUCK_AFTER = 3.0               # [s] standing this long on a plan that moves it: recovery (step 0)
 STUCK_RADIUS = 0.03             # [m] ... within this distance
+ESCAPE_ALIGN = math.radians(0.5)  # [rad] escaping a circle: the heading error left by the turn in place first
 FALLBACK_TRACKING_SLACK = 0.06   # [m] the MPC's tracking error on a fallback plan, beyond the supervisor's margin
 EVADE_RINGS = (0.3, 0.5, 0.8)   # [m] evasion targets around the robot (5c)
 EVADE_ANGLES = 16
@@ -282,11 +283,15 @@ class Planner:
             self.last_prrt = res
             iters = res.iterations
             if res.found:
-                tries = ([(res.smoothed, True)] if res.smoothed is not None else []) + [(res.path, False)]
-                for poly, sm in tries:
-                    # a free root may leave at any angle: beyond ψ_max the robot turns in place first
-                    pts = (self.resample(poly, pose[2], align_threshold=self.pcfg.psi_max) if free_root
-                           else self.resample(poly, pose[2]))
+                # a free root may leave at any angle: beyond ψ_max the robot turns in place first
+                align = {"align_threshold": self.pcfg.psi_max} if free_root else {}
+                tries = ([(res.smoothed, True, align)] if res.smoothed is not None else []) + [(res.path, False, align)]
+                if obs.escaping:
+                    # inside a circle, the resampler's rounded first corner (turning while it drives off along
+                    # the old heading) comes closer, which escape mode forbids: turn in place onto the path first
+                    tries.append((res.path, False, {"align_threshold": ESCAPE_ALIGN, "align_tolerance": ESCAPE_ALIGN}))
+                for poly, sm, kw in tries:
+                    pts = self.resample(poly, pose[2], **kw)
                     if not self.points_collide(pts, obs):
                         new_pts, smoothed = pts, sm
                         break
@@ -334,14 +339,20 @@ class Planner:
             self._prev, self._still_since = None, (now, pos.copy())
             if self.pcfg.algo == "prrt_star":
                 attempts.insert(0, (obstacles, self.search_margin, False, True))
+        fallback_obs = None
         if scale < 1.0:
             # never closer than the safety supervisor lets the robot come (it would stop the robot on such a
             # plan, and the plan, still free, would be held for good), plus the controller's tracking error
             floor = self.cfg.safety.margin + FALLBACK_TRACKING_SLACK
-            attempts.append(([ob.scaled(scale, floor) for ob in obstacles], 0.0, True, False))
+            fallback_obs = [ob.scaled(scale, floor) for ob in obstacles]
+            attempts.append((fallback_obs, 0.0, True, False))
         if self.pcfg.algo == "prrt_star" and not any(ob.label == "person" for ob in obstacles):
-            # only among static objects: a person blocking the way moves on, so waiting is better there
+            # only among static objects: a person blocking the way moves on, so waiting is better there; and
+            # with the fallback radii too (a robot that drove a narrow passage on a fallback plan and now
+            # stands inside a circle, facing it, has its way out only behind it)
             attempts.append((obstacles, self.search_margin, False, True))
+            if fallback_obs is not None:
+                attempts.append((fallback_obs, 0.0, True, True))
         iters_all, blocked = 0, False
         budget = self.pcfg.time_budget
         for obs_list, margin, fallback, free_root in attempts:

@@ -131,12 +131,15 @@ class PRRTStar:
 
     Implementation: node positions are complex numbers (x + iy) in a preallocated numpy array; the nearest
     node and the neighbours within r come from one vectorised distance pass over the whole tree each (with
-    at most max_iter nodes, a brute-force pass over a contiguous array is several times cheaper than one
+    at most a few thousand nodes, a brute-force pass over a contiguous array is several times cheaper than one
     cKDTree query, let alone rebuilding the tree as it grows).  The few neighbours found (typically < 15)
     are then handled as Python scalars (turn limit, cost, lazy cheapest-first collision check, rewiring),
     where numpy's per-call overhead would dominate.  Samples that steer into a static safety circle are
     rejected before the neighbour search, and an edge is collision-checked only against the obstacles whose
-    circle (for a moving one: the bounding circle of its whole trajectory) it can reach; the check is exact."""
+    circle (for a moving one: the bounding circle of its whole trajectory) it can reach; the check is exact.
+
+    The search runs max_iter iterations (the original's fixed count); if by then no node lies in the goal
+    region, it goes on up to max_iter_unfound, always within time_budget."""
 
     def __init__(self, planning_cfg, rng: np.random.Generator | None = None, align_threshold: float = math.pi / 2):
         self.cfg = planning_cfg
@@ -172,7 +175,8 @@ class PRRTStar:
         budget = cfg.time_budget
         x0, x1, y0, y1 = cfg.work_area
         max_iter = cfg.max_iter
-        n_max = max_iter + 1
+        max_total = max(max_iter, cfg.max_iter_unfound)
+        n_max = max_total + 1
         # The tree: positions in a numpy array (the two whole-tree distance passes per iteration are
         # vectorised) mirrored in Python lists with everything else; per iteration only the few neighbours
         # within r are touched, where plain Python on scalars beats numpy's per-call cost.
@@ -200,13 +204,26 @@ class PRRTStar:
         samples = rng.uniform(x0, x1, max_iter) + 1j * rng.uniform(y0, y1, max_iter)
         samples[use_goal] = complex(goal[0], goal[1])
         samples = samples.tolist()
+        if max_total > max_iter:
+            # drawn after the first max_iter, so that the search up to max_iter stays the same stream
+            extra = max_total - max_iter
+            use_goal = rng.random(extra) < cfg.goal_sample_rate
+            more = rng.uniform(x0, x1, extra) + 1j * rng.uniform(y0, y1, extra)
+            more[use_goal] = complex(goal[0], goal[1])
+            samples += more.tolist()
+        z_goal = complex(goal[0], goal[1])
+        goal_tol = cfg.goal_tolerance
+        reached = False                                  # some node lies in the goal region
         static_list = list(zip(obs.static_z.tolist(), obs.static_r.tolist()))
         # moving obstacles: (bounding-circle centre, its radius + safety radius, (times, positions, radius))
         dynamic_list = [(complex(bz), float(br), (tt.tolist(), oz.tolist(), r.tolist()))
                         for bz, br, (tt, oz, r) in zip(obs.dynamic_z, obs.dynamic_reach, obs.dynamic)]
         it = 0
-        for it in range(1, max_iter + 1):
+        for it in range(1, max_total + 1):
             if time.perf_counter() - t_start > budget:      # anytime: keep the best tree found so far
+                it -= 1
+                break
+            if it > max_iter and reached:                   # the original's fixed count, once a path exists
                 it -= 1
                 break
             # 1. sample (goal bias), nearest node, steer up to d_max
@@ -283,6 +300,8 @@ class PRRTStar:
             children.append([])
             children[p].append(k_new)
             n += 1
+            if not reached and abs(new - z_goal) <= goal_tol:
+                reached = True
             # 6. rewire neighbours through the new node where that is cheaper and the turn limits hold
             # (the parent and the root can never be cheaper through the new node)
             rew = []

@@ -71,6 +71,9 @@ def resample_path(poly, start_heading: float, speed: float, dt: float, w_max: fl
             heading = float(wrap(heading + math.copysign(step, err)))
             rows.append((start[0], start[1], heading, 0.0))
             err = float(wrap(first_dir - heading))
+        if abs(err) > align_tolerance:                  # a tolerance below one step: the last, partial step
+            heading = float(first_dir)
+            rows.append((start[0], start[1], heading, 0.0))
 
     p = start.copy()
     s_prog = 0.0

@@ -185,7 +185,8 @@ def test_prrt_paths_never_enter_a_safety_radius_over_random_layouts():
         else:
             assert out.status == "no_path" and len(out.points) == 0
         res = pl.last_prrt
-        if out.status == "rrt" and res is not None and res.found:
+        # (an evasive move's last search is one that failed, possibly with the fallback radii)
+        if out.status == "rrt" and not out.evasive and res is not None and res.found:
             assert min_clearance(res.path, polyline_times(res.path, PC.speed), checked) >= 0.0, trial
             if res.smoothed is not None:
                 assert min_clearance(res.smoothed, polyline_times(res.smoothed, PC.speed), checked) >= 0.0, trial
@@ -342,6 +343,49 @@ def test_robot_inside_a_safety_radius_may_only_move_away():
     if len(out.points):
         d = np.hypot(out.points[:, 0] - 0.4, out.points[:, 1])
         assert d.min() >= 0.4 - 0.01
+
+
+def test_robot_inside_a_circle_facing_it_turns_in_place_and_backs_out_round_it():
+    # seen on a narrow-passage layout: the robot, on a fallback plan, ended 0.36 m from a pole whose safety
+    # radius is 0.47 m, facing past it; the resampler rounded the first corner towards the pole, escape mode
+    # refused every plan, and the robot stood there for good ("blocked")
+    pole = (0.9, 0.35)
+    ob = Obstacle.static(3, *pole, 0.47)
+    start = (0.62, 0.13)
+    d0 = math.hypot(start[0] - pole[0], start[1] - pole[1])
+    for heading in (1.74, 1.2, 0.67, -0.3):                  # past the pole, at it, straight at it, beside it
+        pl = Planner(cfg_with(goal=(2.5, 0.6), work_area=(0.0, 3.0, -1.0, 1.0)), np.random.default_rng(0))
+        out = pl.update((*start, heading), [ob], 0.0)
+        assert out.status in ("straight", "rrt") and not out.evasive, heading
+        d = np.hypot(out.points[:, 0] - pole[0], out.points[:, 1] - pole[1])
+        assert d.min() >= d0 - 2e-3, (heading, d.min() - d0)
+
+
+def test_resample_turns_in_place_to_within_a_tolerance_below_one_step():
+    pts = resample_path(np.array([[0.0, 0.0], [0.0, 1.0]]), 0.0, 0.25, 0.25, 1.0,
+                        align_threshold=math.radians(0.5), align_tolerance=math.radians(0.5))
+    turning = pts[pts[:, 3] == 0.0][:-1]
+    assert np.allclose(turning[:, :2], 0.0)
+    assert abs(turning[-1, 2] - math.pi / 2) <= math.radians(0.5)
+    assert np.all(np.abs(np.diff(turning[:, 2])) <= 0.5 * 1.0 * 0.25 + 1e-12)  # never more than a step
+
+
+def test_search_goes_on_past_max_iter_while_nothing_reaches_the_goal():
+    # a 0.25-m gap in a wall of circles across the work area: 80 iterations rarely find it
+    wall = [Obstacle.static(i, 1.5, y, 0.25) for i, y in enumerate(np.arange(-1.0, 1.01, 0.5)) if abs(y) > 0.3]
+    found_short = found_long = 0
+    for seed in range(8):
+        short = PRRTStar(cfg_with(max_iter=80, max_iter_unfound=80, time_budget=5.0).planning,
+                         np.random.default_rng(seed)).plan((0.0, 0.0), 0.0, (3.0, 0.0), wall)
+        long = PRRTStar(cfg_with(max_iter=80, max_iter_unfound=3000, time_budget=5.0).planning,
+                        np.random.default_rng(seed)).plan((0.0, 0.0), 0.0, (3.0, 0.0), wall)
+        assert short.iterations == 80
+        found_short += short.found
+        found_long += long.found
+        if long.found:
+            assert min_clearance(long.path, polyline_times(long.path, PC.speed), wall) >= 0.0
+            assert long.iterations < 3000                      # it stops soon after the goal region is reached
+    assert found_long == 8 and found_short < found_long
 
 
 def test_planning_service_publishes_paths_over_zenoh():
