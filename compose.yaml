@@ -14,7 +14,28 @@ services:
     - --listen
     - tcp/0.0.0.0:7447
     ports:
-    - 7447:7447
+    - 127.0.0.1:7447:7447
+    environment:
+      PILLARS_CREDENTIALS: /run/pillars/credentials
+    volumes:
+    - type: bind
+      source: ./credentials/router.dict
+      target: /run/pillars/credentials/router.dict
+      read_only: true
+      bind:
+        create_host_path: false
+    - type: bind
+      source: ./credentials/router.cred
+      target: /run/pillars/credentials/router.cred
+      read_only: true
+      bind:
+        create_host_path: false
+    - type: bind
+      source: ./credentials/observer.cred
+      target: /run/pillars/credentials/observer.cred
+      read_only: true
+      bind:
+        create_host_path: false
     healthcheck:
       test:
       - CMD
@@ -68,7 +89,15 @@ services:
     environment:
       PILLARS_ROUTER: tcp/router:7447
       PILLARS_STATE_DIR: /tmp/pillars-state
+      PILLARS_CREDENTIALS: /run/pillars/credentials
       PILLARS_ROBOT_HOST: loomo_sim
+    volumes:
+    - type: bind
+      source: ./credentials/loomo_gateway.cred
+      target: /run/pillars/credentials/loomo_gateway.cred
+      read_only: true
+      bind:
+        create_host_path: false
     depends_on:
       router:
         condition: service_healthy
@@ -97,6 +126,14 @@ services:
     environment:
       PILLARS_ROUTER: tcp/router:7447
       PILLARS_STATE_DIR: /tmp/pillars-state
+      PILLARS_CREDENTIALS: /run/pillars/credentials
+    volumes:
+    - type: bind
+      source: ./credentials/perception.cred
+      target: /run/pillars/credentials/perception.cred
+      read_only: true
+      bind:
+        create_host_path: false
     depends_on:
       router:
         condition: service_healthy
@@ -123,6 +160,14 @@ services:
     environment:
       PILLARS_ROUTER: tcp/router:7447
       PILLARS_STATE_DIR: /tmp/pillars-state
+      PILLARS_CREDENTIALS: /run/pillars/credentials
+    volumes:
+    - type: bind
+      source: ./credentials/estimation.cred
+      target: /run/pillars/credentials/estimation.cred
+      read_only: true
+      bind:
+        create_host_path: false
     depends_on:
       router:
         condition: service_healthy
@@ -149,6 +194,14 @@ services:
     environment:
       PILLARS_ROUTER: tcp/router:7447
       PILLARS_STATE_DIR: /tmp/pillars-state
+      PILLARS_CREDENTIALS: /run/pillars/credentials
+    volumes:
+    - type: bind
+      source: ./credentials/prediction.cred
+      target: /run/pillars/credentials/prediction.cred
+      read_only: true
+      bind:
+        create_host_path: false
     depends_on:
       router:
         condition: service_healthy
@@ -175,6 +228,14 @@ services:
     environment:
       PILLARS_ROUTER: tcp/router:7447
       PILLARS_STATE_DIR: /tmp/pillars-state
+      PILLARS_CREDENTIALS: /run/pillars/credentials
+    volumes:
+    - type: bind
+      source: ./credentials/planning.cred
+      target: /run/pillars/credentials/planning.cred
+      read_only: true
+      bind:
+        create_host_path: false
     depends_on:
       router:
         condition: service_healthy
@@ -201,6 +262,14 @@ services:
     environment:
       PILLARS_ROUTER: tcp/router:7447
       PILLARS_STATE_DIR: /tmp/pillars-state
+      PILLARS_CREDENTIALS: /run/pillars/credentials
+    volumes:
+    - type: bind
+      source: ./credentials/control.cred
+      target: /run/pillars/credentials/control.cred
+      read_only: true
+      bind:
+        create_host_path: false
     depends_on:
       router:
         condition: service_healthy

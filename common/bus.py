@@ -10,19 +10,24 @@ import json
 import logging
 import threading
 from collections import defaultdict
+from pathlib import Path
 from typing import Callable, Generic, TypeVar
 
 import zenoh
 
 from common import messages as m
 from common.clock import Clock
+from common.env import env
 from common.topics import Topic, topic
 
 log = logging.getLogger("pillars.bus")
 M = TypeVar("M", bound=m.Message)
 
 
-def zenoh_config(mode: str, connect: list[str] | None = None, listen: list[str] | None = None) -> zenoh.Config:
+def zenoh_config(mode: str, connect: list[str] | None = None, listen: list[str] | None = None,
+                 auth: dict | None = None, access: dict | None = None) -> zenoh.Config:
+    """auth: Zenoh's transport/auth/usrpwd section (a client's user/password; a router's dictionary_file);
+    access: a router's access_control section (pillars.system.access)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -32,18 +37,53 @@ def zenoh_config(mode: str, connect: list[str] | None = None, listen: list[str] 
         conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     elif mode == "client":
         conf.insert_json5("listen/endpoints", "[]")
+    if auth:
+        conf.insert_json5("transport/auth/usrpwd", json.dumps(auth))
+    if access:
+        conf.insert_json5("access_control", json.dumps(access))
     return conf
 
 
-def open_router(listen: str) -> zenoh.Session:
-    return zenoh.open(zenoh_config("router", listen=[listen]))
-
-
-def open_client(connect: str) -> zenoh.Session:
+def credentials(user: str, directory: str | Path | None = None) -> tuple[str, str] | None:
+    """(user, password) from DIR/<user>.cred, DIR = `directory`, else $PILLARS_CREDENTIALS; None when neither
+    is set (a development router without authentication).  A set directory without a valid file for `user`
+    is an error, never a silent fall-back to no credentials."""
+    d = directory if directory is not None else env("PILLARS_CREDENTIALS")
+    if d is None:
+        return None
+    path = Path(d) / f"{user}.cred"
     try:
-        return zenoh.open(zenoh_config("client", connect=[connect]))
+        text = path.read_text().strip()
+    except OSError as e:
+        raise ConnectionError(f"no Zenoh credentials for {user!r}: {path}: {e.strerror} "
+                              "(write a set with `pillars credentials --out DIR`)") from None
+    name, sep, password = text.partition(":")
+    if not sep or name != user or not password:
+        raise ConnectionError(f"{path} is not one '{user}:password' line")
+    return name, password
+
+
+def open_router(listen: str, dictionary: str | Path | None = None, access: dict | None = None,
+                own: tuple[str, str] | None = None) -> zenoh.Session:
+    """dictionary: the user:password file every client must match (None: no authentication)."""
+    auth = None
+    if dictionary is not None:
+        auth = {"dictionary_file": str(dictionary)}
+        if own is not None:
+            auth.update(user=own[0], password=own[1])
+    return zenoh.open(zenoh_config("router", listen=[listen], auth=auth, access=access))
+
+
+def open_client(connect: str, user: str | None, credentials_dir: str | Path | None = None) -> zenoh.Session:
+    """A client session as `user` (its credentials: see `credentials`); user None: without credentials (a
+    private router without authentication, e.g. replay's)."""
+    pair = credentials(user, credentials_dir) if user is not None else None
+    auth = {"user": pair[0], "password": pair[1]} if pair else None
+    try:
+        return zenoh.open(zenoh_config("client", connect=[connect], auth=auth))
     except zenoh.ZError as e:
-        raise ConnectionError(f"cannot reach the Zenoh router at {connect}: {e}") from None
+        hint = f" as {pair[0]!r} (wrong credentials?)" if pair else " (this router may require credentials)"
+        raise ConnectionError(f"cannot reach the Zenoh router at {connect}{hint}: {e}") from None
 
 
 class Latest(Generic[M]):

@@ -6,6 +6,8 @@ PILLARS_CONFIG   path of the configuration file (overridden by --config)
 PILLARS_ROBOT_HOST  address of the Loomo (or simulated Loomo) for the gateway (overrides robot.host)
 PILLARS_STATE_DIR   directory where a pillar keeps what must survive its restart (estimation's world origin);
                     unset: nothing is kept (`pillars run` and `pillars up` set a fresh one per session)
+PILLARS_CREDENTIALS directory of Zenoh credentials (`pillars credentials`): a process reads <user>.cred, the
+                    router router.dict; unset: no authentication, no access control (development only)
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ ENV_VARS = {
     "PILLARS_CONFIG": "configuration file path (overridden by --config)",
     "PILLARS_ROBOT_HOST": "robot address for the gateway (overrides robot.host)",
     "PILLARS_STATE_DIR": "directory for state that survives a pillar's restart (unset: none kept)",
+    "PILLARS_CREDENTIALS": "directory of Zenoh credentials, <user>.cred and router.dict (unset: open router)",
 }
 
 

@@ -209,7 +209,7 @@ def service_main(name: str, run: Callable[[ServiceContext], None], argv: list[st
     stop = threading.Event()
     install_stop_handlers(stop)
     try:
-        session = open_client(endpoint)
+        session = open_client(endpoint, name)
     except ConnectionError as e:
         print(f"{name}: {e}", file=sys.stderr)
         return EXIT_TRANSPORT

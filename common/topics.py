@@ -53,6 +53,18 @@ TOPICS: dict[str, Topic] = {t.name: t for t in (
 )}
 
 
+def sample_time(name: str, cfg) -> float | None:
+    """The sample time [s, pipeline time] of the loop publishing topic `name` in configuration `cfg` (its
+    rate_param); None for a robot-paced topic."""
+    t = topic(name)
+    if not t.rate_param:
+        return None
+    obj = cfg
+    for part in t.rate_param.split("."):
+        obj = getattr(obj, part)
+    return float(obj)
+
+
 def topic(name: str) -> Topic:
     try:
         return TOPICS[name]

@@ -8,13 +8,14 @@ from pathlib import Path
 from common.config import ConfigError
 from pillars.study import bench, experiment
 from pillars.study.perception import commands as perception_commands
-from pillars.system import record
+from pillars.system import access, record
+from pillars.system.launcher import RESTART_POLICIES
 from pillars.tools import replay, topics
 
 
 def _cmd_up(a) -> int:
     from pillars.system.run import up
-    return up(a.config, robot_host=a.robot, scenario=a.scenario)
+    return up(a.config, robot_host=a.robot, scenario=a.scenario, restart=a.restart)
 
 
 # `pillars run` exit codes by outcome (pillars.system.artifacts.RunSummary); 2 is a bad configuration or scenario
@@ -29,7 +30,8 @@ def _cmd_run(a) -> int:
     from pillars.system.run import run_scenario
     setup_logging("WARNING")
     res = run_scenario(a.scenario, Path(a.out) if a.out else None, rate=a.rate, config_path=a.config,
-                       echo=a.verbose, record=a.record, record_keys=a.record_keys or None, figure=plot_run)
+                       echo=a.verbose, record=a.record, record_keys=a.record_keys or None, figure=plot_run,
+                       restart=a.restart)
     print(res.summary())
     return RUN_EXIT[res.outcome]
 
@@ -72,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--config", help="configuration file")
     s.add_argument("--robot", metavar="HOST", help="drive a real Loomo at HOST instead of the simulator")
     s.add_argument("--scenario", default="static_objects", help="world of the simulated Loomo")
+    s.add_argument("--restart", choices=RESTART_POLICIES, default="unless-stopped",
+                   help="restart policy for a process that exits (as compose's; default unless-stopped)")
     s.set_defaults(fn=_cmd_up)
 
     s = sub.add_parser("run", help="run one scenario headless to its end and report the outcome",
@@ -84,6 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--record", metavar="FILE", help="record into FILE instead of RUN_DIR/run.mcap (see pillars record)")
     s.add_argument("--record-keys", nargs="+", metavar="KEY",
                    help="Table 1 names to record (default: all but camera)")
+    s.add_argument("--restart", choices=RESTART_POLICIES, default="on-failure",
+                   help="restart policy for a gateway or pillar that exits mid-run (default on-failure; "
+                        "restarts are counted in summary.json)")
     s.set_defaults(fn=_cmd_run)
 
     s = sub.add_parser("schema", help="check (or --write) the JSON Schemas under schemas/")
@@ -100,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     # Further commands live beside the code they drive; each module has register(subparsers).  Plain imports:
     # a broken or missing module is an error here, never a command that silently vanishes.
-    for module in (bench, record, replay, topics, experiment):
+    for module in (bench, record, replay, topics, experiment, access):
         module.register(sub)
     # learned models: `pillars train NAME`, `pillars eval NAME` (perception now; prediction joins later)
     s = sub.add_parser("train", help="train a learned model reproducibly (weights + provenance)")

@@ -21,10 +21,10 @@ def in_process_service(name: str, run, cfg, join_timeout: float = 5.0):
     ep = f"tcp/127.0.0.1:{free_port()}"
     router = open_router(ep)
     clock, stop = Clock(), threading.Event()
-    bus = Bus(open_client(ep), cfg.namespace, name, clock)
+    bus = Bus(open_client(ep, None), cfg.namespace, name, clock)
     ctx = ServiceContext(name, cfg, bus, clock, stop, logging.getLogger(name), argparse.Namespace())
     th = threading.Thread(target=run, args=(ctx,), daemon=True)
-    test = Bus(open_client(ep), cfg.namespace, "test", clock)
+    test = Bus(open_client(ep, None), cfg.namespace, "test", clock)
 
     def start() -> threading.Thread:
         th.start()

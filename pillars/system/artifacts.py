@@ -84,6 +84,7 @@ class RunSummary(BaseModel):
     stopped_early: bool = False        # the runner ended the run because it was blocked
     cpu_share: dict[str, float] = Field(default_factory=dict)     # process -> share of one core
     died: list[str] = Field(default_factory=list)
+    restarts: dict[str, int] = Field(default_factory=dict)       # process -> times the run's supervisor restarted it
     clock_rate: float = 1.0
     loops: dict[str, dict[str, LoopCounters]] = Field(default_factory=dict)   # process -> loop -> counters
     recording: str = ""                # the run's MCAP capture, relative to the run folder if inside it

@@ -10,7 +10,9 @@ date, validates them with the real Compose binary and checks every command in th
 * compose.robot.yaml: an override that drops the simulator and points the gateway at a real Loomo:
   `LOOMO_HOST=<robot address> docker compose -f compose.yaml -f compose.robot.yaml up`.
 
-Every container gets the router endpoint from PILLARS_ROUTER (common.env), a state directory (PILLARS_STATE_DIR, in
+Every container gets the router endpoint from PILLARS_ROUTER (common.env), its own Zenoh credentials only (one
+file of ./credentials, written by `pillars credentials --out credentials`, mounted read-only at PILLARS_CREDENTIALS;
+the router gets the dictionary and enforces pillars.system.access), a state directory (PILLARS_STATE_DIR, in
 the container: kept over its restarts, gone with `docker compose down`), restarts unless stopped and has
 a real liveness check (pillars.system.health): the router must answer a Zenoh session, each pillar and the gateway
 must hold its liveliness token, and the simulated Loomo must listen on its command port.
@@ -24,6 +26,7 @@ from pathlib import Path
 import yaml
 
 from common.config import PillarsConfig, load_config
+from pillars.system.access import CRED_SUFFIX, DICTIONARY, OBSERVER, ROUTER_USER
 from pillars.system.processes import PROCESSES, ProcessSpec
 from services.loomo_sim.scenario import load_scenario
 
@@ -39,6 +42,8 @@ SIM_HOST = "loomo_sim"                              # the simulator's service na
 ROBOT_HOST_VAR = "LOOMO_HOST"                       # compose variable: the real Loomo's address
 IMAGE = "pillars:latest"
 STATE_DIR = "/tmp/pillars-state"                    # PILLARS_STATE_DIR in every pillar's container
+CREDENTIALS_HOST = "./credentials"                  # `pillars credentials --out credentials` before `up`
+CREDENTIALS_DIR = "/run/pillars/credentials"        # PILLARS_CREDENTIALS in every container
 HEALTH = {"interval": "10s", "timeout": "5s", "retries": 3, "start_period": "30s"}
 
 
@@ -85,11 +90,23 @@ def _healthcheck(*cmd: str) -> dict:
     return {"test": ["CMD", *cmd], **HEALTH}
 
 
+def _secrets(*files: str) -> list[dict]:
+    """Read-only bind mounts of single credential files; a missing file stops `docker compose up` with an error
+    (never an empty directory created in its place)."""
+    return [{"type": "bind", "source": f"{CREDENTIALS_HOST}/{f}", "target": f"{CREDENTIALS_DIR}/{f}",
+             "read_only": True, "bind": {"create_host_path": False}} for f in files]
+
+
 def _service(p: ProcessSpec, cfg: PillarsConfig) -> dict:
     svc: dict = {"build": ".", "image": IMAGE, "restart": "unless-stopped"}
     if p.role == "router":
         svc["command"] = _python(p.module, "--listen", ROUTER_LISTEN)
-        svc["ports"] = [f"{ROUTER_PORT}:{ROUTER_PORT}"]        # hosts beyond this one may join the stack
+        # published on this host's loopback only; a stack spread over several hosts publishes it on the
+        # interface they share (and keeps the credentials)
+        svc["ports"] = [f"127.0.0.1:{ROUTER_PORT}:{ROUTER_PORT}"]
+        svc["environment"] = {"PILLARS_CREDENTIALS": CREDENTIALS_DIR}
+        # its dictionary, its own pair, and the observer's for its health check
+        svc["volumes"] = _secrets(DICTIONARY, f"{ROUTER_USER}{CRED_SUFFIX}", f"{OBSERVER}{CRED_SUFFIX}")
         svc["healthcheck"] = _healthcheck(*_python("pillars.system.health", "--router", "--connect",
                                                    f"tcp/127.0.0.1:{ROUTER_PORT}", "--quiet"))
         return svc
@@ -102,7 +119,9 @@ def _service(p: ProcessSpec, cfg: PillarsConfig) -> dict:
         return svc
     svc["command"] = _python(p.module)
     # in the container's own filesystem: it survives the restart policy's restarts, not `docker compose down`
-    svc["environment"] = {"PILLARS_ROUTER": ROUTER, "PILLARS_STATE_DIR": STATE_DIR}
+    svc["environment"] = {"PILLARS_ROUTER": ROUTER, "PILLARS_STATE_DIR": STATE_DIR,
+                          "PILLARS_CREDENTIALS": CREDENTIALS_DIR}
+    svc["volumes"] = _secrets(f"{p.name}{CRED_SUFFIX}")        # its own credentials only
     svc["depends_on"] = {"router": {"condition": "service_healthy"}}
     if p.role == "gateway":
         svc["environment"]["PILLARS_ROBOT_HOST"] = SIM_HOST

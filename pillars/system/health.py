@@ -1,7 +1,9 @@
 """Liveness checks for container healthchecks (compose.yaml) and scripts: exit 0 when healthy, 1 when not.
 
     python -m pillars.system.health PROCESS          that process's Bus is up: its liveliness token
-                                             <namespace>/@alive/PROCESS is seen through the router
+                                             <namespace>/@alive/PROCESS is seen through the router, and
+                                             its loop-paced outputs (topic table) arrive at >= half
+                                             their rate over --window s
     python -m pillars.system.health --router         the Zenoh router answers (a client session opens)
     python -m pillars.system.health --listening PORT a TCP socket listens on PORT in this network namespace
 
@@ -14,11 +16,15 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
+from common.env import env
 from common.runtime import add_deployment_arguments, resolve_config_or_report, resolve_endpoint
+from pillars.system.access import OBSERVER
 
 EXIT_OK, EXIT_UNHEALTHY, EXIT_CONFIG = 0, 1, 2
+RATE_SHARE = 0.5     # an output below this share of its loop's rate is unhealthy
 TCP_LISTEN = "0A"    # the kernel's st value for LISTEN in /proc/net/tcp
 
 
@@ -37,18 +43,56 @@ def listening_ports(proc_net: Path = Path("/proc/net")) -> set[int]:
     return ports
 
 
-def process_alive(endpoint: str, namespace: str, process: str, timeout: float) -> tuple[bool, str]:
+def _user_for(process: str) -> str:
+    """The process's own credentials where they are (its container holds only those), else the observer's."""
+    d = env("PILLARS_CREDENTIALS")
+    return process if d is not None and (Path(d) / f"{process}.cred").is_file() else OBSERVER
+
+
+def expected_outputs(process: str, cfg) -> dict[str, float]:
+    """Loop-paced topics the process publishes -> their rate [Hz, wall clock] in this configuration."""
+    from common.topics import TOPICS, sample_time
+    from pillars.system.processes import process as spec_of
+    out = {}
+    for name in spec_of(process).publishes:
+        dt = sample_time(name, cfg)
+        if dt is not None and TOPICS[name].rate_param:
+            out[TOPICS[name].key(cfg.namespace)] = cfg.clock.rate / dt
+    return out
+
+
+def process_alive(endpoint: str, namespace: str, process: str, timeout: float, cfg=None,
+                  window: float = 0.0) -> tuple[bool, str]:
+    """Its liveliness token, then (cfg given, window > 0) its loop-paced outputs for `window` s: each at least
+    RATE_SHARE of its rate.  The token alone is not proof (an authenticated process could hold another's: Zenoh
+    1.10's access control does not filter tokens); the outputs only that process may publish."""
     from common.bus import open_client
     try:
-        session = open_client(endpoint)
+        session = open_client(endpoint, _user_for(process))
     except ConnectionError as e:
         return False, str(e)
     try:
         key = f"{namespace}/@alive/{process}"
-        for reply in session.liveliness().get(key, timeout=timeout):
-            if reply.ok is not None:
-                return True, f"{key} alive"
-        return False, f"no liveliness token {key} at {endpoint}"
+        if not any(reply.ok is not None for reply in session.liveliness().get(key, timeout=timeout)):
+            return False, f"no liveliness token {key} at {endpoint}"
+        rates = expected_outputs(process, cfg) if cfg is not None and window > 0 else {}
+        if not rates:
+            return True, f"{key} alive"
+        counts = dict.fromkeys(rates, 0)
+
+        def counter(k):
+            def count(_sample):
+                counts[k] += 1
+            return count
+        subs = [session.declare_subscriber(k, counter(k)) for k in rates]
+        time.sleep(window)
+        for s in subs:
+            s.undeclare()
+        slow = {k: n / window for k, n in counts.items() if n < RATE_SHARE * rates[k] * window}
+        if slow:
+            return False, f"{key} alive, but " + ", ".join(
+                f"{k} at {hz:.1f} Hz of {rates[k]:.1f}" for k, hz in slow.items())
+        return True, f"{key} alive; " + ", ".join(f"{k} {counts[k] / window:.1f} Hz" for k in rates)
     finally:
         session.close()
 
@@ -56,7 +100,7 @@ def process_alive(endpoint: str, namespace: str, process: str, timeout: float) -
 def router_alive(endpoint: str) -> tuple[bool, str]:
     from common.bus import open_client
     try:
-        open_client(endpoint).close()
+        open_client(endpoint, OBSERVER).close()
     except ConnectionError as e:
         return False, str(e)
     return True, f"router at {endpoint} answers"
@@ -70,6 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     what.add_argument("--listening", type=int, metavar="PORT", help="a TCP socket listens on PORT")
     add_deployment_arguments(p)
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for the token (default 2)")
+    p.add_argument("--window", type=float, default=3.0,
+                   help="seconds to count the process's loop-paced outputs (0: the token only; default 3)")
     p.add_argument("-q", "--quiet", action="store_true")
     return p
 
@@ -87,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.router:
             ok, why = router_alive(endpoint)
         else:
-            ok, why = process_alive(endpoint, cfg.namespace, args.process, args.timeout)
+            ok, why = process_alive(endpoint, cfg.namespace, args.process, args.timeout, cfg, args.window)
     if not args.quiet or not ok:
         print(f"health: {'ok' if ok else 'UNHEALTHY'}: {why}", file=sys.stdout if ok else sys.stderr)
     return EXIT_OK if ok else EXIT_UNHEALTHY

@@ -95,14 +95,27 @@ class Child:
     started: float
     log_path: Path | None
     lines: list[str] = field(default_factory=list)
+    spec: ProcessSpec | None = None
+    args: list[str] = field(default_factory=list)
+    env: dict | None = None
+    restarts: int = 0                  # how often this process has been started again
+    stopping: bool = False             # stopped on purpose: never restarted
 
     def alive(self) -> bool:
         return self.proc.poll() is None
 
 
+RESTART_POLICIES = ("no", "on-failure", "unless-stopped")     # as compose's `restart:`
+RESTART_DELAY = (0.5, 10.0)        # [s] first back-off, doubling up to this
+RESTART_RESET_AFTER = 30.0         # [s] a process that ran this long starts again at the first back-off
+
+
 class Launcher:
-    def __init__(self, log_dir: Path | None = None, echo: bool = True, python: str = sys.executable):
+    def __init__(self, log_dir: Path | None = None, echo: bool = True, python: str = sys.executable,
+                 env: dict | None = None):
+        """env: variables every child gets (a start's own env adds to them)."""
         self.log_dir, self.echo, self.python = log_dir, echo, python
+        self.env = dict(env or {})
         self.children: dict[str, Child] = {}
         self._print_lock = threading.Lock()
         width = 14
@@ -110,19 +123,28 @@ class Launcher:
         if log_dir:
             log_dir.mkdir(parents=True, exist_ok=True)
 
-    def start(self, spec: ProcessSpec, args: list[str], env: dict | None = None) -> Child:
-        full_env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
+    def start(self, spec: ProcessSpec, args: list[str], env: dict | None = None, restarts: int = 0) -> Child:
+        full_env = dict(os.environ, PYTHONUNBUFFERED="1")
+        for k, v in {**self.env, **(env or {})}.items():          # None: the variable is removed for the child
+            if v is None:
+                full_env.pop(k, None)
+            else:
+                full_env[k] = v
         cmd = [self.python, "-m", spec.module, *args]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
                                 env=full_env, preexec_fn=_die_with_parent)
         log_path = self.log_dir / f"{spec.name}.log" if self.log_dir else None
-        child = Child(spec.name, proc, time.monotonic(), log_path)
+        child = Child(spec.name, proc, time.monotonic(), log_path, spec=spec, args=list(args), env=env,
+                      restarts=restarts)
         self.children[spec.name] = child
         threading.Thread(target=self._pump, args=(child,), daemon=True, name=f"log-{spec.name}").start()
         return child
 
     def _pump(self, child: Child) -> None:
-        f = open(child.log_path, "w") if child.log_path else None
+        # a restarted process's log goes on in the same file
+        f = open(child.log_path, "a" if child.restarts else "w") if child.log_path else None
+        if f and child.restarts:
+            f.write(f"---- restart {child.restarts} ----\n")
         try:
             for line in child.proc.stdout:
                 line = line.rstrip("\n")
@@ -151,6 +173,8 @@ class Launcher:
 
     def stop(self, name: str, timeout: float = 5.0) -> None:
         c = self.children.get(name)
+        if c:
+            c.stopping = True
         if c and c.alive():
             c.proc.send_signal(signal.SIGTERM)
             try:
@@ -163,6 +187,8 @@ class Launcher:
         names = order or list(reversed(list(self.children)))
         for n in names:
             c = self.children.get(n)
+            if c:
+                c.stopping = True
             if c and c.alive():
                 c.proc.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + timeout
@@ -178,3 +204,56 @@ class Launcher:
 
     def dead(self) -> list[Child]:
         return [c for c in self.children.values() if not c.alive()]
+
+
+class RestartSupervisor:
+    """Restart policies for the launcher's children, as compose's `restart:` (issue 12): "no"; "on-failure" (a
+    non-zero exit code or a signal); "unless-stopped" (any exit).  A process the launcher stops on purpose, and
+    the roles in `never` (the simulator ends a run; the recorder would start a new file), are never restarted.
+    Back-off: RESTART_DELAY[0] after the exit, doubling per restart up to RESTART_DELAY[1]; a process that ran
+    RESTART_RESET_AFTER s starts again at the first delay.  `poll()` is called from the owner's loop; each
+    restart is logged and counted in `restarts` (process -> count)."""
+
+    def __init__(self, launcher: Launcher, policy: str = "on-failure", never: tuple[str, ...] = ("robot", "tool"),
+                 log=None):
+        if policy not in RESTART_POLICIES:
+            raise ValueError(f"restart policy {policy!r}: one of {', '.join(RESTART_POLICIES)}")
+        self.launcher, self.policy, self.never = launcher, policy, never
+        self.restarts: dict[str, int] = {}
+        self._due: dict[str, float] = {}           # process -> monotonic time of its restart
+        self._log = log
+
+    def wants(self, c: Child) -> bool:
+        if c.stopping or self.policy == "no" or c.spec is None or c.spec.role in self.never:
+            return False
+        return self.policy == "unless-stopped" or c.proc.returncode != 0
+
+    def poll(self) -> list[str]:
+        """Restart what is due; returns the names restarted now."""
+        now = time.monotonic()
+        done = []
+        for c in list(self.launcher.children.values()):
+            if c.alive() or not self.wants(c):
+                continue
+            if c.name not in self._due:
+                ran = now - c.started
+                n = 0 if ran >= RESTART_RESET_AFTER else c.restarts
+                delay = min(RESTART_DELAY[1], RESTART_DELAY[0] * 2 ** n)
+                self._due[c.name] = now + delay
+                if self._log:
+                    self._log.warning("process %s exited (code %s) after %.1f s; restarting it in %.1f s "
+                                      "(policy %s)", c.name, c.proc.returncode, ran, delay, self.policy)
+                continue
+            if now < self._due[c.name]:
+                continue
+            del self._due[c.name]
+            self.launcher.start(c.spec, c.args, c.env, restarts=c.restarts + 1)
+            self.restarts[c.name] = self.restarts.get(c.name, 0) + 1
+            done.append(c.name)
+            if self._log:
+                self._log.warning("process %s restarted (restart %d)", c.name, self.restarts[c.name])
+        return done
+
+    def pending(self, name: str) -> bool:
+        """A restart of `name` is scheduled."""
+        return name in self._due

@@ -38,6 +38,7 @@ from mcap.writer import CompressionType, Writer
 from common.clock import STATS_KEY, Clock, in_order
 from common.schema import topic_schema
 from common.topics import TOPICS, topic
+from pillars.system.access import OBSERVER
 
 log = logging.getLogger("pillars.record")
 
@@ -334,7 +335,7 @@ def _cmd_record(a) -> int:
         return 2
     clock = Clock.from_config(cfg.clock)
     try:
-        bus = Bus(open_client(endpoint), cfg.namespace, "pillars_record", clock)
+        bus = Bus(open_client(endpoint, OBSERVER), cfg.namespace, "pillars_record", clock)
     except ConnectionError as e:
         print(f"pillars record: {e}")
         return 3

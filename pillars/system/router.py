@@ -6,8 +6,12 @@ import logging
 import sys
 import threading
 
-from common.bus import open_router
+from pathlib import Path
+
+from common.bus import credentials, open_router
+from common.env import env
 from common.runtime import EXIT_CONFIG, install_stop_handlers, resolve_config_or_report, setup_logging
+from pillars.system.access import DICTIONARY, ROUTER_USER, acl_config
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -23,12 +27,30 @@ def main(argv: list[str] | None = None) -> int:
     listen = args.listen or cfg.transport.router_listen
     stop = threading.Event()
     install_stop_handlers(stop)
+    cred_dir = env("PILLARS_CREDENTIALS")
+    dictionary = access = own = None
+    if cred_dir is None:
+        log.warning("PILLARS_CREDENTIALS is not set: any client may connect and put on any key (development "
+                    "only; `pillars run`, `pillars up` and compose.yaml set it)")
+    else:
+        dictionary = Path(cred_dir) / DICTIONARY
+        if not dictionary.is_file():
+            print(f"router: no {dictionary} (write a set with `pillars credentials --out {cred_dir}`)",
+                  file=sys.stderr)
+            return EXIT_CONFIG
+        try:
+            own = credentials(ROUTER_USER, cred_dir)
+        except ConnectionError as e:
+            print(f"router: {e}", file=sys.stderr)
+            return EXIT_CONFIG
+        access = acl_config(cfg.namespace)
     try:
-        session = open_router(listen)
+        session = open_router(listen, dictionary, access, own)
     except Exception as e:
         print(f"router: cannot listen on {listen}: {e}", file=sys.stderr)
         return 3
-    log.info("Zenoh router listening on %s", listen)
+    log.info("Zenoh router listening on %s%s", listen,
+             f", credentials from {cred_dir}, access control from the process table" if access else "")
     stop.wait()
     session.close()
     log.info("stopped")

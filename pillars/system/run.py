@@ -14,9 +14,10 @@ from common.config import PillarsConfig, dump_config, load_config
 from common.runtime import install_stop_handlers
 from common.topics import TOPICS
 from common import messages as m
+from pillars.system.access import OBSERVER, write_credentials
 from pillars.system.artifacts import (BLOCKED_WINDOW, PATH_GAP_MAX, V_STILL, W_STILL, LoopCounters, RunSeries,
                                       RunSummary, Truth, TruthFileError, blocked_status, load_truth, run_outcome)
-from pillars.system.launcher import Launcher, free_port, free_port_block, wait_port
+from pillars.system.launcher import Launcher, RestartSupervisor, free_port, free_port_block, wait_port
 from pillars.system.record import read_recording
 from pillars.system.processes import enabled_processes, process
 from services.loomo_sim.scenario import load_scenario
@@ -95,13 +96,13 @@ class BlockedWatch:
             return max(0.0, now - max(self._no_path_since, self._still_since))
 
 
-def _open_watch(cfg: PillarsConfig, clock: Clock, endpoint: str):
+def _open_watch(cfg: PillarsConfig, clock: Clock, endpoint: str, credentials_dir: str | None = None):
     """(bus, BlockedWatch) subscribed to path and x_v; (None, None) if the bus cannot be opened (then the run
     ends by the goal or duration_max, as without the watch)."""
     from common.bus import Bus, open_client
     watch = BlockedWatch()
     try:
-        bus = Bus(open_client(endpoint), cfg.namespace, "pillars_run", clock)
+        bus = Bus(open_client(endpoint, OBSERVER, credentials_dir), cfg.namespace, "pillars_run", clock)
         bus.subscribe("path", watch.on_path)
         bus.subscribe("x_v", watch.on_x_v)
     except Exception as e:          # the watch is an optimisation: the run goes on without it
@@ -153,6 +154,8 @@ class RunResult:
             lines.append("cpu share      " + ", ".join(f"{k} {v * 100:.0f}%" for k, v in self.cpu.items()))
         if self.died:
             lines.append("died early     " + ", ".join(self.died))
+        if self.summary_data.restarts:
+            lines.append("restarted      " + ", ".join(f"{k} ×{n}" for k, n in self.summary_data.restarts.items()))
         if self.png:
             lines.append(f"figure         {self.png}")
         return "\n".join(lines)
@@ -173,18 +176,26 @@ def _start_stack(launcher: Launcher, cfg: PillarsConfig, cfg_file: Path, sim_arg
             raise RuntimeError("the simulated Loomo did not start:\n" + "\n".join(s.lines[-20:]))
     if on_started:
         on_started()
-    # what a pillar keeps across its own restart (estimation's world frame) lives in the session's folder
-    state = {"PILLARS_STATE_DIR": str(cfg_file.parent / "state")}
     for spec in enabled_processes(cfg, with_sim=False):
         if spec.role == "router":
             continue
         extra = gateway_args if spec.role == "gateway" else []
-        launcher.start(spec, ["--config", str(cfg_file), *extra], env=state)
+        launcher.start(spec, ["--config", str(cfg_file), *extra])
+
+
+def session_env(session_dir: Path) -> dict[str, str]:
+    """What every process of one `pillars run` / `pillars up` session gets: a folder for what a pillar keeps across
+    its own restart (estimation's world frame), and a fresh set of Zenoh credentials (pillars.system.access),
+    both in the session's folder."""
+    creds = session_dir / "credentials"
+    write_credentials(creds, overwrite=True)
+    return {"PILLARS_STATE_DIR": str(session_dir / "state"), "PILLARS_CREDENTIALS": str(creds)}
 
 
 def up(config_path: str | None = None, robot_host: str | None = None, scenario: str = "static_objects",
-       log_dir: Path | None = None) -> int:
-    """Run the whole stack until Ctrl-C / SIGTERM: on the simulated Loomo, or on a real one (robot_host)."""
+       log_dir: Path | None = None, restart: str = "unless-stopped") -> int:
+    """Run the whole stack until Ctrl-C / SIGTERM: on the simulated Loomo, or on a real one (robot_host); a
+    process that exits is started again by `restart` policy (RestartSupervisor, as compose.yaml's)."""
     if robot_host:
         cfg = load_config(config_path)
     else:
@@ -194,7 +205,7 @@ def up(config_path: str | None = None, robot_host: str | None = None, scenario: 
     log_dir.mkdir(parents=True, exist_ok=True)
     cfg_file = log_dir / "config.yaml"
     cfg_file.write_text(dump_config(cfg))
-    launcher = Launcher(log_dir / "logs")
+    launcher = Launcher(log_dir / "logs", env=session_env(log_dir))
     stop = threading.Event()
     install_stop_handlers(stop, grace=None)     # the launcher stops (and if need be kills) its children itself
     sim_args = None if robot_host else ["--scenario", scenario,
@@ -204,11 +215,15 @@ def up(config_path: str | None = None, robot_host: str | None = None, scenario: 
         _start_stack(launcher, cfg, cfg_file, sim_args, gw)
         print(f"pillars up: {len(launcher.children)} processes, logs in {log_dir}; Ctrl-C stops everything",
               flush=True)
+        supervisor = RestartSupervisor(launcher, restart, never=("tool",), log=log)
         while not stop.wait(0.5):
+            for name in supervisor.poll():
+                print(f"pillars up: process {name} restarted ({supervisor.restarts[name]} so far)", flush=True)
             for c in launcher.dead():
-                if not getattr(c, "_reported", False):
+                if not getattr(c, "_reported", False) and not supervisor.pending(c.name):
                     c._reported = True
-                    print(f"pillars up: process {c.name} exited with code {c.proc.returncode}", flush=True)
+                    print(f"pillars up: process {c.name} exited with code {c.proc.returncode} "
+                          f"(restart policy {restart}: not restarted)", flush=True)
     finally:
         launcher.stop_all()
     return 0
@@ -219,7 +234,7 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
                  figure: Callable[..., Path] | None = None, kill_after: dict[str, float] | None = None,
                  scenario_overrides: dict | None = None, record: Path | str | None = None,
                  record_keys: list[str] | None = None, stop_when_blocked: bool = True,
-                 kill_after_moving: dict[str, float] | None = None) -> RunResult:
+                 kill_after_moving: dict[str, float] | None = None, restart: str = "on-failure") -> RunResult:
     """Run one scenario headless through every process and return its outcome (RunSummary: from truth.json and
     the recording, pillars.system.artifacts.run_outcome).
 
@@ -234,6 +249,8 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     to after they stopped: record (default RUN_DIR/run.mcap) is the MCAP file, record_keys the Table 1 names
     (default all but camera); the processes' final @stats go into it too.  The figure, RunResult.series and
     summary.json's loops are read from that recording.
+    restart: the policy for a gateway or pillar that exits mid-run (RestartSupervisor; the simulator and the
+    recorder are never restarted); each restart is logged and counted in the summary's `restarts`.
     stop_when_blocked: end the run once the planner has said no_path with the robot still for EARLY_STOP_AFTER s
     (seen live on the bus, BlockedWatch) by stopping the simulator (its truth.json then says "interrupted");
     the run still ends by duration_max if the watch cannot be opened."""
@@ -258,12 +275,13 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     cfg_file = out_dir / "config.yaml"
     cfg_file.write_text(dump_config(cfg))
     clock = Clock.from_config(cfg.clock)
-    launcher = Launcher(out_dir / "logs", echo=echo)
+    launcher = Launcher(out_dir / "logs", echo=echo, env=session_env(out_dir))
     rec_path = Path(record) if record else out_dir / RECORDING_FILE
     cpu: dict[str, tuple[float, float]] = {}
     died: list[str] = []
     killed: dict[str, float] = {}
     watch_bus, watch, stopped_early = None, None, False
+    supervisor = RestartSupervisor(launcher, restart, log=log)
 
     def start_recorder():   # its own process: arrival times not delayed by this one's work
         from pillars.system.processes import ProcessSpec
@@ -285,7 +303,7 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
         t_start = clock.now()
         wall_limit = time.monotonic() + (scn.duration_max + 30.0) / rate + STARTUP_TIMEOUT
         if stop_when_blocked or kill_after_moving:
-            watch_bus, watch = _open_watch(cfg, clock, endpoint)
+            watch_bus, watch = _open_watch(cfg, clock, endpoint, launcher.env["PILLARS_CREDENTIALS"])
             if kill_after_moving and watch is None:
                 raise RuntimeError("kill_after_moving needs the bus watch, which could not be opened")
         while sim.alive() and time.monotonic() < wall_limit:
@@ -304,7 +322,10 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
                     c = launcher.children.get(name)
                     if c:
                         c.proc.kill()
+            supervisor.poll()
             for c in launcher.dead():
+                if supervisor.pending(c.name) or (c.spec is not None and supervisor.wants(c)):
+                    continue
                 if c.name != "loomo_sim" and c.name not in died and c.name not in killed:
                     died.append(c.name)
                     log.error("process %s exited early (code %s):\n%s", c.name, c.proc.returncode,
@@ -342,7 +363,7 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
         scenario=scn.name, outcome=facts.outcome, goal_reached=facts.goal_reached, collisions=facts.collisions,
         path_length=truth.path_length if truth else 0.0, duration=duration, min_clearance=facts.min_clearance,
         final_goal_distance=facts.final_goal_distance, no_path_for=facts.no_path_for, stopped_early=stopped_early,
-        cpu_share={k: c / max(w, 1e-9) for k, (c, w) in cpu.items()}, died=died,
+        cpu_share={k: c / max(w, 1e-9) for k, (c, w) in cpu.items()}, died=died, restarts=dict(supervisor.restarts),
         clock_rate=rate, loops=loops,
         recording=str(rec_path.relative_to(out_dir) if rec_path.is_relative_to(out_dir) else rec_path.resolve()))
     result = RunResult(summary, out_dir, killed=killed, truth=truth, series=series)

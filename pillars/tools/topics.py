@@ -19,6 +19,7 @@ import msgpack
 
 from common import messages as m
 from common.topics import TOPICS, topic
+from pillars.system.access import OBSERVER
 
 
 def _name(key: str) -> str:
@@ -100,7 +101,7 @@ def _session(a):
     from common.runtime import resolve_config, resolve_endpoint
     cfg = resolve_config(a.config)
     endpoint = resolve_endpoint(a.connect, cfg)
-    return open_client(endpoint), cfg.namespace
+    return open_client(endpoint, OBSERVER), cfg.namespace
 
 
 def _cmd_topics(a) -> int:

@@ -51,6 +51,7 @@ log = logging.getLogger("planning")
 
 STUCK_AFTER = 3.0               # [s] standing this long on a plan that moves it: recovery (step 0)
 STUCK_RADIUS = 0.03             # [m] ... within this distance
+LATER_BUDGET = 0.2               # share of planning.time_budget an attempt after the first gets at least
 ESCAPE_ALIGN = math.radians(0.5)  # [rad] escaping a circle: the heading error left by the turn in place first
 FALLBACK_TRACKING_SLACK = 0.06   # [m] the MPC's tracking error on a fallback plan, beyond the supervisor's margin
 EVADE_RINGS = (0.3, 0.5, 0.8)   # [m] evasion targets around the robot (5c)
@@ -365,8 +366,11 @@ class Planner:
             if target != goal and math.hypot(target[0] - pose[0], target[1] - pose[1]) <= tol:
                 return arrived(target)
             if fallback or free_root:
-                # the cycle's search time: what the first attempt left, but at least half the budget
-                budget = max(0.5 * self.pcfg.time_budget, self.pcfg.time_budget - (time.perf_counter() - t0))
+                # the cycle's search time: what the first attempt left, but at least LATER_BUDGET of the budget
+                # (a search that finds nothing runs on past max_iter until its budget is spent: with half the
+                # budget for each of three later attempts, a blocked cycle took 1.25 s of planning.dt 0.9 s)
+                budget = max(LATER_BUDGET * self.pcfg.time_budget,
+                             self.pcfg.time_budget - (time.perf_counter() - t0))
             status, pts, iters, smoothed, fresh = self._attempt(pose, target, obs, obs_search, now, budget,
                                                                 free_root)
             iters_all += iters

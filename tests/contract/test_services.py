@@ -155,7 +155,7 @@ class Stack:
         self.tmp = tmp
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.router = open_router(self.endpoint)
-        self.session = open_client(self.endpoint)
+        self.session = open_client(self.endpoint, None)
         self.clock = Clock()
         self.services: dict[str, Service] = {}
         self.sim = None

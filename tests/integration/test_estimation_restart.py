@@ -31,7 +31,7 @@ def _start(endpoint, state_dir, log_path):
 def test_estimation_killed_and_restarted_keeps_the_world_frame(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = open_router(endpoint)
-    bus = Bus(open_client(endpoint), "loomo", "loomo_gateway", Clock())
+    bus = Bus(open_client(endpoint, None), "loomo", "loomo_gateway", Clock())
     pub = bus.publisher("x_imu")
     got = []
     bus.subscribe("x_v", got.append)

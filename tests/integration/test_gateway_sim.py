@@ -85,7 +85,7 @@ def test_gateway_against_simulated_loomo(tmp_path):
     gw = subprocess.Popen([sys.executable, "-m", "services.loomo_gateway", "--config", str(cfg_path),
                            "--connect", endpoint, "--robot", "127.0.0.1"],
                           cwd=REPO, stdout=log_file, stderr=subprocess.STDOUT, env=env)
-    bus = Bus(open_client(endpoint), "loomo", "test", Clock())
+    bus = Bus(open_client(endpoint, None), "loomo", "test", Clock())
     got = {"camera": [], "x_imu": [], "p_obj": []}
     for name in got:
         bus.subscribe(name, got[name].append)

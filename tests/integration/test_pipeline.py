@@ -39,7 +39,8 @@ def test_killing_control_stops_robot_and_spares_the_others(tmp_path):
     # killed once the robot has moved 1 s without a pause (the look-around or the drive): a kill at a fixed
     # time once came before a loaded CI machine had the robot moving
     res = run_scenario("scenarios/no_detections.yaml", tmp_path / "run", rate=2.0,
-                       kill_after_moving={"control": 1.0}, scenario_overrides={"duration_max": 30.0})
+                       kill_after_moving={"control": 1.0}, scenario_overrides={"duration_max": 30.0},
+                       restart="no")                 # this test is the gateway's deadline, not the supervisor
     assert "control" in res.killed, "the robot never moved for 1 s: " + _logs(res)
     assert res.outcome == "timeout"
     assert res.died == [], _logs(res)
@@ -53,3 +54,20 @@ def test_killing_control_stops_robot_and_spares_the_others(tmp_path):
     assert after.sum() > 20
     assert np.all(v_cmd[after] == 0.0) and np.all(w_cmd[after] == 0.0)
     assert np.all(np.abs(v[after]) < 0.02) and np.all(np.abs(w[after]) < 0.02)
+
+
+def test_estimation_killed_mid_run_is_restarted_and_the_robot_still_reaches_the_goal(tmp_path):
+    """Issue 12 case 2 end to end: kill -9 estimation while the robot drives; the run's supervisor starts it
+    again (counted in the summary), it restores the world frame, and the robot ends at the goal, not offset by
+    where it stood at the restart (seen before: (3.92, 0.84) for (3, 1))."""
+    res = run_scenario("scenarios/static_objects.yaml", tmp_path / "run", rate=2.0,
+                       kill_after_moving={"estimation": 2.0})
+    assert "estimation" in res.killed, "the robot never moved for 2 s: " + _logs(res)
+    assert res.summary_data.restarts == {"estimation": 1}, _logs(res)
+    assert res.died == [], _logs(res)
+    assert res.collisions == 0
+    assert res.outcome == "goal_reached", _logs(res)
+    tr = res.truth.trace
+    assert math.hypot(tr.x[-1] - 3.0, tr.y[-1] - 1.0) < 0.25
+    log = (res.run_dir / "logs" / "estimation.log").read_text()
+    assert "---- restart 1 ----" in log and "world frame restored" in log

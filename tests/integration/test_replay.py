@@ -52,7 +52,7 @@ def test_cli_exit_status(tmp_path):
 
 def test_republish_on_the_bus(router_endpoint):
     ep = router_endpoint
-    bus = Bus(open_client(ep), "loomo", "listener", Clock())
+    bus = Bus(open_client(ep, None), "loomo", "listener", Clock())
     got = []
     bus.subscribe("path", got.append)
     try:

@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture()
 def live_bus(router_endpoint):
     ep = router_endpoint
-    bus = Bus(open_client(ep), "loomo", "estimation", Clock())
+    bus = Bus(open_client(ep, None), "loomo", "estimation", Clock())
     pub = bus.publisher("x_v")
     stop = threading.Event()
 
@@ -37,7 +37,7 @@ def live_bus(router_endpoint):
 
 
 def test_topics_lists_rate_and_publisher(live_bus):
-    s = open_client(live_bus)
+    s = open_client(live_bus, None)
     try:
         rows = {r["key"]: r for r in topics_table(s, "loomo", 1.5)}
         procs = alive(s, "loomo")

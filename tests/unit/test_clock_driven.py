@@ -12,7 +12,7 @@ from pillars.tools.replay.driver import ClockDriver
 
 @pytest.fixture()
 def bus_pair(router_endpoint):
-    driver_session = open_client(router_endpoint)
+    driver_session = open_client(router_endpoint, None)
     yield router_endpoint, driver_session
     driver_session.close()
 
@@ -27,7 +27,7 @@ def test_follow_clock_takes_its_time_from_the_replay(bus_pair):
     ep, ds = bus_pair
     driver = ClockDriver(ds, "t", 100.0)
     clock = DrivenClock("follow")
-    bus = Bus(open_client(ep), "t", "svc", clock)
+    bus = Bus(open_client(ep, None), "t", "svc", clock)
     try:
         assert clock.now() == pytest.approx(100.0)          # answered by the driver's queryable
         woke = []
@@ -47,7 +47,7 @@ def test_lockstep_loop_ticks_only_when_told_and_acknowledges(bus_pair):
     ep, ds = bus_pair
     driver = ClockDriver(ds, "t", 5.0)
     clock = DrivenClock("lockstep")
-    bus = Bus(open_client(ep), "t", "svc", clock)
+    bus = Bus(open_client(ep, None), "t", "svc", clock)
     stop = threading.Event()
     seen = []
 

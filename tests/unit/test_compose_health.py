@@ -22,7 +22,7 @@ def run_health(*args):
 
 
 def test_process_token_alive_then_gone(router_endpoint):
-    bus = Bus(open_client(router_endpoint), "loomo", "planning", Clock())
+    bus = Bus(open_client(router_endpoint, None), "loomo", "planning", Clock())
     try:
         ok, why = health.process_alive(router_endpoint, "loomo", "planning", timeout=2.0)
         assert ok, why
@@ -34,9 +34,12 @@ def test_process_token_alive_then_gone(router_endpoint):
 
 
 def test_cli_exit_codes(router_endpoint):
-    bus = Bus(open_client(router_endpoint), "loomo", "estimation", Clock())
+    bus = Bus(open_client(router_endpoint, None), "loomo", "estimation", Clock())
     try:
-        assert run_health("estimation", "--connect", router_endpoint, "--quiet").returncode == 0
+        assert run_health("estimation", "--connect", router_endpoint, "--quiet", "--window", "0").returncode == 0
+        # the token without the outputs (x_v, map_obj) is not healthy
+        r = run_health("estimation", "--connect", router_endpoint, "--window", "1")
+        assert r.returncode == 1 and "loomo/x_v at 0.0 Hz" in r.stderr, r.stderr
         r = run_health("perception", "--connect", router_endpoint)
         assert r.returncode == 1 and "UNHEALTHY" in r.stderr
     finally:
@@ -59,3 +62,33 @@ def test_listening_without_connecting():
         with pytest.raises(socket.timeout):
             s.accept()                                     # the check never connected
     assert run_health("--listening", str(port)).returncode == 1
+
+
+def test_a_process_is_healthy_only_while_its_outputs_keep_their_rate(router_endpoint):
+    import threading
+    import time
+
+    from common.config import load_config
+    cfg = load_config()                                  # x_v and map_obj every 0.05 s: 20 Hz each
+    session = open_client(router_endpoint, None)
+    bus = Bus(session, "loomo", "estimation", Clock())
+    keys = ["loomo/x_v", "loomo/map_obj"]
+    stop = threading.Event()
+
+    def publish():
+        while not stop.is_set():
+            for k in keys:
+                session.put(k, b"counted, not decoded")
+            time.sleep(0.05)
+    th = threading.Thread(target=publish, daemon=True)
+    th.start()
+    try:
+        ok, why = health.process_alive(router_endpoint, "loomo", "estimation", 2.0, cfg, window=1.0)
+        assert ok, why
+        keys.remove("loomo/map_obj")                     # Mapping stalls
+        ok, why = health.process_alive(router_endpoint, "loomo", "estimation", 2.0, cfg, window=1.0)
+        assert not ok and "loomo/map_obj at 0.0 Hz of 20.0" in why and "x_v" not in why, why
+    finally:
+        stop.set()
+        th.join()
+        bus.close()

@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _publish_x_v(ep, n, period=0.01):
-    bus = Bus(open_client(ep), "loomo", "test_pub", Clock())
+    bus = Bus(open_client(ep, None), "loomo", "test_pub", Clock())
     pub = bus.publisher("x_v")
     sent = []
     for i in range(n):
@@ -31,7 +31,7 @@ def _publish_x_v(ep, n, period=0.01):
 
 
 def test_recording_round_trip(router_endpoint, tmp_path):
-    s = open_client(router_endpoint)
+    s = open_client(router_endpoint, None)
     out = tmp_path / "r.mcap"
     rec = Recorder(s, out, "loomo", Clock(), ["x_v", "path"], "planning:\n  seed: 3\n")
     time.sleep(0.3)

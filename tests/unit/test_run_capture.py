@@ -12,11 +12,11 @@ from pillars.system.record import Recorder, read_recording, trim
 
 
 def test_recorder_keeps_the_final_stats_apart_and_the_series_decodes(router_endpoint, tmp_path):
-    rec_session = open_client(router_endpoint)
+    rec_session = open_client(router_endpoint, None)
     out = tmp_path / "run" / "run.mcap"
     rec = Recorder(rec_session, out, "loomo", Clock(), ["x_v", "path"])
     clock = Clock()
-    bus = Bus(open_client(router_endpoint), "loomo", "estimation", clock)
+    bus = Bus(open_client(router_endpoint, None), "loomo", "estimation", clock)
     stats = StatsPublisher(bus.session, "loomo", "estimation", clock, period=0.1)
     rate = Rate(0.01, clock, "estimation")
     pub = bus.publisher("x_v")

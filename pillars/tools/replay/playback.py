@@ -24,7 +24,7 @@ def republish(rec_path: str | Path, endpoint: str, rate: float = 1.0, loop: bool
         raise ValueError(f"{rec_path}: nothing to publish")
     msgs.sort(key=lambda r: r.log_time)
     stop = stop or threading.Event()
-    session = open_client(endpoint)
+    session = open_client(endpoint, None)      # publishes every recorded key: a development router only
     token = session.liveliness().declare_token(f"{rec.namespace}/@alive/pillars_replay")
     driver = ClockDriver(session, rec.namespace, msgs[0].log_time)
     pubs = {n: session.declare_publisher(f"{rec.namespace}/{n}") for n in {r.name for r in msgs}}

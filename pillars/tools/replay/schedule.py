@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Callable
 
-from common.topics import TOPICS
+from common.topics import sample_time
 from pillars.system.record import Recorded, Recording
 
 if TYPE_CHECKING:
@@ -48,10 +48,7 @@ class Tick:
 
 def dt_of(cfg, topic_name: str) -> float:
     """The sample time of the loop publishing a topic (its TOPICS rate_param in the configuration)."""
-    obj = cfg
-    for part in TOPICS[topic_name].rate_param.split("."):
-        obj = getattr(obj, part)
-    return float(obj)
+    return sample_time(topic_name, cfg)
 
 
 def grid(log_times: list[float], dt: float) -> list[float]:

@@ -147,8 +147,8 @@ def replay_service(rec_path: str | Path, service: str, atol: float = 1e-6, rtol:
     cfg_file.write_text(dump_config(cfg))
     ns = cfg.namespace
 
-    router = open_router(endpoint)
-    session = open_client(endpoint)
+    router = open_router(endpoint)              # private and open: no credentials on either side
+    session = open_client(endpoint, None)
     driver = ClockDriver(session, ns, start)
     outputs = ent.outputs
     got: list[tuple[str, bytes]] = []
@@ -168,7 +168,7 @@ def replay_service(rec_path: str | Path, service: str, atol: float = 1e-6, rtol:
     per_tick: list[list[tuple[str, bytes]]] = []
     error = ""
     try:
-        child = launcher.start(spec, ["--config", str(cfg_file)])
+        child = launcher.start(spec, ["--config", str(cfg_file)], env={"PILLARS_CREDENTIALS": None})
         loops = {tk.loop for tk in ticks}
         if not driver.wait_ready(service, loops, STARTUP_TIMEOUT, child.alive):
             raise RuntimeError(f"{service} did not reach its loops {sorted(loops)} (acks: "

@@ -1,0 +1,113 @@
+"""Issue 12 case 1: nobody without credentials talks on the router, and each process puts only its own keys and
+is sent only its inputs (pillars.system.access), checked with real Zenoh sessions on loopback."""
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from common.bus import credentials, open_client, open_router
+from common.topics import TOPICS
+from pillars.system.access import (DICTIONARY, OBSERVER, ROUTER_USER, acl_config, allowed, known_keys,
+                                   session_users, write_credentials)
+from pillars.system.launcher import free_port
+from pillars.system.processes import process
+from tests.harness import wait_until
+
+NS = "loomo"
+
+
+# ---- the generated rules, from the tables -------------------------------------------------------------------
+def test_each_user_may_put_only_what_the_topic_table_says_it_publishes():
+    for user in session_users():
+        puts, reads = allowed(user, NS)
+        if user == OBSERVER:
+            assert puts == set() and reads == set(known_keys(NS))
+            continue
+        spec = process(user)
+        assert {k for k in puts if "@" not in k} == {TOPICS[n].key(NS) for n in spec.publishes}
+        # sent its inputs, and its own outputs (for its health check with its own credentials)
+        assert {k for k in reads if "@" not in k} == {TOPICS[n].key(NS) for n in spec.subscribes + spec.publishes}
+    writers = [u for u in session_users() if f"{NS}/control_cmds" in allowed(u, NS)[0]]
+    assert writers == ["control"]
+
+
+def test_the_acl_denies_every_known_key_a_user_does_not_own():
+    acl = acl_config(NS)
+    rules = {r["id"]: r for r in acl["rules"]}
+    for user in session_users():
+        puts, reads = allowed(user, NS)
+        deny_put = set(rules[f"{user}-put"]["key_exprs"])
+        assert deny_put == set(known_keys(NS)) - puts and not deny_put & puts
+        read_rule = rules.get(f"{user}-read")
+        assert set(read_rule["key_exprs"] if read_rule else ()) == set(known_keys(NS)) - reads
+    assert {s["id"] for s in acl["subjects"]} == set(session_users())
+
+
+def test_credentials_are_private_and_one_per_user(tmp_path):
+    files = write_credentials(tmp_path / "c")
+    assert {p.name for p in files} == {f"{u}.cred" for u in [*session_users(), ROUTER_USER]} | {DICTIONARY}
+    assert (tmp_path / "c").stat().st_mode & 0o077 == 0          # nobody else may enter the directory
+    pw = {credentials(u, tmp_path / "c")[1] for u in session_users()}
+    assert len(pw) == len(session_users())                       # no two users share a password
+    with pytest.raises(FileExistsError):
+        write_credentials(tmp_path / "c")
+    with pytest.raises(ConnectionError, match="no Zenoh credentials"):
+        credentials("nobody", tmp_path / "c")
+
+
+# ---- a real router with them ------------------------------------------------------------------------------
+@pytest.fixture
+def secured(tmp_path):
+    creds = tmp_path / "credentials"
+    write_credentials(creds)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = open_router(endpoint, creds / DICTIONARY, acl_config(NS), credentials(ROUTER_USER, creds))
+    sessions = []
+
+    def connect(user, directory=creds):
+        s = open_client(endpoint, user, directory)
+        sessions.append(s)
+        return s
+
+    yield endpoint, creds, connect
+    for s in sessions:
+        s.close()
+    router.close()
+
+
+def _collect(session, key):
+    got = []
+    session.declare_subscriber(key, lambda sample: got.append((str(sample.key_expr), sample.payload.to_bytes())))
+    return got
+
+
+def test_a_client_without_valid_credentials_cannot_connect(secured, tmp_path):
+    endpoint, creds, connect = secured
+    with pytest.raises(ConnectionError):
+        open_client(endpoint, None)                              # a plain Zenoh client
+    forged = tmp_path / "forged"
+    forged.mkdir()
+    (forged / "control.cred").write_text("control:not-the-password\n")
+    with pytest.raises(ConnectionError, match="wrong credentials"):
+        open_client(endpoint, "control", forged)
+
+
+def test_only_control_drives_and_nobody_is_sent_what_it_does_not_read(secured):
+    endpoint, creds, connect = secured
+    gateway = connect("loomo_gateway")
+    cmds = _collect(gateway, f"{NS}/control_cmds")
+    everything = _collect(connect("planning"), f"{NS}/**")          # planning reads x_v, map_obj, ...: not camera
+    time.sleep(0.5)                                                  # the declarations reach the router
+    connect("perception").put(f"{NS}/control_cmds", b"perception")
+    connect(OBSERVER).put(f"{NS}/control_cmds", b"observer")
+    connect("estimation").put(f"{NS}/control_cmds", b"estimation")
+    connect("loomo_gateway").put(f"{NS}/control_cmds", b"gateway")     # (another session: no local delivery)
+    connect("control").put(f"{NS}/control_cmds", b"control")
+    connect("loomo_gateway").put(f"{NS}/camera", b"image")
+    connect("estimation").put(f"{NS}/x_v", b"state")
+    assert wait_until(lambda: (f"{NS}/x_v", b"state") in everything, 3.0)
+    time.sleep(0.3)
+    assert [p for _, p in cmds] == [b"control"]
+    # neither the camera nor the commands are planning's inputs: the router never sends them to it
+    assert [k for k, _ in everything] == [f"{NS}/x_v"]
