@@ -162,7 +162,8 @@ class PlanningConfig(_Section):
     psi_max: float = Field(0.8, gt=0, le=math.pi)                  # ψ_max: turn limit relative to the parent edge
     max_iter: int = Field(700, ge=10)
     # no node in the goal region after max_iter: the search goes on, within time_budget, up to this many
-    # iterations (a narrow passage, or a robot escaping a circle, needs more samples than open ground)
+    # iterations (a narrow passage, or a robot escaping a circle, needs more samples than open ground); only
+    # among static objects (with a person about, max_iter)
     max_iter_unfound: int = Field(4000, ge=10)
     goal_sample_rate: float = Field(0.05, ge=0, lt=1)
     rewire_gamma: float = Field(3.0, gt=0)                         # r = min(gamma*sqrt(ln n/n), rewire_max); RRT* needs gamma > 2*sqrt(1.5*area/pi) ≈ 3.4 (original 1.5)

@@ -275,8 +275,14 @@ class Planner:
         new_pts, iters, smoothed = None, 0, False
         if self.pcfg.algo == "prrt_star":
             cfg0 = self.prrt.cfg
-            if budget < cfg0.time_budget:
-                self.prrt.cfg = cfg0.model_copy(update={"time_budget": budget})
+            update = {"time_budget": budget} if budget < cfg0.time_budget else {}
+            if any(ob.label == "person" for ob in obs_search.obstacles):
+                # searching on past max_iter is for static narrow passages; a person in the way moves on (and
+                # step 5c's evasion handles one coming at the robot), and a search against moving obstacles
+                # costs more per iteration: it would only spend the cycle's time budget
+                update["max_iter_unfound"] = cfg0.max_iter
+            if update:
+                self.prrt.cfg = cfg0.model_copy(update=update)
             try:
                 res = self.prrt.plan(pos, pose[2], goal, obs_search, free_root=free_root)
             finally:

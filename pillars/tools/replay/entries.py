@@ -14,7 +14,8 @@ only what the general machinery (schedule.py, service.py) cannot know:
 * ignored_fields: the wall-clock fields of its outputs, beyond the envelope (plan_time, solve_time).
 * prepare(recording, recorded configuration, keep_budget) -> (configuration overrides, notes): planning's
   PRRT* has an anytime wall-time budget.  When no recorded plan was cut by it (every plan ran
-  planning.max_iter iterations), the replay lifts the budget so machine load cannot change a plan; otherwise
+  at least planning.max_iter iterations; with only static objects a search that reaches no goal runs on to
+  max_iter_unfound, so such a cut there is not seen), the replay lifts the budget so machine load cannot change a plan; otherwise
   (or with --keep-budget) the recorded budget is kept and the plans it cut are named in the report.
 """
 from __future__ import annotations
