@@ -19,8 +19,9 @@ Restart of the estimator itself (the process was killed and started again): `sna
 world frame (X0, the last x_imu and x_v), `restore(snapshot)` takes it back before the first x_imu.  Restarting
 without it took the mid-run pose as the new origin: the markers were mapped 0.9 m off and the robot stopped 1 m
 from its goal, reporting it reached.  While estimation is down the gateway's supervisor stops the robot (no x_v),
-so the first x_imu after a restore must lie within RESTORE_JUMP / RESTORE_TURN of the last one saved, whatever
-the time since; further off, the odometry restarted too, and the restart rule above applies.
+except for a look-around once begun, which turns it on in place; so the first x_imu after a restore must lie within
+RESTORE_JUMP of the last one saved, whatever the time since, and within max(RESTORE_TURN, turn_rate·Δt) of its
+heading; further off, the odometry restarted too, and the restart rule above applies.
 """
 from __future__ import annotations
 
@@ -31,8 +32,8 @@ from common.geometry import compose, relative, wrap
 
 log = logging.getLogger("estimation.robot_state")
 
-RESTORE_JUMP = 0.5      # [m] the robot stands while estimation is down (no x_v: the supervisor stops it)
-RESTORE_TURN = 0.5      # [rad]
+RESTORE_JUMP = 0.5      # [m] the robot drives nowhere while estimation is down (no x_v: the supervisor stops it)
+RESTORE_TURN = 0.5      # [rad] at least; more at turn_rate over the gap (a look-around goes on)
 
 
 @dataclass(frozen=True)
@@ -106,8 +107,12 @@ class RobotStateEstimator:
     def _is_restart(self, stamp: float, seq: int, p: tuple[float, float, float]) -> bool:
         t_prev, seq_prev, x_prev, y_prev, th_prev = self._last_imu
         if self._restored:
+            # without x_v the supervisor lets the robot drive nowhere, but a look-around once begun turns on in
+            # place (seen: 0.58 rad in 8.6 s taken for an odometry restart, and the world frame turned with it):
+            # the position must stay, the heading may turn at up to turn_rate
+            dt = max(0.0, stamp - t_prev)
             jump = ((p[0] - x_prev) ** 2 + (p[1] - y_prev) ** 2) ** 0.5
-            return jump > RESTORE_JUMP or abs(wrap(p[2] - th_prev)) > RESTORE_TURN
+            return jump > RESTORE_JUMP or abs(wrap(p[2] - th_prev)) > max(RESTORE_TURN, self.turn_rate * dt)
         if seq < seq_prev:
             log.info("x_imu seq went back %d -> %d: its publisher restarted", seq_prev, seq)
         dt = max(0.0, stamp - t_prev)

@@ -109,6 +109,19 @@ def test_a_restored_estimator_meeting_restarted_odometry_continues_from_the_last
     assert (s.x, s.y) == pytest.approx((1.0, 0.0), abs=1e-6)
 
 
+def test_a_restored_estimator_takes_a_turn_in_place_meanwhile_for_a_turn():
+    # the supervisor's look-around turns the robot on while estimation is down: the same odometry, turned
+    est = RobotStateEstimator()
+    _drive(est, X0, 21)
+    last = est.update(imu(X0[0] + 1.0 * math.cos(X0[2]), X0[1] + 1.0 * math.sin(X0[2]), X0[2], stamp=2.2, seq=22))
+    fresh = RobotStateEstimator()
+    fresh.restore(est.snapshot())
+    s = fresh.update(imu(X0[0] + 1.0 * math.cos(X0[2]), X0[1] + 1.0 * math.sin(X0[2]), X0[2] - 1.2,
+                         stamp=10.8, seq=23))
+    assert not s.restarted and fresh.x0 == pytest.approx(est.x0)
+    assert (s.x, s.y) == pytest.approx((last.x, last.y), abs=1e-6) and s.theta == pytest.approx(last.theta - 1.2)
+
+
 def test_a_malformed_snapshot_is_refused():
     for bad in ({}, {"x0": [1, 2], "last_imu": [0, 0, 0, 0, 0], "last_x_v": [0, 0, 0, 0]},
                 {"x0": [0, 0, 0], "last_imu": [0, 0, 0, 0, 0], "last_x_v": ["a", 0, 0, 0]}):
