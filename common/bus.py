@@ -9,7 +9,8 @@ from __future__ import annotations
 import json
 import logging
 import threading
-from collections import defaultdict
+import time
+from collections import defaultdict, deque
 from pathlib import Path
 from typing import Callable, Generic, TypeVar
 
@@ -21,6 +22,9 @@ from common.env import env
 from common.topics import Topic, topic
 
 log = logging.getLogger("pillars.bus")
+QUEUE_DEFAULT = 16                  # samples a subscription holds for a slow consumer; beyond, the oldest is dropped
+QUEUE_DEPTH = {"camera": 2}         # 230 kB images: only the newest matter
+ROUTER_CHECK = 0.5                  # [s] how often a Bus looks whether its session still has its router
 M = TypeVar("M", bound=m.Message)
 
 
@@ -142,19 +146,45 @@ class Bus:
         self.session, self.namespace, self.source, self.clock = session, namespace, source, clock
         self.decode_errors: dict[str, int] = defaultdict(int)
         self.received: dict[str, int] = defaultdict(int)
+        self.overflow: dict[str, int] = defaultdict(int)     # decoded, then dropped unread (queue full)
+        self._closed = False
         self._subs = []
         self._token = session.liveliness().declare_token(f"{namespace}/@alive/{source}")
         clock.attach(session, namespace, source)     # a driven clock (clock.mode, replay) follows the bus
+        self.router_lost_since: float | None = None  # monotonic time the router went away (None: connected)
+        self.router_losses = 0
+        threading.Thread(target=self._watch_router, daemon=True, name="router-watch").start()
+
+    def _watch_router(self) -> None:
+        """Log losing the router and getting it back (the session reconnects by itself, silently)."""
+        while not self._closed:
+            time.sleep(ROUTER_CHECK)
+            try:
+                connected = bool(list(self.session.info.routers_zid()))
+            except Exception:               # the session is closing
+                return
+            if not connected and self.router_lost_since is None and not self._closed:
+                self.router_lost_since = time.monotonic()
+                self.router_losses += 1
+                log.warning("%s: lost the Zenoh router: nothing is sent or received until it is back",
+                            self.source)
+            elif connected and self.router_lost_since is not None:
+                log.warning("%s: Zenoh router back after %.1f s", self.source,
+                            time.monotonic() - self.router_lost_since)
+                self.router_lost_since = None
 
     def publisher(self, name: str) -> TypedPublisher:
         return TypedPublisher(self, topic(name))
 
     def subscribe(self, name: str, callback: Callable[[m.Message], None]) -> None:
-        """Decode, validate, then call `callback(msg)` on Zenoh's thread.  A malformed payload is
-        logged (rate-limited), counted in `decode_errors` and dropped; the service keeps running."""
+        """Decode and validate on Zenoh's receiving thread, then call `callback(msg)` on a thread of this
+        subscription.  A malformed payload is logged (rate-limited), counted in `decode_errors` and dropped; the
+        service keeps running.  Between the two threads a bounded queue (QUEUE_DEPTH) drops the oldest message
+        when the consumer falls behind, counted in `overflow`: zenoh-python's own callback queue is unbounded,
+        and a flood grew processes by 40-200 MB and delayed fresh samples by seconds."""
         t = topic(name)
 
-        def on_sample(sample: zenoh.Sample) -> None:
+        def decode(sample: zenoh.Sample):
             payload = sample.payload.to_bytes()
             try:
                 msg = m.decode(payload, t.model)
@@ -164,19 +194,53 @@ class Bus:
                 if n <= 5 or n % 100 == 0:
                     log.error("%s: dropped malformed %s payload #%d (%d bytes): %s",
                               self.source, name, n, len(payload), e)
-                return
+                return None
             self.received[name] += 1
+            return msg
+
+        def deliver(msg) -> None:
             try:
                 callback(msg)
-            except Exception:  # a consumer bug must not kill Zenoh's callback thread silently
+            except Exception:  # a consumer bug must not kill the delivering thread silently
                 log.exception("%s: handler for %s failed", self.source, name)
 
-        handler = on_sample
+        key = t.key(self.namespace)
         if self.clock.mode == "lockstep":
             # replayed one tick at a time: callbacks on Zenoh's receiving thread keep inputs and clock
             # ticks in the order they were sent (common.clock, pillars.tools.replay)
-            handler = zenoh.handlers.Callback(on_sample, indirect=False)
-        self._subs.append(self.session.declare_subscriber(t.key(self.namespace), handler))
+            def on_sample(sample):
+                msg = decode(sample)
+                if msg is not None:
+                    deliver(msg)
+            self._subs.append(self.session.declare_subscriber(key, zenoh.handlers.Callback(on_sample,
+                                                                                          indirect=False)))
+            return
+        queue: deque = deque()
+        depth = QUEUE_DEPTH.get(name, QUEUE_DEFAULT)
+        ready = threading.Condition()
+
+        def on_sample(sample):
+            msg = decode(sample)
+            if msg is None:
+                return
+            with ready:
+                if len(queue) >= depth:
+                    queue.popleft()
+                    self.overflow[name] += 1
+                queue.append(msg)
+                ready.notify()
+
+        def pump() -> None:
+            while True:
+                with ready:
+                    while not queue and not self._closed:
+                        ready.wait(0.5)
+                    if self._closed:
+                        return
+                    msg = queue.popleft()
+                deliver(msg)
+        threading.Thread(target=pump, daemon=True, name=f"sub-{name}").start()
+        self._subs.append(self.session.declare_subscriber(key, zenoh.handlers.Callback(on_sample, indirect=False)))
 
     def latest(self, name: str) -> Latest:
         holder: Latest = Latest()
@@ -184,6 +248,7 @@ class Bus:
         return holder
 
     def close(self) -> None:
+        self._closed = True
         for s in self._subs:
             try:
                 s.undeclare()

@@ -222,6 +222,8 @@ def service_main(name: str, run: Callable[[ServiceContext], None], argv: list[st
     finally:
         if bus.decode_errors:
             log.warning("dropped malformed payloads: %s", dict(bus.decode_errors))
+        if bus.overflow:
+            log.warning("dropped unread (consumer behind, queue full): %s", dict(bus.overflow))
         stats.close()           # the final counters, before the session closes
         bus.close()
         log.info("stopped")

@@ -11,6 +11,8 @@ gateway.command_deadline.  Refused, never reaching the robot, and counted by rea
   "world"): a well-formed x_imu payload published on control_cmds decodes as a command, and was executed as one;
 - "stale": a stamp more than the deadline older (or newer) than its receipt: a command computed that long ago
   no longer fits the robot's state.
+After the robot reconnects (`hold_until_state`), nothing is forwarded until its first state frame, and then only
+commands stamped after it: a robot back within 0.3 s first received 5 commands computed for its state before.
 This guards against mistakes, not against an attacker, who can set any header: that is the router's access
 control.  The gate logs once when it starts sending (0, 0) for lack of fresh commands and once when commands resume.
 """
@@ -39,6 +41,8 @@ class CommandGate:
         self.log = log or logging.getLogger("loomo_gateway")
         self._v = self._w = 0.0
         self._received: float | None = None
+        self._stamp = -math.inf      # header.stamp of the held command
+        self._hold_before = -math.inf  # commands stamped before this are not forwarded (robot reconnected)
         self._stopped = None         # None: nothing sent yet; True: sending (0, 0) for staleness
         self.accepted = 0
         self.rejected = 0
@@ -69,11 +73,22 @@ class CommandGate:
                                  msg.header.stamp, received, msg.v, msg.w, self.v_limit, self.w_limit)
             return False
         self._v, self._w, self._received = float(msg.v), float(msg.w), received
+        self._stamp = float(msg.header.stamp)
         self.accepted += 1
         return True
 
+    def hold_until_state(self) -> None:
+        """The robot (re)connected: forward nothing until `state_received`, then only commands stamped after."""
+        self._hold_before = math.inf
+
+    def state_received(self, now: float) -> None:
+        """A robot state frame arrived at pipeline time `now` (called for every one; cheap)."""
+        if self._hold_before == math.inf:
+            self._hold_before = now
+
     def fresh(self, now: float) -> bool:
-        return self._received is not None and now - self._received <= self.deadline
+        return (self._received is not None and now - self._received <= self.deadline
+                and self._stamp >= self._hold_before)
 
     def command(self, now: float) -> tuple[float, float]:
         """The (v, w) to send at pipeline time `now`."""

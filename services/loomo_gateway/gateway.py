@@ -157,6 +157,9 @@ class LoomoGateway:
             kw = {}
             if spec.offset in (lp.PORT_BOXES, lp.PORT_POS_MAP):
                 kw["on_connect"] = self._forget_box_stamps
+            if spec.offset in (lp.PORT_CMD, lp.PORT_STATE):
+                # the robot is back (or new): no command computed for its state before that
+                kw["on_connect"] = self.gate.hold_until_state
             if not spec.to_robot:
                 kw = dict(frame_size=spec.frame_size(self.ds), on_frame=handlers[spec.offset])
             if spec.offset == lp.PORT_STATE:
@@ -334,6 +337,7 @@ class LoomoGateway:
         if s is None:
             return
         now = self.clock.now()
+        self.gate.state_received(now)
         self._pub_x_imu.publish(stamp=now, x=s.x, y=s.y, theta=wrap(s.theta), v=s.v, w=s.w)
         self._odom.add(now, (s.x, s.y, s.theta))
         self.counts["x_imu"] += 1

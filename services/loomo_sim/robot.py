@@ -30,6 +30,7 @@ from .world import PHYSICS_DT, GoalMonitor, World
 IMAGE_PERIOD_STEPS = 10      # 0.1 s of pipeline time
 STATE_PERIOD_STEPS = 5       # 0.05 s
 RECORD_PERIOD_STEPS = 5      # 20 Hz truth
+ENDLESS_TRACE_KEEP = 20 * 600     # endless mode: truth keeps the last 10 min (20 Hz), not a trace growing 0.6 MB/min
 
 
 def appearance_of(scenario) -> Appearance | None:
@@ -212,6 +213,8 @@ class SimRobot:
         self.t0 = self.clock.now()
         w = self.world
         duration_max = self.scenario.duration_max
+        if endless:
+            self.recorder.keep = ENDLESS_TRACE_KEEP
         next_image = next_state = next_record = 0
         while True:
             if stop.is_set():

@@ -107,10 +107,13 @@ def load_truth(path: str | Path) -> Truth:
 
 
 class TruthRecorder:
-    """Samples the world (called at 20 Hz of pipeline time by the robot loop)."""
+    """Samples the world (called at 20 Hz of pipeline time by the robot loop).  `keep`: at most this many samples
+    are kept, the oldest dropped (the endless simulator of `pillars up` and compose: its trace grew 0.6 MB/min)."""
 
-    def __init__(self, world: World):
+    def __init__(self, world: World, keep: int | None = None):
         self.world = world
+        self.keep = keep
+        self.dropped = 0                    # samples dropped from the start of the trace
         self.trace: dict[str, list[float]] = {k: [] for k in TRACE_FIELDS}
         self.person_tracks: list[dict[str, list[float]]] = [{"x": [], "y": []} for _ in world.persons]
 
@@ -124,6 +127,12 @@ class TruthRecorder:
         for track, (px, py) in zip(self.person_tracks, w.persons_at()):
             track["x"].append(round(px, 5))
             track["y"].append(round(py, 5))
+        n = len(self.trace[TRACE_FIELDS[0]])
+        if self.keep is not None and n > self.keep + self.keep // 10:     # trimmed now and then, not per sample
+            cut = n - self.keep
+            for series in [*self.trace.values(), *(s for tr in self.person_tracks for s in tr.values())]:
+                del series[:cut]
+            self.dropped += cut
 
     def result(self, scenario, cfg, outcome: str, t0_pipeline: float, stats: dict | None = None) -> Truth:
         w = self.world

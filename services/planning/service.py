@@ -7,6 +7,7 @@ the algorithm is `Planner.update` (planner.py).
 """
 from __future__ import annotations
 
+import math
 import threading
 
 from common.clock import Rate
@@ -28,6 +29,8 @@ class ObstacleInputs:
         self.t_obj = None
         self.p_obj_obstacles = []          # already in the world frame (x_v at arrival)
         self.p_obj_stamp = None
+        self.prediction_stale = False       # Prediction is on, but its t_obj stopped (logged once per change)
+        self._started = None
 
     def on_map_obj(self, msg) -> None:
         with self._lock:
@@ -54,6 +57,18 @@ class ObstacleInputs:
         if not self.cfg.estimation.mapping.active:
             static = p_obs
         moving = []
+        if self.cfg.prediction.active:
+            self._started = now if self._started is None else self._started
+            age = math.inf if t_obj is None else now - t_obj.header.stamp
+            stale = age > pc.horizon + pc.dt and now - self._started > pc.horizon + pc.dt
+            if stale != self.prediction_stale:
+                self.prediction_stale = stale
+                if stale:
+                    self.log.warning("planning: no t_obj for %s (Prediction stale or dead): planning with the "
+                                     "persons where the map last saw them", "ever" if t_obj is None else
+                                     f"{age:.1f} s")
+                else:
+                    self.log.warning("planning: t_obj from Prediction again")
         # predictions older than the horizon say nothing about now: fall back to the static estimates
         if t_obj is not None and now - t_obj.header.stamp <= pc.horizon + pc.dt:
             moving = obstacles_from_t_obj(t_obj, pc, now, fp)

@@ -32,6 +32,21 @@ def test_command_gate_deadline_on_receipt_time(caplog):
     assert sum("resumed" in r.message for r in caplog.records) == 1
 
 
+def test_command_gate_sends_nothing_computed_before_the_robot_came_back():
+    gate = CommandGate(0.6)
+    gate.accept(m.ControlCmds(header=hdr(stamp=10.0), v=0.3, w=0.0), received=10.0)
+    assert gate.command(10.1) == (0.3, 0.0)
+    gate.hold_until_state()                               # the command port reconnected at 10.2
+    assert gate.command(10.25) == (0.0, 0.0)              # fresh by its receipt, but for the robot of before
+    gate.accept(m.ControlCmds(header=hdr(stamp=10.3), v=0.3, w=0.0), received=10.3)
+    assert gate.command(10.32) == (0.0, 0.0)              # no state from the robot yet
+    gate.state_received(10.35)
+    gate.state_received(10.40)                            # (only the first one after the reconnect counts)
+    assert gate.command(10.36) == (0.0, 0.0)              # computed before that state
+    gate.accept(m.ControlCmds(header=hdr(stamp=10.5), v=0.2, w=0.1), received=10.5)
+    assert gate.command(10.55) == (0.2, 0.1)
+
+
 def test_command_gate_refuses_invalid_foreign_stale_and_over_the_limits():
     gate = CommandGate(0.6, v_limit=0.5, w_limit=1.0, source="control", frame="world")
     ok = m.Header(stamp=5.0, seq=0, source="control", frame="world")

@@ -485,3 +485,17 @@ distractors:
     assert len(truth.distractors) == 3 and truth.appearance.floor == "tiles"
     back = load_truth(write_truth(tmp_path, truth))
     assert back.distractors == truth.distractors and back.appearance == truth.appearance
+
+
+def test_the_endless_truth_trace_keeps_its_newest_samples_only():
+    from services.loomo_sim.truth import TruthRecorder
+    sc = Scenario(name="t", noise=Noise.none(), persons=[Person(start=(2.0, 2.0), goal=(2.0, -2.0), speed=0.5)])
+    w = World(sc, _cfg())
+    rec = TruthRecorder(w, keep=100)
+    for _ in range(1000):
+        w.step(0.3, 0.0, 0.05)
+        rec.sample(0.3, 0.0)
+    n = len(rec.trace["t"])
+    assert 100 <= n <= 110 and rec.dropped == 1000 - n
+    assert all(len(s) == n for s in rec.trace.values()) and len(rec.person_tracks[0]["x"]) == n
+    assert rec.trace["t"][-1] == pytest.approx(w.t, abs=1e-4)        # the newest kept, the oldest gone

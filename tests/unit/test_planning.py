@@ -807,3 +807,25 @@ def test_a_robot_standing_on_a_plan_that_moves_it_drops_the_plan_and_may_turn_in
     # moving on resets the watch
     pl.update((0.2, 0.0, 0.0), obs, t + 0.9)
     assert pl.recoveries == 1
+
+
+def test_planning_says_when_predictions_stop_and_when_they_come_back(caplog):
+    import logging
+
+    from services.planning.service import ObstacleInputs
+    cfg = config_from_dict({"prediction": {"active": True}})
+    log = logging.getLogger("planning-test")
+    inputs = ObstacleInputs(cfg, log)
+    h = cfg.planning.horizon + cfg.planning.dt
+    with caplog.at_level(logging.WARNING, logger="planning-test"):
+        inputs.obstacles(0.0)
+        inputs.obstacles(h - 0.1)                      # start-up: Prediction may not be up yet
+        assert not inputs.prediction_stale and not caplog.records
+        inputs.obstacles(h + 0.1)
+        assert inputs.prediction_stale and "no t_obj for ever (Prediction stale or dead)" in caplog.text
+        inputs.on_t_obj(m.TObj(header=m.Header(stamp=h + 0.5, seq=0, source="prediction", frame="world"),
+                               trajectories=[]))
+        inputs.obstacles(h + 0.6)
+        assert not inputs.prediction_stale and "t_obj from Prediction again" in caplog.text
+        inputs.obstacles(2 * h + 1.0)
+        assert inputs.prediction_stale and caplog.text.count("stale or dead") == 2

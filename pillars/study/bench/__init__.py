@@ -5,9 +5,9 @@ docstring's first line is its help.  The heavy imports (CasADi, the planners) ar
 """
 from __future__ import annotations
 
-from pillars.study.bench import control, planning
+from pillars.study.bench import control, planning, soak
 
-BENCHMARKS = {"planning": planning, "control": control}
+BENCHMARKS = {"planning": planning, "control": control, "soak": soak}
 
 
 def register(sub) -> None:
