@@ -213,8 +213,9 @@ def up(config_path: str | None = None, robot_host: str | None = None, scenario: 
     gw = ["--robot", robot_host] if robot_host else []
     try:
         _start_stack(launcher, cfg, cfg_file, sim_args, gw)
-        print(f"pillars up: {len(launcher.children)} processes, logs in {log_dir}; Ctrl-C stops everything",
-              flush=True)
+        print(f"pillars up: {len(launcher.children)} processes, logs in {log_dir}; Ctrl-C stops everything\n"
+              f"pillars up: for pillars topics / echo / hz / record: export PILLARS_CREDENTIALS="
+              f"{launcher.env['PILLARS_CREDENTIALS']} PILLARS_ROUTER={cfg.transport.connect}", flush=True)
         supervisor = RestartSupervisor(launcher, restart, never=("tool",), log=log)
         while not stop.wait(0.5):
             for name in supervisor.poll():
