@@ -187,6 +187,7 @@ def session_env(session_dir: Path) -> dict[str, str]:
     """What every process of one `pillars run` / `pillars up` session gets: a folder for what a pillar keeps across
     its own restart (estimation's world frame), and a fresh set of Zenoh credentials (pillars.system.access),
     both in the session's folder."""
+    session_dir = Path(session_dir).resolve()      # absolute: printed for tools run from anywhere
     creds = session_dir / "credentials"
     write_credentials(creds, overwrite=True)
     return {"PILLARS_STATE_DIR": str(session_dir / "state"), "PILLARS_CREDENTIALS": str(creds)}
