@@ -131,7 +131,11 @@ ENTRIES: tuple[ReplayEntry, ...] = (
                               if o.get("objects") else None),)}),
     ReplayEntry("prediction"),
     ReplayEntry("planning", ignored_fields=("plan_time",), prepare=_planning_budget, references={
-        "path": (Reference("x_v", lambda o, i: _pos_matches(o["points"][0], i)
+        # a new plan starts at the robot's pose, heading included (turning in place, successive x_v share x and
+        # y: a fresh `run --record` replay pinned a plan to the x_v before its own, 0.05 rad off); a held plan's
+        # first point has the robot's position and the plan's heading
+        "path": (Reference("x_v", lambda o, i: (_pose_matches(o["points"][0], i) if o.get("status") != "hold"
+                                                else _pos_matches(o["points"][0], i))
                            if o.get("status") in ("straight", "rrt", "hold") and o.get("points") else None),
                  Reference("map_obj", _map_used))}),
     ReplayEntry("control", ignored_fields=("solve_time",), references={
