@@ -40,10 +40,11 @@ ROUTER_USER = "router"           # the router's own pair (Zenoh wants one beside
 
 def session_users() -> list[str]:
     """Every user that opens a Zenoh client session in a deployment."""
-    return [p.name for p in PROCESSES if p.role in ("gateway", "pillar")] + [OBSERVER]
+    return _session_processes() + [OBSERVER]
 
 
 def _session_processes() -> list[str]:
+    """The processes of the table that open a Zenoh session (the router serves them; the robot speaks sockets)."""
     return [p.name for p in PROCESSES if p.role in ("gateway", "pillar")]
 
 

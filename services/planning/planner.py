@@ -374,7 +374,7 @@ class Planner:
             if fallback or free_root:
                 # the cycle's search time: what the first attempt left, but at least LATER_BUDGET of the budget
                 # (a search that finds nothing runs on past max_iter until its budget is spent: with half the
-                # budget for each of three later attempts, a blocked cycle took 1.25 s of planning.dt 0.9 s)
+                # budget for each of three later attempts a blocked cycle could take 1.25 s, over planning.dt)
                 budget = max(LATER_BUDGET * self.pcfg.time_budget,
                              self.pcfg.time_budget - (time.perf_counter() - t0))
             status, pts, iters, smoothed, fresh = self._attempt(pose, target, obs, obs_search, now, budget,
