@@ -35,7 +35,10 @@ class SceneSettings:
     range_m: tuple[float, float] = (0.5, 8.0)        # body centre from the camera [m]
     bearing_out: float = 0.12                        # [rad] bearings reach this far beyond the image's half field
     marker_radius: tuple[float, float] = (0.08, 0.4)
-    marker_aspect: tuple[float, float] = (2.5, 6.0)  # height / radius (today's marker: 0.6 / 0.12 = 5)
+    marker_aspect: tuple[float, float] = (1.3, 6.0)  # height / radius (today's marker: 0.6 / 0.12 = 5)
+    p_pole: float = 0.15                             # share of markers drawn as thin poles instead
+    pole_radius: tuple[float, float] = (0.04, 0.08)  # (a 0.06-m pole 1.2 m tall went unseen by a CNN trained
+    pole_height: tuple[float, float] = (0.4, 1.6)    # on 0.08-0.4 m markers only)
     person_height: tuple[float, float] = (1.5, 1.95)
     person_radius: tuple[float, float] = (0.2, 0.3)
     distractor_radius: tuple[float, float] = (0.06, 0.4)
@@ -168,8 +171,11 @@ def random_scene(rng: np.random.Generator, settings: SceneSettings = SceneSettin
     tags = []
     for i, kind in enumerate(kinds):
         if kind == "object":
-            r = _u(rng, s.marker_radius)
-            h = min(2.0, r * _u(rng, s.marker_aspect))
+            if rng.random() < s.p_pole:
+                r, h = _u(rng, s.pole_radius), _u(rng, s.pole_height)
+            else:
+                r = _u(rng, s.marker_radius)
+                h = min(2.0, r * _u(rng, s.marker_aspect))
             style = None
             if styled:
                 style = BodyStyle(colour=_jitter(rng, MARKER_YELLOW_BGR, 10), colour2=_jitter(rng, MARKER_OVERALLS_BGR),

@@ -205,7 +205,7 @@ def test_random_scene_is_seeded():
 
 def test_random_scenes_cover_the_ranges():
     rng = np.random.default_rng(0)
-    labels, tags, kinds = [], [], set()
+    labels, tags, kinds, poles = [], [], set(), 0
     for _ in range(120):
         sc = random_scene(rng)
         img, lbs = render_labelled(sc)
@@ -218,11 +218,13 @@ def test_random_scenes_cover_the_ranges():
             if b.kind == "person":
                 assert 1.5 <= b.height <= 1.95
             if b.kind == "object":
-                assert 0.08 <= b.radius <= 0.4
+                assert 0.04 <= b.radius <= 0.4 and b.height <= 2.0
+                poles += b.radius < 0.08 and b.height > 10 * b.radius     # a thin pole
     assert {"marker", "person", "distractor"} <= {lb.label for lb in labels}
     assert {("distractor", "box"), ("distractor", "cylinder"), ("distractor", "ball")} <= kinds
     assert any(lb.cut for lb in labels) and any(lb.occluded_fraction > 0.2 for lb in labels)
     assert "touching" in tags and "occluding" in tags
+    assert poles >= 3
     ranges = [lb.range for lb in labels]
     assert min(ranges) < 1.0 and max(ranges) > 6.0
     for lb in labels:

@@ -33,7 +33,7 @@ import numpy as np
 from services.loomo_sim.camera import BodyLabel
 from services.loomo_sim.scenes import SceneSettings, random_scene, render_labelled
 
-DATASET_VERSION = "pillars-perception-frames/2 (services.loomo_sim.scenes random_scene + render_labelled)"
+DATASET_VERSION = "pillars-perception-frames/3 (services.loomo_sim.scenes random_scene + render_labelled)"
 
 SPLIT_SIZE = 1_000_000
 SPLITS = {"train": 0, "validation": SPLIT_SIZE, "held_out": 2 * SPLIT_SIZE}    # first seed of each split
