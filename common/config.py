@@ -264,7 +264,8 @@ class SafetyConfig(_Section):
     perception_warmup: float = Field(1.5, ge=0)   # perception up this long before the first motion [s]
     see_range: float = Field(6.0, gt=0)           # the depth lookup's reach [m] (the depth camera's 6000 mm)
     state_timeout: float = Field(0.5, gt=0)       # x_v older than this: stop [s]
-    obstacle_timeout: float = Field(1.0, gt=0)    # map_obj / t_obj / p_obj older than this: stop [s]
+    obstacle_timeout: float = Field(1.0, gt=0)    # map_obj / p_obj older than this: stop [s]; t_obj: slow down
+    v_degraded: float = Field(0.15, gt=0)         # speed cap while Prediction is on and its t_obj is this stale [m/s]
     person_speed_unseen: float = Field(1.0, ge=0)  # a person out of sight may leave his track this fast [m/s]
     person_accel_unseen: float = Field(1.0, ge=0)  # ... changing his velocity at up to this [m/s²]
     unseen_memory: float = Field(4.0, ge=0)       # a person is remembered this long after his last detection [s]

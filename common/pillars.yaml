@@ -162,6 +162,7 @@ safety:
   see_range: 6.0
   state_timeout: 0.5
   obstacle_timeout: 1.0
+  v_degraded: 0.15
   person_speed_unseen: 1.0
   person_accel_unseen: 1.0
   unseen_memory: 4.0

@@ -149,6 +149,7 @@ class LoomoGateway:
         self._odom = PoseHistory(horizon=3.0, tolerance=0.25)      # x_imu poses, for depth_frame_mismatch
         self._mismatch_logged = -1e9
         self._box_lock = threading.Lock()
+        self._degraded = False          # Prediction on and its t_obj stale (logged on each change)
         g = cfg.gateway
         handlers = {lp.PORT_IMAGE: self._on_image, lp.PORT_STATE: self._on_state,
                     lp.PORT_POS_MAP: self._on_positions, lp.PORT_POS_PRED: self._positions_pred}
@@ -226,11 +227,21 @@ class LoomoGateway:
         static_name = "map_obj" if "map_obj" in self._latest else "p_obj"
         static, static_age = (self._latest[static_name].get_with_age(now) if static_name in self._latest
                               else (None, math.inf))
-        t_obj = None
+        t_obj, degraded = None, ""
         if "t_obj" in self._latest:
             t_obj, t_age = self._latest["t_obj"].get_with_age(now)
+            if not t_age <= p.obstacle_timeout:         # Prediction on, and stale or dead: slow (supervisor 2b)
+                degraded = ("no trajectories from prediction" if t_obj is None else
+                            f"prediction's newest t_obj {t_age:.2f} s old") + ": persons on the map's velocities"
             if t_obj is None or t_age > p.obstacle_timeout + 2 * self.cfg.prediction.horizon:
                 t_obj = None
+            if bool(degraded) != self._degraded:        # each change once, whatever the commands meanwhile
+                self._degraded = bool(degraded)
+                if degraded:
+                    self.log.warning("safety: %s; driving at most %.2f m/s until it is back", degraded,
+                                     p.v_degraded)
+                else:
+                    self.log.info("safety: prediction's t_obj is fresh again (%.2f s old)", t_age)
         if static is not None and static_name == "map_obj":
             self._map_velocity.update(static)
             lists.append(objects_from_map_obj(static, p, now, self._map_velocity))
@@ -244,7 +255,8 @@ class LoomoGateway:
         d = self.supervisor.update(v, w, state, merge_objects(*lists), now,
                                    static_age if static is not None else None,
                                    None if self._bboxes_received is None else now - self._bboxes_received,
-                                   now - self._perception_since, control_alive=self.gate.fresh(now))
+                                   now - self._perception_since, control_alive=self.gate.fresh(now),
+                                   degraded=degraded)
         self.safety_counts[d.action] = self.safety_counts.get(d.action, 0) + 1
         # one line per change of action, at most one per LOG_EVERY (a change inside the window is logged when
         # it ends, if it still holds); every decision is on `safety` anyway

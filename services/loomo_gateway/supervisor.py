@@ -18,6 +18,10 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    been inside that cone both now and `seen_time` ago (perception, mapping and planning need that long to
    put an object there on the map); otherwise the forward speed is capped at v_unseen (the robot may still
    turn: turning in place moves no part of a round footprint, and it is how the camera gets to see).
+2b. Degraded inputs.  An input the robot can drive without, stale (the gateway names it in `degraded`: Prediction
+   on and its t_obj older than obstacle_timeout, as when the process died): forwards at no more than v_degraded,
+   v and w scaled together (same arc) ("limit_degraded").  Persons are then checked on the map's velocities
+   (below) instead of Prediction's; slowing is what keeps that fit's larger errors small.
 3. Stopping check.  The robot keeps the command for `latency` (command period, actuation lag, x_v age), then
    brakes at `decel` along the same arc (v and w fall together) to a stop, and stands there until
    `look_ahead`.  Along that trajectory the footprint must keep `margin` from every object's extent
@@ -127,7 +131,8 @@ def reach_distance(tau, accel: float, speed: float):
 
 @dataclass
 class Decision:
-    action: str                      # pass | limit_unseen | slow | stop | look | no_state | no_map | no_perception
+    action: str                      # pass | limit_unseen | limit_degraded | slow | stop | look | no_state | no_map
+    #                                  | no_perception
     v: float                         # what is sent [m/s]
     w: float                         # [rad/s]
     cmd_v: float                     # what control asked for
@@ -157,6 +162,7 @@ class SupervisorParams:
     perception_warmup: float = _SAFETY.perception_warmup
     state_timeout: float = _SAFETY.state_timeout
     obstacle_timeout: float = _SAFETY.obstacle_timeout
+    v_degraded: float = _SAFETY.v_degraded
     person_speed_unseen: float = _SAFETY.person_speed_unseen
     person_accel_unseen: float = _SAFETY.person_accel_unseen
     unseen_memory: float = _SAFETY.unseen_memory
@@ -280,8 +286,10 @@ class SafetySupervisor:
 
     def __init__(self, params: SupervisorParams):
         p = params
-        if min(p.decel, p.v_unseen, p.seen_time, p.state_timeout, p.obstacle_timeout) <= 0 or p.latency < 0:
-            raise ValueError("safety: decel, v_unseen, seen_time and the timeouts must be > 0, latency >= 0")
+        if min(p.decel, p.v_unseen, p.v_degraded, p.seen_time, p.state_timeout, p.obstacle_timeout) <= 0 \
+                or p.latency < 0:
+            raise ValueError("safety: decel, v_unseen, v_degraded, seen_time and the timeouts must be > 0, "
+                             "latency >= 0")
         if (p.person_speed_unseen < 0 or p.person_accel_unseen < 0 or p.unseen_memory < 0 or p.look_wait <= 0
                 or p.w_look <= 0 or p.v_back < 0):
             raise ValueError("safety: person_speed_unseen, person_accel_unseen, unseen_memory and v_back must be >= 0, "
@@ -466,7 +474,7 @@ class SafetySupervisor:
 
     def update(self, cmd_v: float, cmd_w: float, state, objects: list[SupervisedObject], now: float,
                objects_age: float | None, perception_age: float | None = 0.0,
-               perception_up: float = math.inf, control_alive: bool = True) -> Decision:
+               perception_up: float = math.inf, control_alive: bool = True, degraded: str = "") -> Decision:
         p = self.p
         # a look-around once begun goes on while control is alive, whatever it asks meanwhile (its plan comes
         # and goes; left halfway, the robot stood at 56° to its way); a dead controller stops it
@@ -506,6 +514,11 @@ class SafetySupervisor:
                 v = math.copysign(p.v_unseen, v)
                 action, reason = "limit_unseen", "the ground ahead was not in the camera's view " \
                                                  f"{p.seen_time:.1f} s ago"
+        # 2b: an input the robot can drive without is stale (`degraded` says which): slowly, on the same arc
+        if degraded and abs(v) > p.v_degraded:
+            k = p.v_degraded / abs(v)
+            v, w = v * k, w * k
+            action, reason = "limit_degraded", degraded
         # 3: stopping check, scaling down until it passes; if nothing passes (a person walking at the robot), the
         # candidate with the most clearance, braking included: stepping aside beats standing in his way
         def check(cv, cw):

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from common.config import PillarsConfig
 from pillars.study.figures import plot_run
 from pillars.system.run import run_scenario
 
@@ -54,6 +55,29 @@ def test_killing_control_stops_robot_and_spares_the_others(tmp_path):
     assert after.sum() > 20
     assert np.all(v_cmd[after] == 0.0) and np.all(w_cmd[after] == 0.0)
     assert np.all(np.abs(v[after]) < 0.02) and np.all(np.abs(w[after]) < 0.02)
+
+
+def test_prediction_killed_the_robot_drives_on_slowly_and_the_gateway_says_why(tmp_path):
+    """Issue 12 case 4 for Prediction: kill it for good while the robot drives (Prediction on); the safety
+    supervisor caps the speed at safety.v_degraded from then on, the gateway's log names Prediction, and the robot
+    still reaches the goal (slowing, not stopping: it can drive without Prediction)."""
+    res = run_scenario("scenarios/static_objects.yaml", tmp_path / "run", rate=2.0,
+                       overrides={"prediction": {"active": True}}, kill_after_moving={"prediction": 1.0},
+                       scenario_overrides={"duration_max": 90.0}, restart="no")
+    assert "prediction" in res.killed, "the robot never moved for 1 s: " + _logs(res)
+    assert res.died == [], _logs(res)
+    cap = PillarsConfig().safety.v_degraded
+    t_kill = res.killed["prediction"] - res.truth.t0_pipeline
+    tr = res.truth.trace
+    t, v, v_cmd = np.array(tr.t), np.array(tr.v), np.array(tr.v_cmd)
+    after = t > t_kill + 1.0 + 0.5        # t_obj stale after obstacle_timeout 1 s; then the base's lag
+    assert after.sum() > 40
+    assert np.abs(v_cmd[after]).max() <= cap + 1e-6 and np.abs(v[after]).max() <= cap + 0.02
+    assert np.abs(v[after]).max() > 0.5 * cap, "it stopped instead of driving on slowly"
+    log = (res.run_dir / "logs" / "loomo_gateway.log").read_text()
+    assert "safety: prediction's newest t_obj" in log and f"driving at most {cap:.2f} m/s" in log
+    assert res.collisions == 0
+    assert res.outcome == "goal_reached", _logs(res)
 
 
 def test_estimation_killed_mid_run_is_restarted_and_the_robot_still_reaches_the_goal(tmp_path):

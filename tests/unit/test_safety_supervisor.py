@@ -97,6 +97,26 @@ def test_a_robot_already_too_close_may_back_off_or_turn_but_not_approach():
     assert sup.update(0.0, 1.0, state(), [near], now, 0.05).action == "pass"
 
 
+def test_a_stale_prediction_caps_the_speed_on_the_same_arc_and_says_so():
+    """Issue 12: Prediction dead (the gateway names it in `degraded`): forwards at no more than v_degraded, v and w
+    scaled together; a slower command and a turn in place pass unchanged; fresh again, the full speed."""
+    sup, now = warmed()
+    why = "prediction's newest t_obj 1.40 s old"
+    d = sup.update(0.5, 0.2, state(v=0.5), [static(1, 3.0, 0.0)], now, 0.05, degraded=why)
+    assert d.action == "limit_degraded" and d.reason == why
+    assert d.v == pytest.approx(P.v_degraded) and d.w / d.v == pytest.approx(0.2 / 0.5)
+    assert sup.update(-0.5, 0.0, state(), [], now, 0.05, degraded=why).v == pytest.approx(-P.v_degraded)
+    slow = sup.update(0.1, 0.2, state(v=0.1), [], now, 0.05, degraded=why)
+    assert slow.action == "pass" and (slow.v, slow.w) == (0.1, 0.2)
+    turn = sup.update(0.0, 1.0, state(), [], now, 0.05, degraded=why)
+    assert (turn.v, turn.w) == (0.0, 1.0)
+    back = sup.update(0.5, 0.2, state(v=0.5), [static(1, 3.0, 0.0)], now, 0.05)
+    assert back.action == "pass" and back.v == 0.5
+    # the stopping check still runs on the capped command: a marker close ahead slows it further
+    near = sup.update(0.5, 0.0, state(), [static(2, 0.42, 0.0)], now, 0.05, degraded=why)
+    assert near.action == "slow" and 0.0 <= near.v < P.v_degraded
+
+
 def test_speed_is_capped_towards_ground_not_seen_long_enough():
     sup, now = warmed(pose=(0.0, 0.0, 0.0))
     # the robot has just turned to face +y: the ground there was outside the camera's cone 0.6 s ago
