@@ -29,9 +29,10 @@ M = TypeVar("M", bound=m.Message)
 
 
 def zenoh_config(mode: str, connect: list[str] | None = None, listen: list[str] | None = None,
-                 auth: dict | None = None, access: dict | None = None) -> zenoh.Config:
+                 auth: dict | None = None, access: dict | None = None,
+                 downsampling: list | None = None) -> zenoh.Config:
     """auth: Zenoh's transport/auth/usrpwd section (a client's user/password; a router's dictionary_file);
-    access: a router's access_control section (pillars.system.access)."""
+    access: a router's access_control section, downsampling its rate limits (pillars.system.access)."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -45,6 +46,8 @@ def zenoh_config(mode: str, connect: list[str] | None = None, listen: list[str] 
         conf.insert_json5("transport/auth/usrpwd", json.dumps(auth))
     if access:
         conf.insert_json5("access_control", json.dumps(access))
+    if downsampling:
+        conf.insert_json5("downsampling", json.dumps(downsampling))
     return conf
 
 
@@ -68,14 +71,14 @@ def credentials(user: str, directory: str | Path | None = None) -> tuple[str, st
 
 
 def open_router(listen: str, dictionary: str | Path | None = None, access: dict | None = None,
-                own: tuple[str, str] | None = None) -> zenoh.Session:
+                own: tuple[str, str] | None = None, downsampling: list | None = None) -> zenoh.Session:
     """dictionary: the user:password file every client must match (None: no authentication)."""
     auth = None
     if dictionary is not None:
         auth = {"dictionary_file": str(dictionary)}
         if own is not None:
             auth.update(user=own[0], password=own[1])
-    return zenoh.open(zenoh_config("router", listen=[listen], auth=auth, access=access))
+    return zenoh.open(zenoh_config("router", listen=[listen], auth=auth, access=access, downsampling=downsampling))
 
 
 def open_client(connect: str, user: str | None, credentials_dir: str | Path | None = None) -> zenoh.Session:

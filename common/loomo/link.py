@@ -6,6 +6,7 @@ byte stream into whole frames (FrameReader) on each port.
 from __future__ import annotations
 
 import logging
+import select
 import socket
 import threading
 import time
@@ -208,6 +209,7 @@ class _ServerConn:
 
     def __init__(self, server: "ProtocolServer", sock: socket.socket, addr):
         self.server, self.sock, self.addr = server, sock, addr
+        self.active = time.monotonic()      # last whole frame received or sent (wall clock): the takeover rule
         self.closed = threading.Event()
         self._cv = threading.Condition()
         self._pending: bytes | None = None
@@ -248,6 +250,7 @@ class _ServerConn:
             try:
                 self.sock.sendall(frame)   # whole frame or the client is dropped: never a torn frame
                 self.server.frames_sent += 1
+                self.active = time.monotonic()
             except OSError as e:
                 self.close(f"send failed: {e}")
                 return
@@ -268,6 +271,7 @@ class _ServerConn:
                 self.server.unexpected_bytes += len(data)
                 continue
             for frame in self.reader.feed(data):
+                self.active = time.monotonic()
                 if self.server.on_frame is not None:
                     try:
                         self.server.on_frame(frame)
@@ -276,8 +280,11 @@ class _ServerConn:
 
 
 class ProtocolServer:
-    """Robot side of one port: one client at a time; a new accept replaces (closes) the previous client, as
-    the original robot's SocketServer does.
+    """Robot side of one port: one client at a time.  A new client replaces (closes) the previous one, as the
+    original robot's SocketServer does, unless `takeover_idle` is set and the previous one is still active (a
+    whole frame received, or sent to it, within takeover_idle wall seconds): then the newcomer is refused (closed
+    at once, counted in `refused`, logged).  A client that reconnected over and over used to hold the command
+    port 87 % of the time against the gateway; a gateway that froze or vanished is idle and is replaced.
 
     Robot -> PC port (`transmit=True`): `send(frame)` hands the frame to the client's writer thread and returns
     at once (False when no client: the frame is simply skipped).  PC -> robot port: give `frame_size` and
@@ -288,15 +295,20 @@ class ProtocolServer:
                  on_frame: Callable[[bytes], None] | None = None,
                  on_connect: Callable[[], None] | None = None,
                  on_disconnect: Callable[[str], None] | None = None,
-                 io_timeout: float = 2.0, logger: logging.Logger | None = None):
+                 io_timeout: float = 2.0, takeover_idle: float | None = None,
+                 logger: logging.Logger | None = None):
         if not transmit and frame_size <= 0:
             raise ValueError("a receiving port needs its frame size")
         self.host, self.port, self.name, self.transmit = host, port, name, transmit
         self.frame_size = 0 if transmit else frame_size
         self.on_frame, self.on_connect, self.on_disconnect = on_frame, on_connect, on_disconnect
         self.io_timeout = io_timeout
+        if takeover_idle is not None and not takeover_idle > 0:
+            raise ValueError("takeover_idle must be > 0 (or None: a new client always replaces the old)")
+        self.takeover_idle = takeover_idle
         self.log = logger or log
         self.accepts = 0
+        self.refused = 0
         self.frames_sent = 0
         self.frames_dropped = 0
         self.unexpected_bytes = 0
@@ -359,6 +371,11 @@ class ProtocolServer:
                 if not self._closed.is_set():
                     self.log.exception("%s: accept failed", self.name)
                 return
+            with self._lock:
+                busy = self._conn is not None and self._holds(self._conn)
+            if busy:
+                self._refuse(sock, addr)
+                continue
             _configure(sock, self.io_timeout)
             conn = _ServerConn(self, sock, addr)
             with self._lock:
@@ -373,6 +390,28 @@ class ProtocolServer:
                 except Exception:
                     self.log.exception("%s: on_connect handler failed", self.name)
             conn.start()
+
+    def _holds(self, conn: _ServerConn) -> bool:
+        """The current client keeps the port against a newcomer: takeover_idle set, and it is active and open
+        (a peek finds no end of stream: a client that closed a moment ago gives way at once)."""
+        if self.takeover_idle is None or conn.closed.is_set():
+            return False
+        if time.monotonic() - conn.active > self.takeover_idle:
+            return False
+        try:
+            readable, _, _ = select.select([conn.sock], [], [], 0.0)
+            if readable and conn.sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) == b"":
+                return False
+        except (OSError, ValueError):
+            return False
+        return True
+
+    def _refuse(self, sock: socket.socket, addr) -> None:
+        self.refused += 1
+        _close(sock)
+        if self.refused <= 3 or self.refused % 100 == 0:
+            self.log.warning("%s (port %d): client %s:%d refused (%d so far): the current client is active",
+                             self.name, self.port, addr[0], addr[1], self.refused)
 
     def _on_conn_closed(self, conn: _ServerConn, reason: str) -> None:
         with self._lock:

@@ -20,6 +20,13 @@ known keys it has no business with.  A key outside the tables is not denied, but
 Liveliness tokens are not filtered by that Zenoh version's ACL at all (a declared rule is ignored), so an
 authenticated process could hold another's token: the health check (pillars.system.health) also requires the
 process's outputs at their nominal rate, which only that process can publish.
+* Rate limits on the router (`rate_limits`, Zenoh's ingress downsampling): from any one session, each Table 1 key
+  passes at most RATE_HEADROOM times its rate (the configured sample time, at the clock's rate; robot-paced keys
+  their nominal rate); the rest is dropped at the router.  Zenoh keeps the windows per session (measured: two
+  sessions flooding one key limited to 20 Hz delivered 78 messages in 2 s), so a process that floods its own key
+  cannot crowd out another's.  Seen without it: perception's password flooding all keys at 100,000 puts/s
+  (bboxes passing the access control) kept the gateway's Zenoh thread decoding garbage, control's commands
+  reached it 1-3 s late and were refused as stale, and the robot never moved.
 """
 from __future__ import annotations
 
@@ -29,7 +36,7 @@ import secrets
 from pathlib import Path
 
 from common.clock import ACK_KEY, CLOCK_KEY, STATS_KEY
-from common.topics import TOPICS
+from common.topics import TOPICS, sample_time
 from pillars.system.processes import PROCESSES, process
 
 OBSERVER = "observer"            # read-only tools: the recorder, pillars topics / record, health checks
@@ -90,6 +97,22 @@ def acl_config(namespace: str) -> dict:
             policies.append({"id": user, "rules": ids, "subjects": [user]})
     return {"enabled": True, "default_permission": "allow", "rules": rules, "subjects": subjects,
             "policies": policies}
+
+
+RATE_HEADROOM = 4.0     # a key's limit per session: this × its rate (jitter and a late tick's catch-up pass)
+
+
+def rate_limits(cfg) -> list[dict]:
+    """The router's `downsampling` section for configuration `cfg`: one ingress rule per Table 1 key.  Only for
+    a wall clock: a driven clock (replay, lock-step) runs as fast as its driver, with no rate to hold it to."""
+    if cfg.clock.mode != "wall":
+        return []
+    rules = []
+    for t in TOPICS.values():
+        dt = sample_time(t.name, cfg)
+        hz = 1.0 / dt if dt else t.nominal_hz
+        rules.append({"key_expr": t.key(cfg.namespace), "freq": round(RATE_HEADROOM * hz * cfg.clock.rate, 3)})
+    return [{"id": "pillars-rates", "flows": ["ingress"], "messages": ["put", "delete"], "rules": rules}]
 
 
 def _write(path: Path, text: str) -> None:

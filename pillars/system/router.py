@@ -11,7 +11,7 @@ from pathlib import Path
 from common.bus import credentials, open_router
 from common.env import env
 from common.runtime import EXIT_CONFIG, install_stop_handlers, resolve_config_or_report, setup_logging
-from pillars.system.access import DICTIONARY, ROUTER_USER, acl_config
+from pillars.system.access import DICTIONARY, ROUTER_USER, acl_config, rate_limits
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     install_stop_handlers(stop)
     cred_dir = env("PILLARS_CREDENTIALS")
-    dictionary = access = own = None
+    dictionary = access = own = limits = None
     if cred_dir is None:
         log.warning("PILLARS_CREDENTIALS is not set: any client may connect and put on any key (development "
                     "only; `pillars run`, `pillars up` and compose.yaml set it)")
@@ -43,14 +43,15 @@ def main(argv: list[str] | None = None) -> int:
         except ConnectionError as e:
             print(f"router: {e}", file=sys.stderr)
             return EXIT_CONFIG
-        access = acl_config(cfg.namespace)
+        access, limits = acl_config(cfg.namespace), rate_limits(cfg)
     try:
-        session = open_router(listen, dictionary, access, own)
+        session = open_router(listen, dictionary, access, own, limits)
     except Exception as e:
         print(f"router: cannot listen on {listen}: {e}", file=sys.stderr)
         return 3
-    log.info("Zenoh router listening on %s%s", listen,
-             f", credentials from {cred_dir}, access control from the process table" if access else "")
+    log.info("Zenoh router listening on %s%s%s", listen,
+             f", credentials from {cred_dir}, access control from the process table" if access else "",
+             f", rate limits per session ({len(limits[0]['rules'])} keys)" if limits else "")
     stop.wait()
     session.close()
     log.info("stopped")

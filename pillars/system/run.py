@@ -236,7 +236,8 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
                  figure: Callable[..., Path] | None = None, kill_after: dict[str, float] | None = None,
                  scenario_overrides: dict | None = None, record: Path | str | None = None,
                  record_keys: list[str] | None = None, stop_when_blocked: bool = True,
-                 kill_after_moving: dict[str, float] | None = None, restart: str = "on-failure") -> RunResult:
+                 kill_after_moving: dict[str, float] | None = None, restart: str = "on-failure",
+                 side_processes: list | None = None) -> RunResult:
     """Run one scenario headless through every process and return its outcome (RunSummary: from truth.json and
     the recording, pillars.system.artifacts.run_outcome).
 
@@ -251,6 +252,9 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     to after they stopped: record (default RUN_DIR/run.mcap) is the MCAP file, record_keys the Table 1 names
     (default all but camera); the processes' final @stats go into it too.  The figure, RunResult.series and
     summary.json's loops are read from that recording.
+    side_processes: [(ProcessSpec of role "tool", argv)] started with the session's environment once the stack
+    is up (a flooder, a probe: `{config}` in argv is the run's configuration file); never restarted, and one
+    that ends is not a death.
     restart: the policy for a gateway or pillar that exits mid-run (RestartSupervisor; the simulator and the
     recorder are never restarted); each restart is logged and counted in the summary's `restarts`.
     stop_when_blocked: end the run once the planner has said no_path with the robot still for EARLY_STOP_AFTER s
@@ -284,6 +288,9 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     killed: dict[str, float] = {}
     watch_bus, watch, stopped_early = None, None, False
     supervisor = RestartSupervisor(launcher, restart, log=log)
+    side_names = {spec.name for spec, _ in side_processes or ()}
+    if any(spec.role != "tool" for spec, _ in side_processes or ()):
+        raise ValueError("side processes are tools (role 'tool'): never restarted")
 
     def start_recorder():   # its own process: arrival times not delayed by this one's work
         from pillars.system.processes import ProcessSpec
@@ -296,6 +303,8 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
             time.sleep(0.05)
         if not any(READY_LINE in ln for ln in rec.lines):
             raise RuntimeError("the recorder did not start:\n" + "\n".join(rec.lines[-20:]))
+        for spec, argv in side_processes or ():
+            launcher.start(spec, [str(cfg_file) if a == "{config}" else a for a in argv])
 
     try:
         _start_stack(launcher, cfg, cfg_file,
@@ -328,7 +337,8 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
             for c in launcher.dead():
                 if supervisor.pending(c.name) or (c.spec is not None and supervisor.wants(c)):
                     continue
-                if c.name != "loomo_sim" and c.name not in died and c.name not in killed:
+                if (c.name != "loomo_sim" and c.name not in died and c.name not in killed
+                        and c.name not in side_names):
                     died.append(c.name)
                     log.error("process %s exited early (code %s):\n%s", c.name, c.proc.returncode,
                               "\n".join(c.lines[-15:]))

@@ -93,7 +93,8 @@ class SimRobot:
         try:
             for off, spec in specs.items():
                 port = spec.port(self.base_port)
-                kw = dict(logger=self.log)
+                # an active client keeps its port (wall seconds: the watchdog's time at this clock's rate)
+                kw = dict(logger=self.log, takeover_idle=self.cfg.robot.command_timeout / self.clock.rate)
                 if off == lp.PORT_CMD:
                     srv = lp.ProtocolServer(self.host, port, spec.name, transmit=False,
                                             frame_size=spec.frame_size(self.ds), on_frame=self._on_cmd_frame,
@@ -262,6 +263,7 @@ class SimRobot:
                "cmd_rejected": self._cmd_validator.rejected, "box_rejected": self._box_validator.rejected}
         for off, srv in self.servers.items():
             out[f"port{off}_accepts"] = srv.accepts
+            out[f"port{off}_refused"] = srv.refused
             if srv.transmit:
                 out[f"port{off}_sent"] = srv.frames_sent
                 out[f"port{off}_dropped"] = srv.frames_dropped

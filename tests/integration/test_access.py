@@ -8,8 +8,8 @@ import pytest
 
 from common.bus import credentials, open_client, open_router
 from common.topics import TOPICS
-from pillars.system.access import (DICTIONARY, OBSERVER, ROUTER_USER, acl_config, allowed, known_keys,
-                                   session_users, write_credentials)
+from pillars.system.access import (DICTIONARY, OBSERVER, RATE_HEADROOM, ROUTER_USER, acl_config, allowed,
+                                   known_keys, rate_limits, session_users, write_credentials)
 from pillars.system.launcher import free_port
 from pillars.system.processes import process
 from tests.harness import wait_until
@@ -111,3 +111,53 @@ def test_only_control_drives_and_nobody_is_sent_what_it_does_not_read(secured):
     assert [p for _, p in cmds] == [b"control"]
     # neither the camera nor the commands are planning's inputs: the router never sends them to it
     assert [k for k, _ in everything] == [f"{NS}/x_v"]
+
+
+# ---- rate limits per session --------------------------------------------------------------------------------
+def test_rate_limits_follow_the_topic_table_and_the_clock():
+    from common.config import PillarsConfig
+    cfg = PillarsConfig()
+    (item,) = rate_limits(cfg)
+    assert item["flows"] == ["ingress"]
+    freq = {r["key_expr"]: r["freq"] for r in item["rules"]}
+    assert set(freq) == {t.key(NS) for t in TOPICS.values()}
+    assert freq[f"{NS}/x_v"] == pytest.approx(RATE_HEADROOM / cfg.estimation.dt)           # loop-paced
+    assert freq[f"{NS}/camera"] == pytest.approx(RATE_HEADROOM * TOPICS["camera"].nominal_hz)  # robot-paced
+    fast = cfg.model_copy(update={"clock": cfg.clock.model_copy(update={"rate": 2.0})})
+    assert {r["key_expr"]: r["freq"] for r in rate_limits(fast)[0]["rules"]}[f"{NS}/x_v"] == pytest.approx(
+        2 * freq[f"{NS}/x_v"])
+    driven = cfg.model_copy(update={"clock": cfg.clock.model_copy(update={"mode": "lockstep"})})
+    assert rate_limits(driven) == []
+
+
+def test_a_session_flooding_its_own_key_is_held_to_its_limit_and_another_session_is_not(tmp_path):
+    """Issue 12 case 6: the router drops what one session puts beyond RATE_HEADROOM × a key's rate; a second
+    session on the same key keeps its own allowance (Zenoh's windows are per session)."""
+    from common.config import PillarsConfig
+    creds = tmp_path / "credentials"
+    write_credentials(creds)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    limits = rate_limits(PillarsConfig())
+    router = open_router(endpoint, creds / DICTIONARY, acl_config(NS), credentials(ROUTER_USER, creds), limits)
+    limit = {r["key_expr"]: r["freq"] for r in limits[0]["rules"]}[f"{NS}/x_v"]
+    sessions = [open_client(endpoint, u, creds) for u in ("planning", "estimation", "estimation")]
+    try:
+        got = _collect(sessions[0], f"{NS}/x_v")
+        time.sleep(0.5)
+        flood, steady = sessions[1].declare_publisher(f"{NS}/x_v"), sessions[2].declare_publisher(f"{NS}/x_v")
+        t0, n, k = time.monotonic(), 0, 0
+        while time.monotonic() - t0 < 2.0:
+            flood.put(b"flood")
+            n += 1
+            if time.monotonic() - t0 >= k * 0.05:          # 20 Hz, the nominal rate
+                steady.put(b"steady")
+                k += 1
+        time.sleep(0.5)
+        flooded = sum(p == b"flood" for _, p in got)
+        assert n > 20 * limit * 2.0                        # it did flood
+        assert flooded <= limit * 2.0 * 1.1 + 2
+        assert sum(p == b"steady" for _, p in got) >= k - 2
+    finally:
+        for s in sessions:
+            s.close()
+        router.close()

@@ -178,6 +178,56 @@ def test_server_client_stream_reconnect_and_replacement():
         server.close()
 
 
+def test_an_active_client_keeps_the_command_port_against_one_that_reconnects_over_and_over():
+    """Issue 12 case 6: a hostile client reconnecting in a loop (and sending a command each time) used to replace
+    the gateway on the command port again and again (87 % of 6 s).  With takeover_idle the active gateway keeps
+    it: none of the hostile commands arrives, the gateway's keep coming; once the gateway goes quiet (frozen,
+    socket open) it is replaced; a client that closed gives way to a newcomer at once."""
+    port = _free_port()
+    got: list[tuple[float, float]] = []
+    server = lp.ProtocolServer("127.0.0.1", port, "cmd", transmit=False, frame_size=8,
+                               on_frame=lambda f: got.append(lp.decode_cmd(f)), takeover_idle=0.5).start()
+    gateway = lp.ProtocolClient("127.0.0.1", port, "cmd", reconnect_min=0.05, reconnect_max=0.2).start()
+    stop = threading.Event()
+
+    def hostile():
+        while not stop.is_set():
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=0.5) as h:
+                    h.sendall(lp.encode_cmd(0.9, 0.9))
+                    time.sleep(0.01)
+            except OSError:
+                time.sleep(0.01)
+    try:
+        assert gateway.wait_connected(3.0) and _wait(lambda: server.connected)
+        attacker = threading.Thread(target=hostile, daemon=True)
+        attacker.start()
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end:
+            gateway.send(lp.encode_cmd(0.1, 0.0))
+            time.sleep(0.05)
+        stop.set()
+        attacker.join(2.0)
+        assert server.refused > 20
+        assert (0.9, 0.9) not in [tuple(round(x, 3) for x in c) for c in got]
+        assert len([c for c in got if c[0] == pytest.approx(0.1)]) >= 30      # of about 40 sent
+        assert gateway.connects == 1 and server.accepts == 1
+        # the gateway freezes (socket open, nothing sent): after takeover_idle a newcomer replaces it
+        time.sleep(0.6)
+        with socket.create_connection(("127.0.0.1", port)) as newcomer:
+            newcomer.sendall(lp.encode_cmd(0.2, 0.0))
+            assert _wait(lambda: got[-1] == pytest.approx((0.2, 0.0)))
+            assert server.accepts == 2
+        # it closed: the next client is taken at once, active or not
+        assert _wait(lambda: not server.connected)
+        with socket.create_connection(("127.0.0.1", port)):
+            assert _wait(lambda: server.accepts == 3)
+    finally:
+        stop.set()
+        gateway.close()
+        server.close()
+
+
 def test_server_receives_whole_frames_from_split_sends():
     port = _free_port()
     got, gone = [], threading.Event()
