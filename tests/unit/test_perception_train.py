@@ -37,3 +37,23 @@ def test_commands_parse_without_loading_torch():
             "a = p.parse_args(['eval', 'perception', '--detectors', 'cnn']); assert a.detectors == ['cnn']; "
             "assert 'torch' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_auto_precision_takes_bf16_only_where_the_cpu_has_it():
+    assert train.auto_precision("flags\t: fpu sse avx avx2 amx_bf16 amx_tile\n")[0] == "bf16"
+    assert train.auto_precision("flags\t: fpu avx512f avx512_bf16\n")[0] == "bf16"
+    precision, why = train.auto_precision("flags\t: fpu sse avx avx2 fma\n")       # emulated bf16: 10x slower
+    assert precision == "fp32" and "amx_bf16" in why
+    assert train.auto_precision("")[0] == "fp32"
+
+
+def test_fine_tuning_starts_from_the_given_weights_and_names_them(tmp_path):
+    parent = tmp_path / "parent.pt"
+    train.train(parent, n_train=8, n_val=4, epochs=1, batch=4, max_steps=1, jobs=1, threads=1,
+                channels=(4, 8, 8, 8, 8), log=lambda *a: None)
+    child = tmp_path / "child.pt"
+    prov = train.train(child, n_train=8, n_val=4, epochs=1, batch=4, max_steps=1, jobs=1, threads=1,
+                       init=parent, precision="fp32", log=lambda *a: None)
+    assert prov["channels"] == [4, 8, 8, 8, 8] and prov["precision"] == "fp32"
+    assert prov["init"]["file"] == "parent.pt" and len(prov["init"]["sha256"]) == 64
+    assert prov["init"]["provenance"]["steps"] == 1

@@ -33,9 +33,11 @@ def add_train_parser(train_subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     p.add_argument("--jobs", type=int, default=2, help="processes rendering the frames (default 2)")
-    p.add_argument("--precision", choices=("bf16", "fp32"), default="bf16",
-                   help="training precision: bf16 mixed precision (default; about 2x faster on CPUs with bf16 "
-                        "instructions) or fp32; inference is fp32 either way")
+    p.add_argument("--precision", choices=("auto", "bf16", "fp32"), default="auto",
+                   help="training precision: auto (default: bf16 mixed precision on a CPU with bf16 instructions, "
+                        "about 2x faster there; else fp32, as emulated bf16 is ~10x slower), bf16 or fp32; "
+                        "inference is fp32 either way")
+    p.add_argument("--init", help="weights to start from (fine-tuning; their channel widths are used)")
     p.add_argument("--max-steps", type=int, help="stop after this many steps (smoke runs)")
     p.add_argument("--channels", type=int, nargs=5, default=[8, 16, 48, 96, 96],
                    help="channel widths at strides 2, 4, 8, 16, 32 (default 8 16 48 96 96)")

@@ -15,6 +15,7 @@ torch version, data hash, validation metrics (evaluate.summary), training time.
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 import math
 import platform
@@ -33,6 +34,27 @@ from services.perception import cnn
 # Training precision: "bf16" runs the forward and backward passes under torch.autocast(bfloat16) with the
 # master weights, optimiser and loss in fp32 (mixed precision); "fp32" everything in fp32.  Inference is fp32.
 PRECISIONS = ("bf16", "fp32")
+CPU_BF16_FLAGS = ("amx_bf16", "avx512_bf16")     # CPUs whose bf16 convolutions are native, not emulated
+
+
+def auto_precision(cpuinfo: str | None = None) -> tuple[str, str]:
+    """("bf16" | "fp32", why): bf16 only on a CPU with bf16 instructions.  Measured one step (batch 32, the
+    shipped net, 2 threads): 0.11 s bf16 / 0.26 s fp32 on an AMX Xeon; 4.4 s bf16 / 0.42 s fp32 on an
+    AVX2-only EPYC, where the default bf16 would have trained for seven hours."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            cpuinfo = ""
+    flags = set()
+    for line in cpuinfo.splitlines():
+        if line.startswith("flags"):
+            flags = set(line.partition(":")[2].split())
+            break
+    have = [f for f in CPU_BF16_FLAGS if f in flags]
+    if have:
+        return "bf16", f"the CPU has {', '.join(have)}"
+    return "fp32", f"the CPU has none of {', '.join(CPU_BF16_FLAGS)} (bf16 would be emulated, ~10x slower)"
 GRID_W, GRID_H = cnn.INPUT_W // cnn.STRIDE, cnn.INPUT_H // cnn.STRIDE
 N_CLASSES = len(cnn.CLASSES)
 CLASS_INDEX = {lab: cnn.CLASSES.index(det) for lab, det in ds.DETECTION_LABEL.items()}
@@ -186,8 +208,11 @@ def train(out: Path, n_train: int = 8000, n_val: int = 400, epochs: int = 10, ba
           seed: int = 0, threads: int = 2, jobs: int = 2, max_steps: int | None = None,
           channels: tuple[int, ...] = cnn.DEFAULT_CHANNELS, command: str | None = None,
           hard_share: float = 0.0, distractor_weight: float = 1.0, calibrate: bool = True,
-          precision: str = "bf16", log=functools.partial(print, flush=True)) -> dict:
-    """Train, validate, write `out` (weights) and `out` with .json (provenance); returns the provenance."""
+          precision: str = "auto", init: Path | str | None = None,
+          log=functools.partial(print, flush=True)) -> dict:
+    """Train, validate, write `out` (weights) and `out` with .json (provenance); returns the provenance.
+    precision "auto": auto_precision().  init: weights to start from (fine-tuning; their channels are used and
+    their file's sha256 and provenance go into this one's)."""
     t_start = time.perf_counter()
     torch.set_num_threads(threads)
     torch.manual_seed(seed)
@@ -199,10 +224,24 @@ def train(out: Path, n_train: int = 8000, n_val: int = 400, epochs: int = 10, ba
     t_data = time.perf_counter() - t_start
     data_hash = ds.frames_hash(train_frames)
     log(f"  {t_data:.1f} s; train data sha256 {data_hash[:16]}…")
+    precision_why = "asked for"
+    if precision == "auto":
+        precision, precision_why = auto_precision()
     if precision not in PRECISIONS:
-        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, not {precision!r}")
+        raise ValueError(f"precision must be auto or one of {', '.join(PRECISIONS)}, not {precision!r}")
+    log(f"  precision {precision} ({precision_why})")
     bf16 = precision == "bf16"
-    net = cnn.CenterNetSmall(channels)
+    parent = None
+    if init is not None:
+        net, meta = cnn.load_weights(init)
+        channels = net.channels
+        init = Path(init)
+        parent_prov = init.with_suffix(".json")
+        parent = {"file": init.name, "sha256": hashlib.sha256(init.read_bytes()).hexdigest(),
+                  "provenance": json.loads(parent_prov.read_text()) if parent_prov.is_file() else None}
+        log(f"  starting from {init} (sha256 {parent['sha256'][:16]}…, channels {list(channels)})")
+    else:
+        net = cnn.CenterNetSmall(channels)
     if bf16:     # oneDNN's bf16 convolutions want NHWC; 2.3x faster per step on this machine's AMX cores
         net = net.to(memory_format=torch.channels_last)
     net.train()
@@ -268,7 +307,8 @@ def train(out: Path, n_train: int = 8000, n_val: int = 400, epochs: int = 10, ba
         "validation_hard_settings": ds.VALIDATION_HARD.as_dict() if hard_share else None,
         "train_data_sha256": data_hash,
         "seed": seed, "epochs": epochs, "batch": batch, "lr": lr, "steps": step, "channels": list(channels),
-        "threads": threads, "precision": precision,
+        "threads": threads, "precision": precision, "precision_why": precision_why,
+        "init": parent,
         "command": command or " ".join(sys.argv),
         "torch": torch.__version__, "numpy": np.__version__, "python": platform.python_version(),
         "machine": platform.machine(),
@@ -307,8 +347,9 @@ def run_train(a) -> int:
            + f" --channels {' '.join(str(c) for c in a.channels)} --hard-share {a.hard_share}"
            f" --distractor-weight {a.distractor_weight}"
            + f" --precision {a.precision}" + (f" --max-steps {a.max_steps}" if a.max_steps else "")
+           + (f" --init {a.init}" if a.init else "")
            + ("" if a.calibrate else " --no-calibrate"))
     train(out, a.frames, a.val_frames, a.epochs, a.batch, a.lr, a.seed, a.threads, a.jobs, a.max_steps,
           channels=tuple(a.channels), command=cmd, hard_share=a.hard_share, distractor_weight=a.distractor_weight,
-          calibrate=a.calibrate, precision=a.precision)
+          calibrate=a.calibrate, precision=a.precision, init=a.init)
     return 0
