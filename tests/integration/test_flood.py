@@ -5,10 +5,9 @@ congestion control, using perception's own password: the worst the access contro
 the nine keys perception does not publish; bboxes reaches the gateway, which must drop what it cannot decode
 without missing the real detections or a command period.  Before the bounded queues and the access control, a
 default-setting flood stopped the robot for 0.3-1.0 s at a time."""
-import re
-
 import pytest
 
+from pillars.study.bench.flood import FLOOD_RE
 from pillars.system.processes import ProcessSpec
 from pillars.system.run import run_scenario
 
@@ -21,7 +20,7 @@ def test_a_flood_from_a_process_with_credentials_neither_stops_nor_blinds_the_ro
                        side_processes=[(flood, ["--config", "{config}", "--user", "perception"])])
     logs = res.run_dir / "logs"
     flood_log = (logs / "flood.log").read_text()
-    m = re.search(r"flood: (\d+) puts in ([\d.]+) s, (\d+)/s", flood_log)
+    m = FLOOD_RE.search(flood_log)
     assert m, flood_log
     assert int(m.group(1)) > 20_000 and float(m.group(2)) > 10.0, flood_log       # it really flooded
     gateway = (logs / "loomo_gateway.log").read_text()

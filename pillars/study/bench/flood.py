@@ -1,6 +1,12 @@
-"""Flood: one client that has credentials puts on every Table 1 key as fast as it can (issue 12, case 6).
+"""Flood: a scenario run as is and under a flood from a process with credentials, side by side (issue 12).
 
-    python -m pillars.study.bench.flood --config CONFIG --user perception [--size 200] [--rate 0]
+    pillars bench flood [--scenario scenarios/static_objects.yaml] [--user perception] [--rate 1]
+    python -m pillars.study.bench.flood --config CONFIG --user perception [--size 200] [--rate 0]   # the flooder
+
+The benchmark runs the scenario twice through every process, first without and then with the flooder beside
+it, and prints per run the outcome, the robot's watchdog stops (no command frame for robot.command_timeout),
+the distance left to the goal, the closest clearance, the driving time and the flood's puts per second.  Exit 1
+if the flooded run collides, stops on the watchdog or misses a goal the baseline reached.
 
 The worst that the access control lets in: a process of the pipeline gone wrong (its own password), putting
 with Zenoh's default congestion control (drop) on all ten keys. The router refuses the keys the user does not
@@ -13,12 +19,50 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import sys
 import threading
 import time
+from pathlib import Path
 
 FLOOD_LINE = "flood:"
+FLOOD_RE = re.compile(r"flood: (\d+) puts in ([\d.]+) s, (\d+)/s")
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--scenario", default="scenarios/static_objects.yaml", help="the world (default static_objects)")
+    p.add_argument("--user", default="perception", help="whose password the flooder uses (default perception)")
+    p.add_argument("--rate", type=float, default=1.0, help="clock rate of both runs (default 1)")
+    p.add_argument("--out", default=None, help="folder of the two runs (default runs/flood-<time>)")
+
+
+def run(args) -> int:
+    from pillars.system.processes import ProcessSpec
+    from pillars.system.run import run_scenario
+
+    out = Path(args.out or Path("runs") / f"flood-{time.strftime('%Y%m%d-%H%M%S')}")
+    flooder = ProcessSpec("flood", "pillars.study.bench.flood", "tool")
+    rows = []
+    for name, side in (("baseline", []), ("flooded", [(flooder, ["--config", "{config}", "--user", args.user])])):
+        print(f"flood bench: {name} run of {args.scenario} ...", flush=True)
+        res = run_scenario(args.scenario, out / name, rate=args.rate, side_processes=side)
+        log = res.run_dir / "logs" / "flood.log"
+        m = FLOOD_RE.search(log.read_text()) if log.is_file() else None
+        stats = res.truth.stats if res.truth else {}
+        rows.append((name, res.outcome, res.collisions, stats.get("cmd_timeouts", "?"), res.final_goal_distance,
+                     res.min_clearance, res.duration, int(m.group(3)) if m else 0))
+    print("\n| run | outcome | collisions | watchdog stops | goal distance [m] | closest [m] | driving [s] "
+          "| flood puts/s |")
+    print("|---|---|---|---|---|---|---|---|")
+    def m2(x):
+        return "–" if x is None else f"{x:.2f}"
+    for r in rows:
+        print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]} | {m2(r[4])} | {m2(r[5])} | {r[6]:.1f} | {r[7]} |")
+    base, flooded = rows
+    bad = flooded[2] > 0 or flooded[3] != 0 or (base[1] == "goal_reached" and flooded[1] != "goal_reached")
+    print(f"\nflood bench: {'FAILED' if bad else 'ok'} (runs in {out})")
+    return 1 if bad else 0
 
 
 def main(argv: list[str] | None = None) -> int:
