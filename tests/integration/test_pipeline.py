@@ -57,6 +57,28 @@ def test_killing_control_stops_robot_and_spares_the_others(tmp_path):
     assert np.all(np.abs(v[after]) < 0.02) and np.all(np.abs(w[after]) < 0.02)
 
 
+def test_perception_killed_the_robot_stops_and_the_gateway_says_why(tmp_path):
+    """Issue 12 case 4: kill perception for good while the robot drives (seen before: one of three markers mapped,
+    the robot drove on into the third, nobody logged anything).  Its detections stop: the safety supervisor
+    stops the robot within obstacle_timeout plus the braking, the gateway's log names perception, and nothing
+    is hit."""
+    res = run_scenario("scenarios/static_objects.yaml", tmp_path / "run", rate=2.0,
+                       kill_after_moving={"perception": 1.0}, scenario_overrides={"duration_max": 30.0},
+                       restart="no")
+    assert "perception" in res.killed, "the robot never moved for 1 s: " + _logs(res)
+    assert res.died == [], _logs(res)
+    t_kill = res.killed["perception"] - res.truth.t0_pipeline
+    tr = res.truth.trace
+    t, v, v_cmd = np.array(tr.t), np.array(tr.v), np.array(tr.v_cmd)
+    after = t > t_kill + 1.0 + 1.0         # obstacle_timeout 1 s, then braking and the base's lag
+    assert after.sum() > 20
+    assert np.all(v_cmd[after] == 0.0) and np.all(np.abs(v[after]) < 0.02), "it drove on without perception"
+    log = (res.run_dir / "logs" / "loomo_gateway.log").read_text()
+    assert "safety: no_perception" in log and "newest detections" in log
+    assert res.collisions == 0
+    assert res.outcome != "goal_reached"
+
+
 def test_prediction_killed_the_robot_drives_on_slowly_and_the_gateway_says_why(tmp_path):
     """Issue 12 case 4 for Prediction: kill it for good while the robot drives (Prediction on); the safety
     supervisor caps the speed at safety.v_degraded from then on, the gateway's log names Prediction, and the robot

@@ -35,6 +35,7 @@ CENTRE_DEG = 20.0
 TARGET_RANGE = (0.8, 6.0)
 TARGETS = {"object": 0.98, "person": 0.95, "fp_per_100": 1.0, "centre_px": 3.0, "ms": 15.0}
 CLASS_NAMES = {"object": "marker", "person": "person"}
+THIN_RADIUS = 0.08        # [m] thinner markers: poles (frames version 3), which the first CNN missed
 
 
 @dataclass
@@ -45,6 +46,7 @@ class LabelRecord:
     touching: bool
     found: bool
     centre_err: float | None
+    radius: float = 0.0       # the body's [m] (markers thinner than THIN_RADIUS: the generator's poles)
 
 
 @dataclass
@@ -119,7 +121,7 @@ def score_frame(tally: Tally, dets, labels, width: int) -> None:
             if ds.is_dont_care(lb):
                 continue
             tally.labels.append(LabelRecord(cls, lb.range, bearing_band(lb, width), i in touching, i in matched,
-                                            matched.get(i)))
+                                            matched.get(i), float(lb.body.radius)))
 
 
 # ---- detectors -------------------------------------------------------------------------------------------------
@@ -219,6 +221,9 @@ def table(tallies: dict[str, Tally], n_frames: int) -> str:
         per_class(f"{c} recall, partly out of the image, {lo}–{hi} m", cls,
                   lambda r: r.bearing_band == "partly out" and in_target(r))
         per_class(f"{c} recall, touching others", cls, lambda r: r.touching)
+        if cls == "object":
+            per_class(f"{c} recall, thin (radius < {THIN_RADIUS} m), {lo}–{hi} m", cls,
+                      lambda r: r.radius < THIN_RADIUS and in_target(r))
     rows.append(("false positives per 100 frames", [_fmt(tallies[n].fp_per_100(), digits=1) for n in names],
                  f"≤ {TARGETS['fp_per_100']:.0f}"))
     for cls in ("object", "person"):
