@@ -103,6 +103,9 @@ class MappingConfig(_Section):
     min_obs: int = Field(3, ge=1)                                  # detections that confirm a new object (1: no check)
     confirm_window: float = Field(1.5, gt=0)                       # ... needed within this long after its first [s]
     forget_after_person: float = Field(3.0, gt=0)                  # drop a "person" unseen this long, in view or not [s]
+    weak_obs: int = Field(10, ge=0)                                # an object detected fewer times than this (0: off)
+    weak_forget_after: float = Field(3.0, gt=0)                    # ... is dropped after this long undetected [s]
+    clear_range: float = Field(4.0, gt=0.8)                        # ... in clear view within this range [m]
     # algo tracking: a constant-velocity Kalman filter per person (services/estimation/mapping.py)
     person_meas_std: float = Field(0.1, gt=0)                      # detected position std per axis [m]
     person_accel_std: float = Field(0.3, gt=0)                     # white-acceleration std of a walker [m/s²]

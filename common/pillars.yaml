@@ -66,6 +66,9 @@ estimation:
     min_obs: 3
     confirm_window: 1.5
     forget_after_person: 3.0
+    weak_obs: 10
+    weak_forget_after: 3.0
+    clear_range: 4.0
     person_meas_std: 0.1
     person_accel_std: 0.3
     person_speed0_std: 0.7

@@ -40,6 +40,14 @@ For each p_obj message (every slot is read, unlike the original's 4 of 5, bug §
    view rule does not apply; a person is dropped after forget_after_person seconds without a match, in
    view or not (the same gap-capped unseen time; fov_half_angle None: stamp − last_seen).
    Forgetting is applied before the association, for the time up to this update.
+4a. Negative evidence (clear view): a static object with fewer than weak_obs detections in all is dropped
+   after weak_forget_after seconds undetected in *clear view*: wholly inside the field of view (its bearing
+   plus its angular half-width), between CLEAR_RANGE_MIN and clear_range from the robot, and hidden by no
+   nearer entry (their angular extents overlap).  A real object there is detected at nearly every frame
+   (the CNN's held-out recall at 1-4 m is 0.92-0.94 per frame), so it has many detections within a second;
+   a phantom (a spurious depth return, a false box repeated a few times) has the few that confirmed it, and
+   held a passage closed for the whole run (mixed_sizes: the robot never moved).  Objects seen many times
+   keep the forget_after rule.
 """
 from __future__ import annotations
 
@@ -49,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.association import associate
-from common.geometry import body_to_world, world_to_body
+from common.geometry import body_to_world, world_to_body, wrap
 from common.messages import MappedObject
 
 # Half of the Loomo camera's horizontal field of view: atan(160 / 314.14) for the 320-px depth image
@@ -58,6 +66,8 @@ LOOMO_FOV_HALF = math.atan(160.0 / 314.14313)
 MAX_UPDATE_GAP = 1.0   # [s] longest gap between two p_obj that still counts as unseen time
 RADIUS_SHRINK = 4.0    # an object's radius estimate shrinks this many times slower than it grows
 STATIC_ALPHA_MIN = 0.05   # "tracking": a static object's position is a running mean down to this gain
+CLEAR_RANGE_MIN = 0.8     # [m] nearer, a body's box is cut by the image's bottom edge (4a's clear view)
+UNKNOWN_RADIUS = 0.12     # [m] extent of an entry that has none yet (4a's occlusion check)
 
 
 @dataclass
@@ -71,6 +81,7 @@ class _Entry:
     last_seen: float
     n_obs: int
     unseen: float = 0.0        # seconds it was in view without being detected
+    clear_unseen: float = 0.0  # seconds it was in clear view (4a) without being detected
     radius: float = 0.0        # estimated radius [m] (0: no detection carried one)
     n_radius: int = 0          # detections that carried a radius
 
@@ -98,7 +109,8 @@ class SimpleMapping:
 
     def __init__(self, range_max: float = 10.0, motion_max: float = 0.5, forget_after: float = 30.0,
                  alpha: float = 0.5, fov_half_angle: float | None = LOOMO_FOV_HALF, min_obs: int = 1,
-                 confirm_window: float = 1.5, forget_after_person: float | None = None):
+                 confirm_window: float = 1.5, forget_after_person: float | None = None,
+                 weak_obs: int = 0, weak_forget_after: float = 3.0, clear_range: float = 4.0):
         # min_obs 1 and forget_after_person None (= forget_after) switch the two checks off (tests build the
         # class directly); the estimation service takes every value from MappingConfig.
         if not 0 < alpha <= 1:
@@ -109,6 +121,10 @@ class SimpleMapping:
         self.alpha, self.fov_half_angle = alpha, fov_half_angle
         self.min_obs, self.confirm_window = int(min_obs), float(confirm_window)
         self.forget_after_person = forget_after if forget_after_person is None else forget_after_person
+        if weak_obs < 0 or weak_forget_after <= 0 or clear_range <= CLEAR_RANGE_MIN:
+            raise ValueError(f"weak_obs must be >= 0, weak_forget_after > 0, clear_range > {CLEAR_RANGE_MIN}")
+        # weak_obs 0 switches 4a off (tests build the class directly)
+        self.weak_obs, self.weak_forget_after, self.clear_range = int(weak_obs), weak_forget_after, clear_range
         self._objects: dict[int, _Entry] = {}      # key -> entry, tentative ones included
         self._next_key = 1
         self._next_id = 1
@@ -121,7 +137,8 @@ class SimpleMapping:
         return cls(mapping_cfg.range_max, mapping_cfg.motion_max, mapping_cfg.forget_after,
                    alpha=mapping_cfg.alpha, fov_half_angle=fov, min_obs=mapping_cfg.min_obs,
                    confirm_window=mapping_cfg.confirm_window,
-                   forget_after_person=mapping_cfg.forget_after_person, **extra)
+                   forget_after_person=mapping_cfg.forget_after_person, weak_obs=mapping_cfg.weak_obs,
+                   weak_forget_after=mapping_cfg.weak_forget_after, clear_range=mapping_cfg.clear_range, **extra)
 
     @property
     def objects(self) -> list[MappedObject]:
@@ -143,6 +160,31 @@ class SimpleMapping:
             return True
         bx, by = world_to_body(pose, e.x, e.y)
         return math.hypot(bx, by) <= self.range_max and bx > 0 and abs(math.atan2(by, bx)) <= self.fov_half_angle
+
+    def _clear_view(self, pose, e: _Entry) -> bool:
+        """4a: e lies wholly inside the field of view, within CLEAR_RANGE_MIN..clear_range, hidden by no nearer
+        entry."""
+        if self.fov_half_angle is None:
+            return False
+        bx, by = world_to_body(pose, e.x, e.y)
+        d = math.hypot(bx, by)
+        if bx <= 0 or not CLEAR_RANGE_MIN <= d <= self.clear_range:
+            return False
+        bearing = math.atan2(by, bx)
+        half = math.asin(min(1.0, (e.radius or UNKNOWN_RADIUS) / d))
+        if abs(bearing) + half > self.fov_half_angle:
+            return False
+        for o in self._objects.values():
+            if o is e:
+                continue
+            ox, oy = world_to_body(pose, o.x, o.y)
+            do = math.hypot(ox, oy)
+            if ox <= 0 or do >= d:
+                continue
+            o_half = math.asin(min(1.0, (o.radius or UNKNOWN_RADIUS) / max(do, 1e-6)))
+            if abs(wrap(math.atan2(oy, ox) - bearing)) < half + o_half:
+                return False
+        return True
 
     def update(self, detections, pose, stamp: float) -> list[MappedObject]:
         stamp = float(stamp)
@@ -174,6 +216,9 @@ class SimpleMapping:
                 if person or self._in_view(pose, e):
                     e.unseen += dt
                 expired = e.unseen > limit
+                if not person and e.n_obs < self.weak_obs and self._clear_view(pose, e):
+                    e.clear_unseen += dt           # 4a: negative evidence
+                    expired = expired or e.clear_unseen > self.weak_forget_after
             # 3b: a tentative entry not confirmed within confirm_window of its first detection.
             if e.id is None and stamp - e.first_seen > self.confirm_window:
                 expired = True
@@ -195,7 +240,7 @@ class SimpleMapping:
             # part (a large object near the robot was dragged 0.2 m towards the image centre this way)
             e.absorb_radius(radii[r], self.alpha)
             e.last_seen = max(e.last_seen, stamp)
-            e.unseen = 0.0
+            e.unseen = e.clear_unseen = 0.0
             matched_dets.add(r)
             self._confirm(e)
 

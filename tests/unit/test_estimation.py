@@ -292,6 +292,53 @@ def test_a_single_spurious_detection_never_reaches_the_map():
     assert len(mp) == 1                                   # the phantom was dropped, not kept tentative
 
 
+def _confirmed_then_silent(mp, dets, pose=(0, 0, 0), n_seen=4, until=10.0):
+    """Detect `dets` n_seen times 0.1 s apart, then nothing until `until`; the published maps after each update."""
+    t, out = 0.0, []
+    for k in range(n_seen):
+        t = 0.1 * k
+        out.append(mp.update(dets, pose, t))
+    while t < until:
+        t += 0.1
+        out.append(mp.update([], pose, t))
+    return out
+
+
+def test_a_phantom_in_clear_view_is_dropped_for_want_of_detections():
+    """4a: confirmed by 4 detections, then never detected again while in plain view 2 m ahead: dropped after
+    weak_forget_after (3 s), not the 30 s of forget_after (a phantom in a passage blocked mixed_sizes)."""
+    cfg = PillarsConfig().estimation.mapping
+    mp = configured_mapping()
+    maps = _confirmed_then_silent(mp, [m.ObjectPosition(x=2.0, y=0.1, label="object", radius=0.06)])
+    t_gone = next(0.1 * (k - 3) for k, objs in enumerate(maps) if k > 3 and not objs)
+    assert cfg.weak_forget_after <= t_gone <= cfg.weak_forget_after + 0.3
+
+
+def test_negative_evidence_needs_a_clear_view_and_spares_well_seen_objects():
+    cfg = PillarsConfig().estimation.mapping
+    # seen many times (a real object the detector now misses): kept by forget_after
+    mp = configured_mapping()
+    assert _confirmed_then_silent(mp, [det(2.0, 0.0)], n_seen=cfg.weak_obs)[-1] != []
+    # far (6 m), or at the edge of the view: not a clear view, kept
+    for x, y in ((6.0, 0.0), (2.0, 0.95)):
+        mp = configured_mapping()
+        assert _confirmed_then_silent(mp, [det(x, y)])[-1] != [], (x, y)
+    # hidden behind a nearer object the camera keeps seeing: kept
+    mp = configured_mapping()
+    near = m.ObjectPosition(x=1.2, y=0.0, label="object", radius=0.2)
+    t, maps = 0.0, []
+    for k in range(4):
+        t = 0.1 * k
+        mp.update([near, det(3.0, 0.05)], (0, 0, 0), t)
+    while t < 10.0:
+        t += 0.1
+        maps.append(mp.update([near], (0, 0, 0), t))
+    assert len(maps[-1]) == 2
+    # a person is not static: his own rule (forget_after_person), not this one
+    mp = configured_mapping()
+    assert [o.label for o in _confirmed_then_silent(mp, [det(2.0, 0.0, "person")], until=2.5)[-1]] == ["person"]
+
+
 def test_three_consistent_detections_are_confirmed_and_keep_their_id():
     mp = configured_mapping()
     assert mp.update([det(3.0, 1.0)], (0, 0, 0), 0.0) == []
