@@ -308,7 +308,11 @@ class SafetySupervisor:
         p = self.p
         for q in persons:
             old = self.persons.get(q.id)
-            if old is None or q.t_seen >= old.t_seen:
+            # a newer detection replaces the memory; the same one only if it is no less informed: Prediction
+            # drops an unseen person's trajectory before the map drops him, and for that last 0.05 s the map's
+            # velocity overwrote Prediction's, so the head-on walker B of two_persons lost `predicted`, step 4
+            # turned the robot back to look for him in the middle of its escape, and he walked into it
+            if old is None or q.t_seen > old.t_seen or (q.t_seen == old.t_seen and (q.predicted or not old.predicted)):
                 self.persons[q.id] = q
         fresh = [q for q in persons if now - q.t_seen < p.seen_time]
         for id_, h in list(self.persons.items()):

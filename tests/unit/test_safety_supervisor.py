@@ -285,6 +285,22 @@ def person_seen(id_, x, y, t_seen, vx=0.0, vy=0.0, predicted=True):
     return UnseenPerson(id_, t_seen, x, y, vx, vy, 0.25, predicted=predicted)
 
 
+def test_the_memory_of_a_person_keeps_predictions_velocity_for_the_same_detection():
+    """Prediction drops an unseen walker's trajectory a moment before the map drops him; the map's own velocity
+    for that same last detection must not overwrite Prediction's (the walker then lost `predicted`, and the
+    robot stopped its escape to turn back and look for him: two_persons, a collision).  A newer detection
+    replaces the memory whatever its source."""
+    sup = SafetySupervisor(P)
+    sup.observe_persons([person_seen(1, 2.0, 0.5, 10.0, vx=-0.8)], 10.5)
+    sup.observe_persons([person_seen(1, 2.0, 0.5, 10.0, vx=-0.3, predicted=False)], 12.0)
+    h = sup.persons[1]
+    assert h.predicted and h.vx == -0.8
+    sup.observe_persons([person_seen(1, 1.5, 0.4, 12.5, vx=-0.5, predicted=False)], 12.6)
+    assert not sup.persons[1].predicted and sup.persons[1].vx == -0.5
+    sup.observe_persons([person_seen(1, 1.5, 0.4, 12.5, vx=-0.7)], 12.7)         # Prediction's, same detection
+    assert sup.persons[1].predicted and sup.persons[1].vx == -0.7
+
+
 def test_a_person_out_of_sight_is_looked_for_before_driving_where_he_could_be():
     """A person was seen standing 1.6 m to the robot's right front, then left the view (the robot turned away).
     Right after, the way ahead passes; once he has been out of sight long enough to reach the robot's stop, the
