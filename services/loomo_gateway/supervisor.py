@@ -565,7 +565,13 @@ class SafetySupervisor:
                 tr = stopping_trajectory(pose, 0.0, 0.0, 0.0, 0.0, p.decel, p.look_ahead)
             hc, _, hid = self._min_clearance(tr, discs)
             h = self.persons[hid]
-            if hc < p.margin and h.predicted and h.approach_speed(now, pose) > APPROACH_MIN:
+            # walkers out of sight coming at the robot: whichever disc is nearest, standing to look for it is
+            # judged against them too (the look for a crosser who had walked away stopped the robot's move off a
+            # head-on walker's line, and he walked into it: two_persons)
+            walkers = [q for q in (self.persons[d.id] for d in discs)
+                       if q.predicted and q.approach_speed(now, pose) > APPROACH_MIN]
+            if hc < p.margin and walkers:
+                wk = min(walkers, key=lambda q: math.hypot(q.centre(now)[0] - pose[0], q.centre(now)[1] - pose[1]))
                 # a move that, kept up, keeps the robot further from the track of a walker coming at it than
                 # standing would (evading him: turning away from him puts him out of sight) is not turned back
                 # towards him; both judged as step 3 judges its no-pass candidates (kept up until look_ahead,
@@ -589,10 +595,10 @@ class SafetySupervisor:
                 elif standing < p.margin:       # his track runs through where the robot stands
                     cand, e_traj, e_clear, _, _ = self._evasion(pose, v, w, v_now, objects + tracks, True)
                     if e_clear >= self._min_clearance(stand, objects + tracks, extrapolate=True)[0] + AWAY_MIN:
-                        hc, traj, clearance, oid, action = math.inf, e_traj, e_clear, hid, "slow"
+                        hc, traj, clearance, oid, action = math.inf, e_traj, e_clear, wk.id, "slow"
                         v, w = self._command(cand, pose, v_now, latency, now)
                         self._evading = cand
-                        reason = (f"person {hid} out of sight for {now - h.t_seen:.1f} s walks at the robot: "
+                        reason = (f"person {wk.id} out of sight for {now - wk.t_seen:.1f} s walks at the robot: "
                                   f"stepping out of his way ({e_clear:.2f} m"
                                   + (f", towards {math.degrees(wrap(cand[1])):+.0f}°)" if cand[0] == "escape"
                                      else ")"))

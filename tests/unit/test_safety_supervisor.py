@@ -285,6 +285,24 @@ def person_seen(id_, x, y, t_seen, vx=0.0, vy=0.0, predicted=True):
     return UnseenPerson(id_, t_seen, x, y, vx, vy, 0.25, predicted=predicted)
 
 
+def test_looking_for_one_person_does_not_stop_a_move_off_another_walkers_line():
+    """two_persons: the robot was moving off the line of head-on walker B (out of sight, coming at it) when the
+    growing disc of crosser A, who had walked away out of sight, became the nearest; step 4 stopped the robot to
+    look for A, and B walked into it.  Standing is judged against every walker coming at the robot, not only the
+    nearest disc's person: the move that keeps further from B's track goes on."""
+    sup, now = warmed(pose=(0.0, 0.0, -math.pi / 2))
+    crosser = person_seen(2, -1.2, -0.6, now - 2.0, vx=-0.3)          # walked away to the robot's right
+    walker = person_seen(1, 2.5, 0.3, now - 1.0, vx=-0.8, vy=-0.1)     # B: his track runs through the robot
+    sup.observe_persons([crosser, walker], now, (0.0, 0.0, -math.pi / 2))
+    d = sup.update(0.3, 0.0, state(pose=(0.0, 0.0, -math.pi / 2), v=0.3), [], now, 0.05)
+    assert d.action != "look" and d.v > 0.0, d
+    # with no walker coming at it, the nearest disc is looked for as before
+    sup2, now2 = warmed(pose=(0.0, 0.0, -math.pi / 2))
+    sup2.observe_persons([person_seen(2, -1.2, -0.6, now2 - 2.0, vx=-0.3)], now2, (0.0, 0.0, -math.pi / 2))
+    d2 = sup2.update(0.3, 0.0, state(pose=(0.0, 0.0, -math.pi / 2), v=0.3), [], now2, 0.05)
+    assert d2.action == "look" and d2.v == 0.0, d2
+
+
 def test_the_memory_of_a_person_keeps_predictions_velocity_for_the_same_detection():
     """Prediction drops an unseen walker's trajectory a moment before the map drops him; the map's own velocity
     for that same last detection must not overwrite Prediction's (the walker then lost `predicted`, and the
