@@ -11,6 +11,7 @@ from pillars.system import health
 from common.bus import Bus, open_client
 from common.clock import Clock
 from pillars.system.launcher import free_port
+from tests.harness import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -24,8 +25,10 @@ def run_health(*args):
 def test_process_token_alive_then_gone(router_endpoint):
     bus = Bus(open_client(router_endpoint, None), "loomo", "planning", Clock())
     try:
-        ok, why = health.process_alive(router_endpoint, "loomo", "planning", timeout=2.0)
-        assert ok, why
+        # the token reaches the router a moment after the session opens (on a loaded CI machine, after the
+        # first 2-s query had given up): asked again until it is there
+        assert wait_until(lambda: health.process_alive(router_endpoint, "loomo", "planning", timeout=1.0)[0], 10.0), \
+            health.process_alive(router_endpoint, "loomo", "planning", timeout=1.0)[1]
         assert not health.process_alive(router_endpoint, "loomo", "control", timeout=0.5)[0]
         assert not health.process_alive(router_endpoint, "other_ns", "planning", timeout=0.5)[0]
     finally:
