@@ -26,8 +26,7 @@ import threading
 import time
 from pathlib import Path
 
-FLOOD_LINE = "flood:"
-FLOOD_RE = re.compile(r"flood: (\d+) puts in ([\d.]+) s, (\d+)/s")
+FLOOD_RE = re.compile(r"flood: (\d+) puts in ([\d.]+) s, (\d+)/s")    # the flooder's last line (main)
 
 
 def add_arguments(p) -> None:
@@ -67,7 +66,7 @@ def run(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     from common.bus import open_client
-    from common.env import env
+    from common.runtime import resolve_endpoint
     from common.config import load_config
     from common.topics import TOPICS
 
@@ -84,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    session = open_client(env("PILLARS_ROUTER") or cfg.transport.connect, a.user)   # PILLARS_CREDENTIALS
+    session = open_client(resolve_endpoint(None, cfg), a.user)      # its password from $PILLARS_CREDENTIALS
     pubs = [session.declare_publisher(t.key(cfg.namespace)) for t in TOPICS.values()]
     payload = os.urandom(a.size)
     print(f"flood: as {a.user!r} on {len(pubs)} keys, {a.size} B each, "
@@ -101,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
                     time.sleep(wait)
     finally:
         dt = time.monotonic() - t0
-        print(f"{FLOOD_LINE} {n} puts in {dt:.1f} s, {n / max(dt, 1e-9):.0f}/s, as {a.user!r}", flush=True)
+        print(f"flood: {n} puts in {dt:.1f} s, {n / max(dt, 1e-9):.0f}/s, as {a.user!r}", flush=True)
         session.close()
     return 0
 
