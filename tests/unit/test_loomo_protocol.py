@@ -208,9 +208,19 @@ def test_an_active_client_keeps_the_command_port_against_one_that_reconnects_ove
             time.sleep(0.05)
         stop.set()
         attacker.join(2.0)
+        # the gateway keeps sending until the listen backlog has drained (no refusal for 1 s, which also covers a
+        # handshake the full queue deferred): hostile connections still queued there (data sent, closed) were
+        # otherwise taken one by one once the gateway went quiet, and one held the port when the newcomer below
+        # arrived (a CI run under load: six of them, the queue's length, were taken after the gateway's freeze)
+        refused, t_stable, t_give_up = server.refused, time.monotonic(), time.monotonic() + 8.0
+        while time.monotonic() - t_stable < 1.0 and time.monotonic() < t_give_up:
+            gateway.send(lp.encode_cmd(0.1, 0.0))
+            time.sleep(0.05)
+            if server.refused != refused:
+                refused, t_stable = server.refused, time.monotonic()
         assert server.refused > 20
         assert (0.9, 0.9) not in [tuple(round(x, 3) for x in c) for c in got]
-        assert len([c for c in got if c[0] == pytest.approx(0.1)]) >= 30      # of about 40 sent
+        assert len([c for c in got if c[0] == pytest.approx(0.1)]) >= 30      # of at least 40 sent
         assert gateway.connects == 1 and server.accepts == 1
         # the gateway freezes (socket open, nothing sent): after takeover_idle a newcomer replaces it
         time.sleep(0.6)
