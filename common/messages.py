@@ -207,6 +207,9 @@ class Path(Message):
     plan_time: NonNeg = 0.0       # wall seconds the planner took
     iterations: int = Field(0, ge=0)
     evasive: bool = False         # a move out of a person's way (no path to the goal), not a plan to the goal
+    kept: bool = False            # the rest of the previous plan (first point: the robot's position, the plan's heading)
+    budget_cut: bool = False      # a search of this cycle was stopped by planning.time_budget (the plan depends on load)
+    state_stamp: float = Field(-1.0, ge=-1.0)   # header.stamp of the x_v the plan started from; -1: none
 
 
 # ---- 9. control_cmds ---------------------------------------------------------------------------------------

@@ -71,6 +71,8 @@ class PlanOutput:
     plan_time: float = 0.0                        # wall seconds spent in update()
     smoothed: bool = False
     evasive: bool = False                         # step 5c: a move out of a person's way, not a plan to the goal
+    kept: bool = False                            # the rest of the last plan made (rrt kept, or hold)
+    budget_cut: bool = False                      # a search of this cycle ended on planning.time_budget
 
     @property
     def duration(self) -> float:
@@ -89,7 +91,7 @@ class PlanOutput:
                                       t=max(0.0, float(ob.t[k])), id=max(0, int(ob.id))))
         return dict(status=self.status, goal_x=float(self.goal[0]), goal_y=float(self.goal[1]), points=pts,
                     obstacles=obs, plan_time=float(self.plan_time), iterations=int(self.iterations),
-                    evasive=self.evasive)
+                    evasive=self.evasive, kept=self.kept, budget_cut=self.budget_cut)
 
 
 def _pose_of(x_v) -> tuple[float, float, float]:
@@ -120,6 +122,7 @@ class Planner:
         self.used_fallback = False                 # the last plan was made with the reduced radii
         self._still_since: tuple[float, np.ndarray] | None = None   # (time, position) the robot last moved from
         self.recoveries = 0                        # stuck recoveries (step 0) so far
+        self._budget_cut = False                   # this cycle: a PRRT* search ended on its time budget
 
     def reset(self) -> None:
         self._prev, self._arrived, self._arrived_at = None, False, None
@@ -179,13 +182,17 @@ class Planner:
             return None
         return rest
 
-    def _commit(self, status, pts, goal, now, obstacles, iters, t0, smoothed=False, fresh=True) -> PlanOutput:
+    def _commit(self, status, pts, goal, now, obstacles, iters, t0, smoothed=False, fresh=True,
+                kept: bool | None = None) -> PlanOutput:
+        """kept (default: not fresh): the points are the rest of the last plan made; an evasion is neither."""
         if status in ("straight", "rrt", "hold"):
             if fresh:                                  # a kept or held plan leaves the plan it was cut from
                 self._prev, self._prev_stamp = pts, now
         else:
             self._prev = None
-        return PlanOutput(status, pts, goal, now, obstacles, iters, time.perf_counter() - t0, smoothed)
+        kept = (not fresh and status in ("rrt", "hold")) if kept is None else kept
+        return PlanOutput(status, pts, goal, now, obstacles, iters, time.perf_counter() - t0, smoothed,
+                          kept=kept, budget_cut=self._budget_cut)
 
     # sample rings of the goal region for free_goal (with the projections out of each circle)
     _RINGS, _ANGLES = 8, 72
@@ -289,6 +296,7 @@ class Planner:
                 self.prrt.cfg = cfg0
             self.last_prrt = res
             iters = res.iterations
+            self._budget_cut |= res.budget_cut
             if res.found:
                 # a free root may leave at any angle: beyond ψ_max the robot turns in place first
                 align = {"align_threshold": self.pcfg.psi_max} if free_root else {}
@@ -316,6 +324,7 @@ class Planner:
     def update(self, x_v, obstacles: list[Obstacle], now: float) -> PlanOutput:
         t0 = time.perf_counter()
         self.used_fallback = False
+        self._budget_cut = False
         goal = (float(self.pcfg.goal[0]), float(self.pcfg.goal[1]))
         pose = _pose_of(x_v)
         if not all(math.isfinite(v) for v in pose):
@@ -397,7 +406,7 @@ class Planner:
             if pts is not None:
                 log.warning("planning: no path, and a person would reach the robot where it stands: evading to "
                             "(%.2f, %.2f)", pts[-1, X], pts[-1, Y])
-                out = self._commit("rrt", pts, goal, now, obstacles, iters_all, t0, False, fresh=False)
+                out = self._commit("rrt", pts, goal, now, obstacles, iters_all, t0, False, fresh=False, kept=False)
                 out.evasive = True
                 return out
         if blocked and now - self._blocked_logged >= 1.0:

@@ -115,6 +115,7 @@ class PRRTResult:
     plan_time: float                     # wall seconds (compute budget)
     n_nodes: int
     smoothed: np.ndarray | None = None   # (K, 2) smoothed path if it is collision-free, else None
+    budget_cut: bool = False             # the wall-time budget, not an iteration count, ended the search
     tree_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     tree_parent: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
@@ -218,10 +219,10 @@ class PRRTStar:
         # moving obstacles: (bounding-circle centre, its radius + safety radius, (times, positions, radius))
         dynamic_list = [(complex(bz), float(br), (tt.tolist(), oz.tolist(), r.tolist()))
                         for bz, br, (tt, oz, r) in zip(obs.dynamic_z, obs.dynamic_reach, obs.dynamic)]
-        it = 0
+        it, budget_cut = 0, False
         for it in range(1, max_total + 1):
             if time.perf_counter() - t_start > budget:      # anytime: keep the best tree found so far
-                it -= 1
+                it, budget_cut = it - 1, True
                 break
             if it > max_iter and reached:                   # the original's fixed count, once a path exists
                 it -= 1
@@ -333,7 +334,9 @@ class PRRTStar:
                     C[x] -= delta
                     stack.extend(children[x])
         xy = np.column_stack([Z[:n].real, Z[:n].imag])
-        return self._finish(xy, np.array(parent, dtype=int), np.array(C), n, it, goal, obs, t_start)
+        res = self._finish(xy, np.array(parent, dtype=int), np.array(C), n, it, goal, obs, t_start)
+        res.budget_cut = budget_cut
+        return res
 
     @staticmethod
     def _branch(parent, i) -> list[int]:

@@ -105,7 +105,7 @@ def run(ctx: ServiceContext) -> None:
             try:
                 out = planner.update(x_v, inputs.obstacles(now), now)
                 status = out.status
-                pub.publish(stamp=now, **out.path_fields())
+                pub.publish(stamp=now, state_stamp=x_v.header.stamp, **out.path_fields())
             except Exception:     # never leave control with an old path silently
                 ctx.log.exception("planning: update failed; publishing no_path")
                 status = "no_path"

@@ -320,10 +320,13 @@ def test_planner_holds_the_previous_plan_and_drops_it_when_it_collides():
     second = pl.update((p[0], p[1], p[2]), obs, 2.0)
     assert second.status == "rrt"
     np.testing.assert_allclose(second.points[1:, :2], first.points[9:, :2])
+    # the message says so: a kept plan starts at the robot's position with the plan's heading, not the robot's
+    assert not first.kept and second.kept and not first.budget_cut and not second.budget_cut
     # the planner fails (no iterations left) but the old plan is still free -> hold
     pl.prrt.cfg = cfg_with(max_iter=10, time_budget=1e-9).planning
     third = pl.update((p[0], p[1], p[2]), obs, 3.0)
     assert third.status == "hold" and len(third.points) > 2
+    assert third.kept and third.budget_cut and third.path_fields()["budget_cut"]     # the budget ended the search
     # an obstacle appears on the held plan -> it must not be kept
     q = third.points[len(third.points) // 2]
     fourth = pl.update((p[0], p[1], p[2]), obs + [Obstacle.static(9, q[0], q[1], 0.5)], 4.0)

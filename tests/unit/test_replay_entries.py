@@ -129,3 +129,31 @@ def test_planning_lifts_the_budget_only_when_no_recorded_plan_was_cut():
     assert overrides == {} and "1 recorded plan(s) stopped" in notes[0] and "t=2.000" in notes[0]
     assert prepare(_rec(("path", 1.0, full)), cfg, True) == ({}, [])
     assert entry("control").prepare(_rec(("path", 1.0, full)), cfg, False) == ({}, [])
+
+
+def test_planning_reads_budget_cuts_from_path_budget_cut_when_the_recording_has_it():
+    """A search past max_iter (max_iter_unfound) that the budget stopped has more iterations than max_iter:
+    only path.budget_cut tells; the iteration rule is for recordings from before that field."""
+    cfg = config_from_dict({})
+    prepare = entry("planning").prepare
+    long_cut = {"header": {"stamp": 1.0}, "iterations": cfg.planning.max_iter + 900, "budget_cut": True}
+    full = {"header": {"stamp": 2.0}, "iterations": cfg.planning.max_iter - 1, "budget_cut": False}
+    overrides, notes = prepare(_rec(("path", 1.0, long_cut), ("path", 2.0, full)), cfg, False)
+    assert overrides == {} and "1 recorded plan(s) stopped" in notes[0] and "t=1.000" in notes[0]
+    overrides, _ = prepare(_rec(("path", 2.0, full)), cfg, False)
+    assert overrides == {"planning": {"time_budget": 1e6}}
+
+
+def test_a_plan_is_pinned_to_the_x_v_it_names():
+    """Kept plans start at the robot's position with the plan's heading, and in a turn in place many x_v share
+    the position: path.state_stamp names the one the plan started from."""
+    cfg = config_from_dict({})
+    def x_v(t, theta):
+        return {"header": {"stamp": t}, "x": 1.0, "y": 0.5, "theta": theta, "v": 0.0, "w": 0.5}
+    kept = {"header": {"stamp": 2.0, "seq": 0, "source": "planning"}, "status": "rrt", "kept": True,
+            "state_stamp": 1.95, "points": [{"x": 1.0, "y": 0.5, "theta": 0.3, "v": 0.0, "t": 0.0}]}
+    rec = _rec(("x_v", 1.90, x_v(1.90, 0.10)), ("x_v", 1.95, x_v(1.95, 0.12)),
+               ("path", 2.01, kept), ("x_v", 2.00, x_v(2.00, 0.14)), ("x_v", 2.05, x_v(2.05, 0.16)))
+    ticks, _inputs, _start = schedule(rec, entry("planning"), cfg)
+    (tk,) = ticks
+    assert tk.pinned == ["x_v"] and 1.95 < tk.order <= 2.00

@@ -16,8 +16,8 @@ from collections.abc import Iterable
 # Set by the process, not the algorithm: who sent the message, and its count since the process started.
 ENVELOPE_FIELDS = ("header.source", "header.seq")
 # Every field of a Table 1 message that depends on the wall clock or the process (path's plan_time and
-# control_cmds' solve_time are wall seconds).
-WALL_CLOCK_FIELDS = ENVELOPE_FIELDS + ("plan_time", "solve_time")
+# control_cmds' solve_time are wall seconds; path's budget_cut says the wall clock ended a search).
+WALL_CLOCK_FIELDS = ENVELOPE_FIELDS + ("plan_time", "budget_cut", "solve_time")
 
 
 def _ignored(path: str, ignored: Iterable[str]) -> bool:

@@ -108,10 +108,15 @@ def _map_used(path: dict, map_obj: dict) -> bool | None:
 
 
 def _planning_budget(rec: Recording, cfg: PillarsConfig, keep_budget: bool) -> tuple[dict, list[str]]:
-    """Lift PRRT*'s wall-time budget when no recorded plan was cut by it."""
+    """Lift PRRT*'s wall-time budget when no recorded plan was cut by it: path.budget_cut says so; a recording
+    from before that field is judged by the iteration count (blind to cuts past max_iter)."""
     if keep_budget:
         return {}, []
-    cut = [r for r in rec.of("path") if 0 < r.msg.get("iterations", 0) < cfg.planning.max_iter]
+    paths = rec.of("path")
+    if all("budget_cut" in r.msg for r in paths):
+        cut = [r for r in paths if r.msg["budget_cut"]]
+    else:
+        cut = [r for r in paths if 0 < r.msg.get("iterations", 0) < cfg.planning.max_iter]
     if cut:
         return {}, [f"{len(cut)} recorded plan(s) stopped by planning.time_budget before max_iter "
                     f"(first at t={cut[0].msg['header']['stamp']:.3f}); the budget is kept, those plans "
@@ -130,12 +135,15 @@ ENTRIES: tuple[ReplayEntry, ...] = (
         "map_obj": (Reference("p_obj", lambda o, i: i["header"]["stamp"] == max(ob["last_seen"] for ob in o["objects"])
                               if o.get("objects") else None),)}),
     ReplayEntry("prediction"),
-    ReplayEntry("planning", ignored_fields=("plan_time",), prepare=_planning_budget, references={
-        # a new plan starts at the robot's pose, heading included (turning in place, successive x_v share x and
-        # y: a fresh `run --record` replay pinned a plan to the x_v before its own, 0.05 rad off); a held plan's
-        # first point has the robot's position and the plan's heading
-        "path": (Reference("x_v", lambda o, i: (_pose_matches(o["points"][0], i) if o.get("status") != "hold"
-                                                else _pos_matches(o["points"][0], i))
+    ReplayEntry("planning", ignored_fields=("plan_time", "budget_cut"), prepare=_planning_budget, references={
+        # the plan names its x_v (state_stamp).  Recordings from before that field: a new plan starts at the
+        # robot's pose, heading included (turning in place, successive x_v share x and y), a held plan's first
+        # point has the robot's position and the plan's heading; so had a kept rrt plan, which made these rules
+        # pin 15 of 39 plans of a CI-loaded run to no x_v at all (and position alone is ambiguous in a turn)
+        "path": (Reference("x_v", lambda o, i: (i["header"]["stamp"] == o["state_stamp"]
+                                                if o.get("state_stamp", -1.0) >= 0.0 else
+                                                _pos_matches(o["points"][0], i) if o.get("status") == "hold"
+                                                else _pose_matches(o["points"][0], i))
                            if o.get("status") in ("straight", "rrt", "hold") and o.get("points") else None),
                  Reference("map_obj", _map_used))}),
     ReplayEntry("control", ignored_fields=("solve_time",), references={
