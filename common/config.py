@@ -49,6 +49,11 @@ class RobotConfig(_Section):
     # for the real app: docs/wire-format.md, "The Loomo socket protocol").  The gateway sends one every
     # gateway.command_period.
     command_timeout: float = Field(0.5, gt=0)
+    # The robot app's socket loop, as the simulated Loomo runs it.  lockstep: the paper-era app (original-system.md
+    # §c.6): send one image and one state, block on the box frame (one recv()), answer it, block on the command
+    # (one recv()), sleep 0.1 s.  stream: images every 0.1 s and odometry every 0.05 s whatever the PC does,
+    # commands taken as they come.  The gateway is correct against either (docs/wire-format.md).
+    app_loop: Literal["lockstep", "stream"] = "lockstep"
 
     @model_validator(mode="after")
     def _caps(self):
@@ -244,6 +249,9 @@ class ControlConfig(_Section):
 class GatewayConfig(_Section):
     command_period: float = Field(0.05, gt=0)          # how often the newest command is sent to the robot
     command_deadline: float = Field(0.6, gt=0)         # no fresh control_cmds for this long -> send (0, 0)
+    # no bboxes for the robot's newest image this long after it came: an empty box frame goes instead (a lock-step
+    # robot blocks on the box frame while its base drives on; the answer to an empty frame is not published)
+    box_deadline: float = Field(0.3, gt=0)
     reconnect_min: float = Field(0.2, gt=0)            # back-off bounds [s]
     reconnect_max: float = Field(5.0, gt=0)
 

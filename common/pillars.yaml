@@ -16,6 +16,7 @@ robot:
   image_downscale: 2
   camera_fov_half: 0.47
   command_timeout: 0.5             # the robot side stops on its own when no command frame comes for this long [s]
+  app_loop: lockstep               # the simulated robot app's socket loop: lockstep (paper-era app) or stream
 clock:
   rate: 1.0
   epoch: 0.0
@@ -151,6 +152,7 @@ control:
 gateway:
   command_period: 0.05
   command_deadline: 0.6
+  box_deadline: 0.3
   reconnect_min: 0.2
   reconnect_max: 5.0
 safety:

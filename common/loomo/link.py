@@ -5,16 +5,23 @@ byte stream into whole frames (FrameReader) on each port.
 """
 from __future__ import annotations
 
+import fcntl
 import logging
 import select
 import socket
+import struct
+import termios
 import threading
 import time
-from typing import Callable
+from typing import Callable, NamedTuple
 
 from common.loomo.frames import FrameReader
 
 log = logging.getLogger("pillars.loomo")
+
+# Linux: the kernel stamps each received segment (CLOCK_REALTIME); read back with recvmsg (Python does not name it)
+SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
+DIRECT_POLL = 0.1     # [s] a direct (lock-step) read or send looks at its stop event this often
 
 # ---- sockets -------------------------------------------------------------------------------------------------
 def _configure(sock: socket.socket, timeout: float) -> None:
@@ -214,6 +221,14 @@ class _ServerConn:
         self._cv = threading.Condition()
         self._pending: bytes | None = None
         self.reader = FrameReader(server.frame_size) if server.frame_size else None
+        if server.send_buffer:
+            # the kernel then holds about one frame: a slow reader falls behind in the mailbox (which drops
+            # old frames), not in megabytes of socket buffer (158 images, 16 s, queued before)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, server.send_buffer)
+        if server.direct:
+            sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            self._threads = []               # the caller's thread reads and sends (ProtocolServer.read_once/send_direct)
+            return
         self._threads = [threading.Thread(target=self._read_loop, name=f"loomo-srv-{server.name}-rx", daemon=True)]
         if server.transmit:
             self._threads.append(threading.Thread(target=self._write_loop, name=f"loomo-srv-{server.name}-tx",
@@ -255,6 +270,61 @@ class _ServerConn:
                 self.close(f"send failed: {e}")
                 return
 
+    def read_once(self, n: int, stop: threading.Event) -> "DirectRead | None":
+        """One recv() of at most n bytes, as the robot app reads: blocks until data come (no timeout), the
+        connection ends, or `stop`.  None when it ended or stopped."""
+        while not (self.closed.is_set() or stop.is_set()):
+            try:
+                readable, _, _ = select.select([self.sock], [], [], DIRECT_POLL)
+            except (OSError, ValueError):
+                self.close("socket closed")
+                return None
+            if not readable:
+                continue
+            try:
+                data, anc, _flags, _addr = self.sock.recvmsg(n, socket.CMSG_SPACE(16))
+            except (socket.timeout, BlockingIOError):
+                continue
+            except OSError as e:
+                self.close(str(e))
+                return None
+            if not data:
+                self.close("closed by the client")
+                return None
+            t_read = time.time()
+            t_arrival = t_read
+            for level, kind, payload in anc:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= 16:
+                    sec, ns = struct.unpack("qq", payload[:16])
+                    t_arrival = sec + 1e-9 * ns
+            self.active = time.monotonic()
+            try:    # (a MSG_PEEK recv on a socket with a timeout would first wait that long for data)
+                queued = struct.unpack("i", fcntl.ioctl(self.sock.fileno(), termios.FIONREAD, b"\0\0\0\0"))[0]
+            except OSError:
+                queued = 0
+            return DirectRead(data, max(0.0, t_read - t_arrival), queued)
+        return None
+
+    def send_direct(self, frame: bytes, stop: threading.Event) -> bool:
+        """Send the whole frame on the caller's thread, as the robot app does: no send timeout (a reader that
+        does not read blocks the sender), stopped only by `stop` or the connection's end."""
+        view, sent = memoryview(frame), 0
+        while sent < len(frame):
+            if self.closed.is_set() or stop.is_set():
+                return False
+            try:
+                _, writable, _ = select.select([], [self.sock], [], DIRECT_POLL)
+                if writable:
+                    sent += self.sock.send(view[sent:])
+            except (socket.timeout, BlockingIOError):
+                continue
+            except (OSError, ValueError) as e:
+                self.close(f"send failed: {e}")
+                return False
+        self.server.frames_sent += 1
+        self.active = time.monotonic()
+        return True
+
     def _read_loop(self) -> None:
         while not self.closed.is_set():
             try:
@@ -279,6 +349,14 @@ class _ServerConn:
                         self.server.log.exception("%s: frame handler failed", self.server.name)
 
 
+class DirectRead(NamedTuple):
+    """One recv() of a direct (lock-step) server: the bytes, how long they had waited in the socket [wall s],
+    and the bytes still queued behind them (a backlog: > 0 means what was read is not the newest)."""
+    data: bytes
+    waited: float
+    queued: int
+
+
 class ProtocolServer:
     """Robot side of one port: one client at a time.  A new client replaces (closes) the previous one, as the
     original robot's SocketServer does, unless `takeover_idle` is set and the previous one is still active (a
@@ -289,15 +367,19 @@ class ProtocolServer:
     Robot -> PC port (`transmit=True`): `send(frame)` hands the frame to the client's writer thread and returns
     at once (False when no client: the frame is simply skipped).  PC -> robot port: give `frame_size` and
     `on_frame(frame_bytes)`, called on the reader thread with whole frames only.  `on_disconnect(reason)` is
-    called whenever the current client goes away (also when a newer client replaces it)."""
+    called whenever the current client goes away (also when a newer client replaces it).
+
+    `direct=True` (the lock-step robot app): no connection threads; the caller reads with read_once() (one
+    recv(), blocking, as the app's single recv() per read) and sends with send_direct() (blocking, no send
+    timeout).  `send_buffer` [bytes] bounds the kernel's send buffer of each client."""
 
     def __init__(self, host: str, port: int, name: str, *, transmit: bool, frame_size: int = 0,
                  on_frame: Callable[[bytes], None] | None = None,
                  on_connect: Callable[[], None] | None = None,
                  on_disconnect: Callable[[str], None] | None = None,
                  io_timeout: float = 2.0, takeover_idle: float | None = None,
-                 logger: logging.Logger | None = None):
-        if not transmit and frame_size <= 0:
+                 direct: bool = False, send_buffer: int = 0, logger: logging.Logger | None = None):
+        if not transmit and frame_size <= 0 and not direct:
             raise ValueError("a receiving port needs its frame size")
         self.host, self.port, self.name, self.transmit = host, port, name, transmit
         self.frame_size = 0 if transmit else frame_size
@@ -306,6 +388,7 @@ class ProtocolServer:
         if takeover_idle is not None and not takeover_idle > 0:
             raise ValueError("takeover_idle must be > 0 (or None: a new client always replaces the old)")
         self.takeover_idle = takeover_idle
+        self.direct, self.send_buffer = direct, int(send_buffer)
         self.log = logger or log
         self.accepts = 0
         self.refused = 0
@@ -344,8 +427,24 @@ class ProtocolServer:
             conn = self._conn
         if conn is None:
             return False
+        if self.direct:
+            raise RuntimeError(f"{self.name}: a direct server sends with send_direct()")
         conn.post(frame)
         return True
+
+    def send_direct(self, frame: bytes, stop: threading.Event) -> bool:
+        """Direct servers: send the frame to the current client on this thread (blocking); False: no client,
+        it went away, or `stop`."""
+        with self._lock:
+            conn = self._conn
+        return conn is not None and conn.send_direct(frame, stop)
+
+    def read_once(self, n: int, stop: threading.Event) -> DirectRead | None:
+        """Direct servers: one recv() of at most n bytes from the current client, blocking; None: no client,
+        it went away, or `stop`."""
+        with self._lock:
+            conn = self._conn
+        return None if conn is None else conn.read_once(n, stop)
 
     def close(self) -> None:
         self._closed.set()

@@ -6,7 +6,22 @@ it); it is connected so the robot sees the same clients as in the original set-u
 not published twice.
 pipeline -> robot:  bboxes -> +5 (rescaled to the robot's image size, at most five), control_cmds -> +0 through
 the CommandGate and then the safety supervisor (supervisor.py: it reads x_v, map_obj or p_obj, and t_obj, and
-publishes each decision on `safety`), sent every gateway.command_period.
+publishes each decision on `safety`).
+
+The robot's cycle sets the pace, so that neither direction builds a backlog against a lock-step robot (the
+paper-era app: image and state, then it blocks on one box frame, then on one command, original-system.md §c.6)
+nor starves a streaming one (images at 10 Hz, odometry at 20 Hz, commands read as they come):
+* one box frame per image: bboxes go out only while the robot's newest image has had none; bboxes for no waiting
+  image are dropped (counted).  No bboxes gateway.box_deadline after the image: an empty box frame instead, and its
+  answer is not published (it would say "nothing there").
+* one command per robot cycle, the newest fresh one (or (0, 0)) as the supervisor lets it through.  A cycle
+  starts with a state frame or an image (the two of one cycle come within CYCLE_WINDOW).  With an image, the
+  robot reads its command after that image's box exchange: the command goes at the exchange's answer (the
+  freshest it can be); else at the first tick (every gateway.command_period) CYCLE_WINDOW after the cycle began.
+  A command more than the robot reads waits in its socket, and every later one is a cycle stale (the original's
+  bug): so nothing is sent without a cycle, except one command after KEEPALIVE_SILENCE without any frame
+  from the robot (a lock-step app blocked on its command read would never start the next cycle, and a real
+  base drives on meanwhile; the supervisor, with no fresh state, lets only (0, 0) through).
 Stamps are the pipeline time of receipt, except p_obj: the robot answers every box frame with one position
 frame, computed from the image the boxes were found in (to within one camera period), so p_obj carries the
 image_stamp of the bboxes it answers.  Stamping it on receipt instead would place objects with the robot
@@ -31,6 +46,8 @@ from .supervisor import (MapPersonVelocity, SafetySupervisor, SupervisorParams, 
                          objects_from_p_obj, objects_from_t_obj, persons_from_map_obj)
 
 LOG_EVERY = 1.0     # [s] pipeline time between two log lines of the same supervisor action
+CYCLE_WINDOW = 0.03       # [s] a state and an image this close came from the same robot cycle (sent together)
+KEEPALIVE_SILENCE = 1.0   # [s] no frame from the robot this long: one command all the same (once per silence)
 
 
 def bboxes_to_boxes(msg: m.BBoxes, width: int, height: int) -> list[lp.Box]:
@@ -144,12 +161,23 @@ class LoomoGateway:
         # when sent) of box frames sent and not yet answered (FIFO; cleared when either port reconnects): the
         # answer's positions get the stamp, the labels and the extents of the boxes they come from, and the
         # last stamp tells which depth image the robot looked them up in (depth_frame_mismatch)
-        self._box_stamps: deque[tuple[float, list[str], list[float], list[float], float | None]] = deque(maxlen=8)
+        # the last element: an empty frame sent for want of bboxes (its answer is not published)
+        self._box_stamps: deque[tuple[float, list[str], list[float], list[float], float | None, bool]] = deque(maxlen=8)
         self._newest_image: float | None = None
         self._odom = PoseHistory(horizon=3.0, tolerance=0.25)      # x_imu poses, for depth_frame_mismatch
         self._mismatch_logged = -1e9
         self._box_lock = threading.Lock()
         self._degraded = False          # Prediction on and its t_obj stale (logged on each change)
+        # the robot's cycle (module docstring): the newest image and whether its box exchange is answered, the
+        # state frame whose command is not sent yet, the newest state, the last command sent [pipeline s]
+        self._cycle_lock = threading.Lock()
+        self._image_waiting: float | None = None     # the newest image, while no box frame has gone for it
+        self._exchange: tuple[float, bool] | None = None    # (newest image's time, its box frame answered)
+        self._cycle_at = -math.inf                   # the current robot cycle's start
+        self._credit: float | None = None            # the current cycle's start, while its command is not sent
+        self._last_frame = clock.now()               # the newest frame from the robot (any port)
+        self._keepalive_sent = False                 # one keepalive per silence
+        self._filler_logged = -math.inf
         g = cfg.gateway
         handlers = {lp.PORT_IMAGE: self._on_image, lp.PORT_STATE: self._on_state,
                     lp.PORT_POS_MAP: self._on_positions, lp.PORT_POS_PRED: self._positions_pred}
@@ -271,10 +299,59 @@ class LoomoGateway:
                                  object_id=d.object_id, stop_distance=d.stop_distance, reason=d.reason[:160])
         return d
 
-    def tick(self) -> tuple[float, float]:
-        """Send the newest fresh command (or (0, 0)) once the safety supervisor has checked it; called every
-        gateway.command_period."""
-        now = self.clock.now()
+    def tick(self, now: float | None = None) -> tuple[float, float] | None:
+        """Called every gateway.command_period: an empty box frame for an image that waited box_deadline, and
+        the robot cycle's command if it is due (module docstring).  The (v, w) sent, or None."""
+        now = self.clock.now() if now is None else now
+        self._box_deadline(now)
+        return self._cycle_command(now, answered=False)
+
+    def _cycle_command(self, now: float, answered: bool) -> tuple[float, float] | None:
+        """The command of the robot's cycle, if due: at most one per state frame (answered: the cycle's box
+        exchange has just been answered, the robot reads its command next)."""
+        with self._cycle_lock:
+            if self._credit is None:
+                if self._keepalive_sent or now - self._last_frame < KEEPALIVE_SILENCE:
+                    return None
+                self._keepalive_sent = True
+                self.counts["cmds_keepalive"] = self.counts.get("cmds_keepalive", 0) + 1
+                self.log.warning("no frame from the robot for %.1f s: one command all the same (%d so far)",
+                                 now - self._last_frame, self.counts["cmds_keepalive"])
+            elif not answered:
+                if now - self._credit < CYCLE_WINDOW:
+                    return None          # the image of this cycle may still be on its way
+                t_image, done = self._exchange if self._exchange is not None else (-math.inf, True)
+                if (not done and t_image >= self._credit - CYCLE_WINDOW
+                        and now - t_image <= self.cfg.gateway.box_deadline + 2 * self.cfg.gateway.command_period):
+                    return None          # the robot reads this cycle's command after its box exchange
+            self._credit = None
+            return self._send_command(now)
+
+    def _robot_frame(self, now: float, cycle_start: bool) -> None:
+        """Any frame from the robot; an image or a state starts a cycle unless one began CYCLE_WINDOW ago."""
+        with self._cycle_lock:
+            self._last_frame, self._keepalive_sent = now, False
+            if cycle_start and now - self._cycle_at > CYCLE_WINDOW:
+                self._cycle_at = self._credit = now
+
+    def _box_deadline(self, now: float) -> None:
+        """No bboxes for the waiting image within gateway.box_deadline: an empty box frame (a lock-step robot is
+        blocked on it while its base drives on)."""
+        with self._box_lock:
+            t_image = self._image_waiting
+            if t_image is None or now - t_image <= self.cfg.gateway.box_deadline:
+                return
+            self._image_waiting = None
+            if self.clients[lp.PORT_BOXES].send(lp.encode_boxes([])):
+                self._box_stamps.append((t_image, [], [], [], self._newest_image, True))
+                self.counts["bboxes_filler"] = self.counts.get("bboxes_filler", 0) + 1
+        if now - self._filler_logged >= 5.0:
+            self._filler_logged = now
+            self.log.warning("no bboxes %.2f s after the robot's image: empty box frame sent so the robot's "
+                             "loop goes on (%d so far)", now - t_image, self.counts.get("bboxes_filler", 0))
+
+    def _send_command(self, now: float) -> tuple[float, float]:
+        """The newest fresh command (or (0, 0)) once the safety supervisor has checked it, sent on +0."""
         v, w = self.gate.command(now)
         if self.supervisor:
             d = self.supervise(v, w, now)
@@ -307,17 +384,26 @@ class LoomoGateway:
             self.log.error("bboxes not forwarded: %s", e)
             return
         with self._box_lock:
+            if self._image_waiting is None:
+                # a second box frame for one image would wait in a lock-step robot's socket and answer the next
+                self.counts["bboxes_unasked"] = self.counts.get("bboxes_unasked", 0) + 1
+                return
             if self.clients[lp.PORT_BOXES].send(frame):
+                self._image_waiting = None
                 self.counts["bboxes_sent"] += 1
                 self._box_stamps.append((msg.image_stamp, [b.label for b in msg.boxes[:lp.N_SLOTS]],
                                          [extent_width(b, self.width) for b in boxes], [b.w for b in boxes],
-                                         self._newest_image))
+                                         self._newest_image, False))
 
     # -- robot -> pipeline ------------------------------------------------------------------------------------
     def _on_image(self, frame: bytes) -> None:
         now = self.clock.now()
         self._pub_camera.publish(stamp=now, width=self.width, height=self.height, encoding="bgr8", data=frame)
-        self._newest_image = now
+        with self._box_lock:
+            self._newest_image = self._image_waiting = now
+        with self._cycle_lock:
+            self._exchange = (now, False)
+        self._robot_frame(now, cycle_start=True)
         self.counts["camera"] += 1
 
     def _drop_mismatched(self, slots, image_stamp: float, depth_stamp: float | None, box_w: list[float]):
@@ -352,6 +438,7 @@ class LoomoGateway:
         self.gate.state_received(now)
         self._pub_x_imu.publish(stamp=now, x=s.x, y=s.y, theta=wrap(s.theta), v=s.v, w=s.w)
         self._odom.add(now, (s.x, s.y, s.theta))
+        self._robot_frame(now, cycle_start=True)
         self.counts["x_imu"] += 1
 
     def _on_positions(self, frame: bytes) -> None:
@@ -359,8 +446,15 @@ class LoomoGateway:
         if slots is None:
             return
         with self._box_lock:
-            stamp, labels, widths, box_w, depth_stamp = (self._box_stamps.popleft() if self._box_stamps
-                                                         else (self.clock.now(), [], [], [], None))
-        slots = self._drop_mismatched(slots, stamp, depth_stamp, box_w)
-        self._pub_p_obj.publish(stamp=stamp, objects=positions_to_objects(slots, labels, widths, self.fx))
-        self.counts["p_obj"] += 1
+            stamp, labels, widths, box_w, depth_stamp, filler = (self._box_stamps.popleft() if self._box_stamps
+                                                                 else (self.clock.now(), [], [], [], None, False))
+        if not filler:
+            slots = self._drop_mismatched(slots, stamp, depth_stamp, box_w)
+            self._pub_p_obj.publish(stamp=stamp, objects=positions_to_objects(slots, labels, widths, self.fx))
+            self.counts["p_obj"] += 1
+        now = self.clock.now()
+        with self._cycle_lock:
+            if self._exchange is not None:
+                self._exchange = (self._exchange[0], True)
+        self._robot_frame(now, cycle_start=False)
+        self._cycle_command(now, answered=True)

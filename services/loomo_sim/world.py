@@ -15,6 +15,10 @@ import numpy as np
 from common.geometry import compose, wrap
 
 PHYSICS_DT = 0.01
+# The Loomo's front ultrasonic sensor, as modelled here (assumed figures: the app reads it in mm and averages the
+# last three readings, original-system.md §c.6; the beam and range are those of common ultrasonic rangers)
+ULTRASONIC_RANGE = 1.5            # [m] beyond this it reads its maximum
+ULTRASONIC_HALF_ANGLE = 0.26      # [rad] half-width of the beam (15°)
 
 
 def integrate_unicycle(pose: tuple[float, float, float], v: float, w: float, dt: float) -> tuple[float, float, float]:
@@ -244,10 +248,30 @@ class World:
         self.t = self.steps * dt
         x1, y1, _ = self.robot.pose
         self.path_length += math.hypot(x1 - x0, y1 - y0)
-        bodies = [("object", i, o.x, o.y, o.radius) for i, o in enumerate(self.objects)]
-        bodies += [("person", i, *p.position(self.person_time(i)), p.radius) for i, p in enumerate(self.persons)]
-        bodies += [("distractor", i, d.x, d.y, d.radius) for i, d in enumerate(self.distractors)]
-        self.collisions.update(self.t, (x1, y1), bodies)
+        self.collisions.update(self.t, (x1, y1), self.bodies())
+
+    def bodies(self) -> list[tuple[str, int, float, float, float]]:
+        """(kind, index, x, y, radius) of everything the robot can hit, now."""
+        out = [("object", i, o.x, o.y, o.radius) for i, o in enumerate(self.objects)]
+        out += [("person", i, *p.position(self.person_time(i)), p.radius) for i, p in enumerate(self.persons)]
+        out += [("distractor", i, d.x, d.y, d.radius) for i, d in enumerate(self.distractors)]
+        return out
+
+    def ultrasonic(self, offset: float) -> float:
+        """The front ultrasonic range [m]: from the sensor (on the heading, `offset` ahead of the robot's centre)
+        to the nearest surface of a body whose circle reaches into the beam, at most ULTRASONIC_RANGE."""
+        x, y, th = self.robot.pose
+        sx, sy = x + offset * math.cos(th), y + offset * math.sin(th)
+        best = ULTRASONIC_RANGE
+        for _kind, _i, bx, by, r in self.bodies():
+            dx, dy = bx - sx, by - sy
+            d = math.hypot(dx, dy)
+            if d <= r:
+                return 0.0
+            bearing = abs(wrap(math.atan2(dy, dx) - th))
+            if bearing - math.asin(min(1.0, r / d)) <= ULTRASONIC_HALF_ANGLE:
+                best = min(best, d - r)
+        return best
 
     def odom_expected(self) -> tuple[float, float, float]:
         """Noise-free odometry pose: start_odom ⊕ truth (for checks)."""

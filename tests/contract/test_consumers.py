@@ -9,6 +9,7 @@ schema allows ("wide") where the consumer only has to survive without an unhandl
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -22,7 +23,7 @@ from common.config import config_from_dict
 from services.control.controller import Controller
 from services.estimation.algorithms import MAPPING_ALGOS, ROBOT_STATE_ALGOS
 from common.pose_history import PoseHistory
-from services.loomo_gateway.gateway import LoomoGateway
+from services.loomo_gateway.gateway import CYCLE_WINDOW, LoomoGateway
 from services.perception.algorithms import DETECTORS
 from services.perception.detector import decode_image
 from services.planning.obstacles import (merge_obstacles, obstacles_from_map_obj, obstacles_from_p_obj,
@@ -85,6 +86,19 @@ def make_gateway(safety: bool = False):
     return gw, frames
 
 
+def robot_image(gw) -> None:
+    """The robot sent an image: the gateway owes it one box frame (a lock-step robot blocks on it)."""
+    gw._on_image(bytes(gw.width * gw.height * 3))
+
+
+def tick(gw):
+    """One robot cycle: the robot sent its state, and the gateway's next tick (once an image of the same cycle
+    would have come) sends the command it is owed."""
+    time.sleep(1.2 * CYCLE_WINDOW)                 # a frame within CYCLE_WINDOW of the last is of the same cycle
+    gw._on_state(lp.encode_state(0.0, 0.0, 0.0, 0.0, 0.0))
+    return gw.tick(gw.clock.now() + CYCLE_WINDOW)
+
+
 # ---- 1. camera -> perception ---------------------------------------------------------------------------------
 DETECTOR = DETECTORS.make(CFG.perception.algo, CFG.perception)
 
@@ -122,6 +136,7 @@ def test_camera_perception(msg):
 @given(msg=messages("bboxes", now=NOW))
 def test_bboxes_gateway(msg):
     gw, frames = make_gateway()
+    robot_image(gw)
     gw.on_bboxes(msg)
     if not msg.header.valid:
         assert frames[lp.PORT_BOXES] == [] and gw.counts["bboxes_refused"] == 1
@@ -143,6 +158,7 @@ def test_bboxes_gateway(msg):
 @given(msg=messages("bboxes", wide=True))
 def test_bboxes_gateway_wide(msg):
     gw, frames = make_gateway()
+    robot_image(gw)
     gw.on_bboxes(msg)                          # out-of-float32 boxes are refused and counted, never raised
     assert len(frames[lp.PORT_BOXES]) + gw.counts["bboxes_refused"] == 1
 
@@ -291,7 +307,7 @@ def test_control_cmds_gateway(msg, from_control):
         msg = msg.model_copy(update={"header": msg.header.model_copy(update={
             "source": "control", "frame": "world", "stamp": gw.clock.now()})})
     gw.on_control_cmds(msg)
-    v, w = gw.tick()
+    v, w = tick(gw)
     (frame,) = frames[lp.PORT_CMD]
     assert lp.decode_cmd(frame) == pytest.approx((v, w), rel=1e-6, abs=1e-6)
     h = msg.header
@@ -331,14 +347,14 @@ def test_control_cmds_gateway_refuses(case):
     elif case == "from the future":
         hdr["stamp"] = now + CFG.gateway.command_deadline + 0.1
     gw.on_control_cmds(m.ControlCmds(header=m.Header(**hdr), v=v, w=w))
-    assert gw.tick() == (0.0, 0.0)
+    assert tick(gw) == (0.0, 0.0)
     assert frames[lp.PORT_CMD] == [lp.encode_cmd(0.0, 0.0)]
     expected = {"beyond v_max": "limits", "beyond w_max": "limits", "stale": "stale", "from the future": "stale"}
     assert gw.gate.refused == {expected.get(case, "source"): 1}
     # the same command from control, fresh and within limits, passes
     gw.on_control_cmds(m.ControlCmds(header=m.Header(stamp=gw.clock.now(), seq=2, source="control", frame="world"),
                                      v=0.2, w=0.1))
-    assert gw.tick() == pytest.approx((0.2, 0.1))
+    assert tick(gw) == pytest.approx((0.2, 0.1))
 
 
 def control_header(stamp):
@@ -353,22 +369,24 @@ def test_control_cmds_gateway_supervised():
     assert gw.supervisor is not None
     clock = gw.clock
     gw.on_control_cmds(m.ControlCmds(header=control_header(clock.now()), v=0.1, w=0.0))
-    assert gw.tick() == (0.0, 0.0)                           # no x_v yet: stop
+    assert tick(gw) == (0.0, 0.0)                           # no x_v yet: stop
     x_v, map_obj = Latest(), Latest()
     gw._latest.update({"x_v": x_v, "map_obj": map_obj})
     x_v.set(m.XV(header=header(clock.now(), frame="world"), x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0), clock.now())
     map_obj.set(m.MapObj(header=header(clock.now(), frame="world"), objects=[]), clock.now())
-    assert gw.tick() == (0.0, 0.0)                           # no detections from perception yet: stop
+    assert tick(gw) == (0.0, 0.0)                           # no detections from perception yet: stop
+    robot_image(gw)
     gw.on_bboxes(m.BBoxes(header=header(clock.now(), frame="camera"), image_width=320, image_height=240,
                           image_stamp=clock.now(), boxes=[]))
-    assert gw.tick() == (0.0, 0.0)                           # perception up for less than its warm-up: stop
+    gw._on_positions(lp.encode_positions([]))                # the robot answers the box frame
+    assert tick(gw) == (0.0, 0.0)                           # perception up for less than its warm-up: stop
     gw._perception_since -= CFG.safety.perception_warmup
-    assert gw.tick() == pytest.approx((0.0, CFG.robot.w_max))   # the first drive: the look-around begins
+    assert tick(gw) == pytest.approx((0.0, CFG.robot.w_max))   # the first drive: the look-around begins
     gw.supervisor.scan_done = True                           # (the look-around itself: tests/unit/test_safety_...)
-    assert gw.tick() == pytest.approx((0.1, 0.0))            # a crawl with nothing about: as sent
+    assert tick(gw) == pytest.approx((0.1, 0.0))            # a crawl with nothing about: as sent
     map_obj.set(m.MapObj(header=header(clock.now(), frame="world"), objects=[m.MappedObject(
         id=1, x=0.385, y=0.0, label="object", first_seen=0.0, last_seen=0.0, n_obs=3)]), clock.now())
-    v, w = gw.tick()                                         # 0.015 m from the footprint: 0.1 m/s would touch
+    v, w = tick(gw)                                         # 0.015 m from the footprint: 0.1 m/s would touch
     assert v < 0.1 * 0.5 and w == 0.0
     decisions = gw.bus.pubs["safety"].sent
     assert [d.action for d in decisions][:5] == ["no_state", "no_perception", "no_perception", "look", "pass"]
@@ -383,7 +401,7 @@ def test_control_cmds_gateway_beyond_physical_limits():
     """Beyond what the robot can do (and beyond float32): refused, the robot is told to stop."""
     gw, frames = make_gateway()
     gw.on_control_cmds(m.ControlCmds(header=control_header(Clock().now()), v=0.0, w=1e39))
-    gw.tick()
+    tick(gw)
     assert frames[lp.PORT_CMD] == [lp.encode_cmd(0.0, 0.0)]     # refused: the robot is told to stop
 
 
@@ -394,6 +412,6 @@ def test_control_cmds_gateway_wide(msg):
     raise, and what reaches the robot is a finite float32 pair."""
     gw, frames = make_gateway()
     gw.on_control_cmds(msg)
-    gw.tick()
+    tick(gw)
     (frame,) = frames[lp.PORT_CMD]
     assert finite(*lp.decode_cmd(frame))

@@ -365,10 +365,10 @@ def test_cli_rejects_bad_scenario(tmp_path):
 
 
 def test_run_ends_goal_reached_and_records_truth():
-    """The robot loop (no clients) driven to a goal 1 m ahead, at clock rate 20."""
+    """The stream robot loop (no clients) driven to a goal 1 m ahead, at clock rate 20."""
     import threading
     from common import loomo as lp
-    cfg = _cfg(clock={"rate": 20.0}, planning={"goal": [1.0, 0.0]})
+    cfg = _cfg(clock={"rate": 20.0}, planning={"goal": [1.0, 0.0]}, robot={"app_loop": "stream"})
     sc = Scenario(name="goal", goal=(1.0, 0.0), duration_max=30.0)
     robot = SimRobot(sc, cfg)
     done = threading.Event()

@@ -108,12 +108,13 @@ def test_gateway_answers_positions_with_the_labels_of_the_boxes_sent():
 
     gw = LoomoGateway(PillarsConfig(), "127.0.0.1", FakeBus(), Clock())
     gw.clients[lp.PORT_BOXES].send = lambda frame: True          # as if connected
+    gw._on_image(bytes(gw.width * gw.height * 3))                # the image the boxes answer
     hdr = m.Header(stamp=5.0, seq=0, source="t", frame="camera")
     gw.on_bboxes(m.BBoxes(header=hdr, image_width=320, image_height=240, image_stamp=4.9,
                           boxes=[m.BBox(cx=100, cy=100, w=20, h=60, label="person"),
                                  m.BBox(cx=200, cy=150, w=10, h=20, label="object")]))
     gw._on_positions(lp.encode_positions([(2.0, 0.1), (1.5, -0.4), None, None, None]))
-    name, kw = published[-1]
+    name, kw = [p for p in published if p[0] == "p_obj"][-1]
     assert name == "p_obj" and kw["stamp"] == 4.9
     assert [o.label for o in kw["objects"]] == ["person", "object"]
 
