@@ -14,8 +14,32 @@ from pillars.tools import replay, topics
 
 
 def _cmd_up(a) -> int:
-    from pillars.system.run import up
-    return up(a.config, robot_host=a.robot, scenario=a.scenario, restart=a.restart)
+    from pillars.system.run import check_external, up
+    try:
+        check_external(a.external)
+    except ValueError as e:
+        print(f"pillars up: {e}", file=sys.stderr)
+        return 2
+    return up(a.config, robot_host=a.robot, scenario=a.scenario, restart=a.restart, external=tuple(a.external))
+
+
+def _cmd_config(a) -> int:
+    """The configuration a process of `pillars up` / `pillars run` gets: the base file with the scenario's
+    overrides merged on top (what an external process is started with)."""
+    from common.config import dump_config, load_config
+    from services.loomo_sim.scenario import load_scenario
+    try:
+        cfg = load_scenario(a.scenario).pipeline_config(a.config) if a.scenario else load_config(a.config)
+    except ConfigError as e:
+        print(f"pillars config: {e}", file=sys.stderr)
+        return 2
+    text = dump_config(cfg)
+    if a.out:
+        Path(a.out).write_text(text)
+        print(a.out)
+    else:
+        print(text, end="")
+    return 0
 
 
 # `pillars run` exit codes by outcome (pillars.system.artifacts.RunSummary); 2 is a bad configuration or scenario
@@ -31,7 +55,7 @@ def _cmd_run(a) -> int:
     setup_logging("WARNING")
     res = run_scenario(a.scenario, Path(a.out) if a.out else None, rate=a.rate, config_path=a.config,
                        echo=a.verbose, record=a.record, record_keys=a.record_keys or None, figure=plot_run,
-                       restart=a.restart)
+                       restart=a.restart, external=tuple(a.external))
     print(res.summary())
     return RUN_EXIT[res.outcome]
 
@@ -76,7 +100,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scenario", default="static_objects", help="world of the simulated Loomo")
     s.add_argument("--restart", choices=RESTART_POLICIES, default="unless-stopped",
                    help="restart policy for a process that exits (as compose's; default unless-stopped)")
+    s.add_argument("--external", action="append", default=[], metavar="PROCESS",
+                   help="do not start this gateway or pillar (you start it, e.g. in another language, against "
+                        "the printed configuration file and router); repeatable")
     s.set_defaults(fn=_cmd_up)
+
+    s = sub.add_parser("config", help="print the configuration the processes get (base file + the scenario's "
+                                      "overrides), for a process started by hand")
+    s.add_argument("--config", help="base configuration file (default: $PILLARS_CONFIG or common/pillars.yaml)")
+    s.add_argument("--scenario", help="merge this scenario's overrides (a file, or a name in scenarios/)")
+    s.add_argument("--out", help="write it to this file instead of printing it")
+    s.set_defaults(fn=_cmd_config)
 
     s = sub.add_parser("run", help="run one scenario headless to its end and report the outcome",
                        epilog=RUN_EXIT_HELP)
@@ -91,6 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--restart", choices=RESTART_POLICIES, default="on-failure",
                    help="restart policy for a gateway or pillar that exits mid-run (default on-failure; "
                         "restarts are counted in summary.json)")
+    s.add_argument("--external", action="append", default=[], metavar="PROCESS",
+                   help="do not start this gateway or pillar (someone else runs it); repeatable")
     s.set_defaults(fn=_cmd_run)
 
     s = sub.add_parser("schema", help="check (or --write) the JSON Schemas under schemas/")

@@ -19,7 +19,7 @@ from pillars.system.artifacts import (BLOCKED_WINDOW, PATH_GAP_MAX, V_STILL, W_S
                                       RunSummary, Truth, TruthFileError, blocked_status, load_truth, run_outcome)
 from pillars.system.launcher import Launcher, RestartSupervisor, free_port, free_port_block, wait_port
 from pillars.system.record import read_recording
-from pillars.system.processes import enabled_processes, process
+from pillars.system.processes import PROCESSES, enabled_processes, process
 from services.loomo_sim.scenario import load_scenario
 
 log = logging.getLogger("pillars.run")
@@ -162,8 +162,9 @@ class RunResult:
 
 
 def _start_stack(launcher: Launcher, cfg: PillarsConfig, cfg_file: Path, sim_args: list[str] | None,
-                 gateway_args: list[str], on_started=None) -> None:
-    """Router, then the robot (simulated or not), then gateway and pillars; waits for the listeners."""
+                 gateway_args: list[str], on_started=None, external: tuple[str, ...] = ()) -> None:
+    """Router, then the robot (simulated or not), then gateway and pillars but those `external` (started by
+    someone else: a pillar in another language, one under a debugger); waits for the listeners."""
     router_port = int(cfg.transport.router_listen.rsplit(":", 1)[1])
     host = cfg.transport.router_listen.split("/", 1)[1].rsplit(":", 1)[0]
     host = "127.0.0.1" if host in ("0.0.0.0", "[::]") else host
@@ -177,7 +178,7 @@ def _start_stack(launcher: Launcher, cfg: PillarsConfig, cfg_file: Path, sim_arg
     if on_started:
         on_started()
     for spec in enabled_processes(cfg, with_sim=False):
-        if spec.role == "router":
+        if spec.role == "router" or spec.name in external:
             continue
         extra = gateway_args if spec.role == "gateway" else []
         launcher.start(spec, ["--config", str(cfg_file), *extra])
@@ -193,10 +194,30 @@ def session_env(session_dir: Path) -> dict[str, str]:
     return {"PILLARS_STATE_DIR": str(session_dir / "state"), "PILLARS_CREDENTIALS": str(creds)}
 
 
+def check_external(external) -> tuple[str, ...]:
+    """Names of gateway or pillar processes (the ones another program may stand in for)."""
+    names = {p.name for p in PROCESSES if p.role in ("gateway", "pillar")}
+    bad = [n for n in external if n not in names]
+    if bad:
+        raise ValueError(f"--external {', '.join(bad)}: not a gateway or pillar; one of {', '.join(sorted(names))}")
+    return tuple(external)
+
+
+def external_help(cfg: PillarsConfig, cfg_file: Path, env: dict[str, str], external: tuple[str, ...]) -> str:
+    """How to start the processes left out: the configuration, the router, the credentials."""
+    creds = env.get("PILLARS_CREDENTIALS", "")
+    return "\n".join(
+        f"pillars: {name} is external: start it with --config {cfg_file} (router {cfg.transport.connect}, Zenoh "
+        f"user/password from {creds}/{name}.cred; docs/wire-format.md), e.g. "
+        f"PILLARS_CREDENTIALS={creds} python -m {process(name).module} --config {cfg_file}" for name in external)
+
+
 def up(config_path: str | None = None, robot_host: str | None = None, scenario: str = "static_objects",
-       log_dir: Path | None = None, restart: str = "unless-stopped") -> int:
+       log_dir: Path | None = None, restart: str = "unless-stopped", external: tuple[str, ...] = ()) -> int:
     """Run the whole stack until Ctrl-C / SIGTERM: on the simulated Loomo, or on a real one (robot_host); a
-    process that exits is started again by `restart` policy (RestartSupervisor, as compose.yaml's)."""
+    process that exits is started again by `restart` policy (RestartSupervisor, as compose.yaml's).  external:
+    processes not started (someone else runs them against this stack's configuration file and router)."""
+    external = check_external(external)
     if robot_host:
         cfg = load_config(config_path)
     else:
@@ -213,7 +234,9 @@ def up(config_path: str | None = None, robot_host: str | None = None, scenario: 
                                         "--config", str(cfg_file), "--out", str(log_dir), "--endless"]
     gw = ["--robot", robot_host] if robot_host else []
     try:
-        _start_stack(launcher, cfg, cfg_file, sim_args, gw)
+        _start_stack(launcher, cfg, cfg_file, sim_args, gw, external=external)
+        if external:
+            print(external_help(cfg, cfg_file, launcher.env, external), flush=True)
         print(f"pillars up: {len(launcher.children)} processes, logs in {log_dir}; Ctrl-C stops everything\n"
               f"pillars up: for pillars topics / echo / hz / record: export PILLARS_CREDENTIALS="
               f"{launcher.env['PILLARS_CREDENTIALS']} PILLARS_ROUTER={cfg.transport.connect}", flush=True)
@@ -237,7 +260,7 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
                  scenario_overrides: dict | None = None, record: Path | str | None = None,
                  record_keys: list[str] | None = None, stop_when_blocked: bool = True,
                  kill_after_moving: dict[str, float] | None = None, restart: str = "on-failure",
-                 side_processes: list | None = None) -> RunResult:
+                 side_processes: list | None = None, external: tuple[str, ...] = ()) -> RunResult:
     """Run one scenario headless through every process and return its outcome (RunSummary: from truth.json and
     the recording, pillars.system.artifacts.run_outcome).
 
@@ -253,13 +276,15 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     (default all but camera); the processes' final @stats go into it too.  The figure, RunResult.series and
     summary.json's loops are read from that recording.
     side_processes: [(ProcessSpec of role "tool", argv)] started with the session's environment once the stack
-    is up (a flooder, a probe: `{config}` in argv is the run's configuration file); never restarted, and one
-    that ends is not a death.
+    is up (a flooder, a probe, a pillar's stand-in: `{config}` in argv is the run's configuration file); never
+    restarted, and one that ends is not a death.
+    external: gateway or pillar processes not started (a side process, or someone else, stands in for them).
     restart: the policy for a gateway or pillar that exits mid-run (RestartSupervisor; the simulator and the
     recorder are never restarted); each restart is logged and counted in the summary's `restarts`.
     stop_when_blocked: end the run once the planner has said no_path with the robot still for EARLY_STOP_AFTER s
     (seen live on the bus, BlockedWatch) by stopping the simulator (its truth.json then says "interrupted");
     the run still ends by duration_max if the watch cannot be opened."""
+    external = check_external(external)
     import yaml
 
     from common.config import deep_merge
@@ -309,7 +334,7 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     try:
         _start_stack(launcher, cfg, cfg_file,
                      ["--scenario", str(scenario_file), "--config", str(cfg_file), "--out", str(out_dir)], [],
-                     on_started=start_recorder)
+                     on_started=start_recorder, external=external)
         sim = launcher.children["loomo_sim"]
         t_start = clock.now()
         wall_limit = time.monotonic() + (scn.duration_max + 30.0) / rate + STARTUP_TIMEOUT

@@ -109,7 +109,9 @@ class SimRobot:
         self.app = {"cycles": 0, "cmd_ignored_w": 0, "ultrasonic_stops": 0, "short_reads": 0, "cmd_backlog": 0,
                     "no_client": 0}
         self.cycle_periods: list[float] = []   # [s] pipeline time between two steps' starts
-        self.cmd_waits: list[float] = []       # [s] pipeline time each command read had waited in the socket
+        # [s] pipeline time each command read had waited in the socket (the kernel's arrival stamp; with a command
+        # queued behind it the kernel may have merged the two and stamped the newer: such reads are cmd_backlog)
+        self.cmd_waits: list[float] = []
         self.box_waits: list[float] = []       # [s] pipeline time blocked on each box frame
 
     # -- servers ----------------------------------------------------------------------------------------------
@@ -183,6 +185,7 @@ class SimRobot:
         return True
 
     def _execute(self, cmd: tuple[float, float]) -> None:
+        """A command frame's (v, w), as the base takes it (the watchdog counts from here)."""
         with self._cmd_lock:
             if self._cmd_timed_out:
                 self._cmd_timed_out = False
@@ -367,7 +370,8 @@ class SimRobot:
         # what it does with another port lacking its client (its recv() on 8085 would block for good): the same
         if len(srv) < len(lp.PORTS) or not all(s.connected for s in srv.values()):
             self.app["no_client"] += 1
-            self._execute((0.0, 0.0))
+            with self._cmd_lock:           # ExecuteCmd(0, 0): not a command frame (the watchdog is not fed)
+                self._cmd = (0.0, 0.0)
             return
         self.app["cycles"] += 1
         with self._world_lock:

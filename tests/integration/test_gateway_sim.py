@@ -1,6 +1,8 @@
-"""Gateway (subprocess, real CLI) against the simulated Loomo (in-process) over TCP, and Zenoh (in-process router).
+"""Gateway (subprocess, real CLI) against the simulated Loomo (in-process) over TCP, and Zenoh (in-process router),
+for both robot app loops (lock-step, the paper-era app; stream).
 
-Checks: camera and x_imu reach Zenoh; boxes published on bboxes come back as p_obj at the marker's position;
+Checks: camera and x_imu reach Zenoh; boxes published on bboxes (by a stand-in for perception that answers every
+frame with the yellow marker's box) come back as p_obj at the marker's position;
 control_cmds move the robot; a frozen gateway (SIGSTOP) is stopped by the robot's own command watchdog
 (robot.command_timeout); after gateway.command_deadline without commands the robot gets (0, 0); an invalid
 command never reaches the robot; killing and restarting the robot makes the gateway reconnect; SIGTERM makes the
@@ -60,10 +62,12 @@ def yellow_box(img):
     return (xs.min() + xs.max()) / 2, (ys.min() + ys.max()) / 2, xs.max() - xs.min() + 1, ys.max() - ys.min() + 1
 
 
-def test_gateway_against_simulated_loomo(tmp_path):
+@pytest.mark.parametrize("app_loop", ["lockstep", "stream"])
+def test_gateway_against_simulated_loomo(tmp_path, app_loop):
     zport, base = free_port(), free_port_block(6)
     endpoint = f"tcp/127.0.0.1:{zport}"
-    overrides = {"transport": {"connect": endpoint}, "robot": {"base_port": base, "image_downscale": 4},
+    overrides = {"transport": {"connect": endpoint},
+                 "robot": {"base_port": base, "image_downscale": 4, "app_loop": app_loop},
                  "gateway": {"reconnect_min": 0.1, "reconnect_max": 0.4, "command_deadline": 0.6,
                              "command_period": 0.05},
                  # raw commands without a pipeline behind them (no x_v, map, detections): the safety supervisor
@@ -90,6 +94,18 @@ def test_gateway_against_simulated_loomo(tmp_path):
     for name in got:
         bus.subscribe(name, got[name].append)
     pub_box = bus.publisher("bboxes")
+
+    def perceive(cam):
+        """Perception's stand-in: the marker's box in an image twice the size (the gateway rescales)."""
+        img = np.frombuffer(cam.data, np.uint8).reshape(cam.height, cam.width, 3)
+        try:
+            cx, cy, w, h = yellow_box(img)
+            boxes = [{"cx": 2 * cx, "cy": 2 * cy, "w": 2 * w, "h": 2 * h, "label": "object"}]
+        except ValueError:              # the marker out of view
+            boxes = []
+        pub_box.publish(image_width=2 * cam.width, image_height=2 * cam.height, image_stamp=cam.header.stamp,
+                        boxes=boxes)
+    bus.subscribe("camera", perceive)
     # the gateway passes control_cmds only from control (header.source): the commands come from a bus named so
     pub_cmd = Bus(bus.session, "loomo", "control", Clock()).publisher("control_cmds")
     try:
@@ -104,14 +120,12 @@ def test_gateway_against_simulated_loomo(tmp_path):
         assert abs(imu.header.stamp - time.time()) < 1.0
 
         # --- bboxes -> +5 -> +3 -> p_obj (boxes given in a 2x larger image: the gateway rescales) -------------
-        cx, cy, w, h = yellow_box(img)
         n0 = len(got["p_obj"])
-        pub_box.publish(image_width=320, image_height=240, image_stamp=cam.header.stamp,
-                        boxes=[{"cx": 2 * cx, "cy": 2 * cy, "w": 2 * w, "h": 2 * h, "label": "object"}])
-        assert wait_for(lambda: len(got["p_obj"]) > n0, 5)
+        assert wait_for(lambda: len(got["p_obj"]) > n0 + 3, 5)
         objs = got["p_obj"][-1].objects
         assert len(objs) == 1
         assert math.hypot(objs[0].x - 1.5, objs[0].y - 0.3) < 0.08
+        assert sim.robot.box_frames <= sim.robot.stats()["port1_sent"]    # never more box frames than images
 
         # --- control_cmds move the robot ----------------------------------------------------------------------
         robot = sim.robot
@@ -142,7 +156,7 @@ def test_gateway_against_simulated_loomo(tmp_path):
         assert robot.command == (0.0, 0.0)
         assert robot.servers[0].connected
         frames = robot.cmd_frames
-        assert wait_for(lambda: robot.cmd_frames > frames + 3, 2)    # (0, 0) keeps coming every period
+        assert wait_for(lambda: robot.cmd_frames > frames + 3, 2)    # (0, 0) keeps coming every cycle
         # --- a command marked invalid never reaches the robot -------------------------------------------------
         for _ in range(5):
             pub_cmd.publish(valid=False, v=0.4, w=0.2)

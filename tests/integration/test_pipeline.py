@@ -16,8 +16,10 @@ def _logs(res):
                      for p in sorted((res.run_dir / "logs").glob("*.log")))
 
 
-def test_static_objects_reaches_goal_without_collision(tmp_path):
-    res = run_scenario("scenarios/static_objects.yaml", tmp_path / "run", rate=2.0, figure=plot_run)
+@pytest.mark.parametrize("app_loop", ["lockstep", "stream"])
+def test_static_objects_reaches_goal_without_collision(tmp_path, app_loop):
+    res = run_scenario("scenarios/static_objects.yaml", tmp_path / "run", rate=2.0, figure=plot_run,
+                       overrides={"robot": {"app_loop": app_loop}})
     assert res.outcome == "goal_reached", _logs(res)
     assert res.collisions == 0, res.truth.collisions
     assert res.died == [], _logs(res)
@@ -33,6 +35,17 @@ def test_static_objects_reaches_goal_without_collision(tmp_path):
     assert res.png is not None and res.png.stat().st_size > 20_000
     assert set(res.cpu) >= {"router", "loomo_sim", "loomo_gateway", "perception", "estimation", "planning",
                             "control"}
+    st = res.truth.stats
+    if app_loop == "lockstep":
+        # issue 13: the robot app blocks on one box frame and one command per step.  No command older than one
+        # robot cycle at the robot: none ever had a newer one queued behind it, and none waited in the robot's
+        # socket for as long as a cycle (before: a command per gateway tick, so a queue that grew by one a cycle)
+        assert st["app_cycles"] > 50 and st["app_short_reads"] == 0
+        assert st["app_cmd_backlog"] == 0, st
+        assert st["app_cmd_wait_max"] < st["app_cycle_p50"], st
+        assert st["box_frames"] >= st["app_cycles"] - 2            # every step got its box frame (one may be cut)
+    else:
+        assert st["port1_sent"] > 50 and st["cmd_timeouts"] == 0
 
 
 def test_killing_control_stops_robot_and_spares_the_others(tmp_path):
