@@ -113,7 +113,6 @@ def test_gateway_against_simulated_loomo(tmp_path, app_loop):
         assert wait_for(lambda: got["camera"] and got["x_imu"], 15), log_path.read_text()
         cam = got["camera"][-1]
         assert (cam.width, cam.height, cam.encoding, len(cam.data)) == (160, 120, "bgr8", 160 * 120 * 3)
-        img = np.frombuffer(cam.data, np.uint8).reshape(120, 160, 3)
         imu = got["x_imu"][-1]
         assert (imu.x, imu.y) == pytest.approx((2.0, -1.5), abs=1e-5) and imu.header.frame == "odom"
         assert imu.theta == pytest.approx(0.6, abs=1e-6)
