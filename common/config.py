@@ -54,6 +54,12 @@ class RobotConfig(_Section):
     # (one recv()), sleep 0.1 s.  stream: images every 0.1 s and odometry every 0.05 s whatever the PC does,
     # commands taken as they come.  The gateway is correct against either (docs/wire-format.md).
     app_loop: Literal["lockstep", "stream"] = "lockstep"
+    # The front ultrasonic sensor (on the heading, footprint_radius ahead of the centre; assumed beam and range of
+    # common ultrasonic rangers) and the lock-step app's rule on it: under ultrasonic_stop of range (mean of three
+    # readings) v becomes min(0, 0.2 - v) and w 0 (original-system.md §c.6); 0: no such rule
+    ultrasonic_half_angle: float = Field(0.26, gt=0, lt=1.6)      # [rad] (15°)
+    ultrasonic_range: float = Field(1.5, gt=0)                    # [m] beyond this it reads its maximum
+    ultrasonic_stop: float = Field(0.5, ge=0)                     # [m]
 
     @model_validator(mode="after")
     def _caps(self):
@@ -283,6 +289,9 @@ class SafetyConfig(_Section):
     look_wait: float = Field(1.0, gt=0)           # looked where he would be this long, nobody there: forgotten [s]
     v_back: float = Field(0.25, ge=0)             # backing out of a walker's way at up to this [m/s] (0: never)
     scan_angle: float = Field(1.1, ge=0, le=math.pi)   # before the first drive, look this far to each side [rad]
+    # forward motion that would bring a mapped object in the ultrasonic beam nearer than robot.ultrasonic_stop plus
+    # this is refused (the turn kept): inside that zone the lock-step app lets the robot neither drive nor turn [m]
+    ultrasonic_margin: float = Field(0.1, ge=0)
     #                                               (1.1 + the camera's 0.47: ±90° seen; 0: no look-around)
 
 

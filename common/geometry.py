@@ -41,3 +41,21 @@ def relative(a, b):
     """Pose of b in a's frame (a⁻¹ ⊕ b); Eq. 5 with a = X0."""
     x, y = world_to_body(a, b[0], b[1])
     return (x, y, wrap(b[2] - a[2]))
+
+
+def front_range(pose, offset: float, half_angle: float, max_range: float, circles) -> float:
+    """A forward range sensor's reading: from the sensor (on the heading, `offset` ahead of pose's position) to
+    the nearest surface of a circle (x, y, r) reaching into its beam (within half_angle of the heading), at most
+    max_range; 0 when the sensor is inside one.  The robot's front ultrasonic sensor, in the simulator and in the
+    gateway's model of it."""
+    x, y, th = pose
+    sx, sy = x + offset * math.cos(th), y + offset * math.sin(th)
+    best = max_range
+    for cx, cy, r in circles:
+        dx, dy = cx - sx, cy - sy
+        d = math.hypot(dx, dy)
+        if d <= r:
+            return 0.0
+        if abs(wrap(math.atan2(dy, dx) - th)) - math.asin(min(1.0, r / d)) <= half_angle:
+            best = min(best, d - r)
+    return best

@@ -235,7 +235,8 @@ class ControlCmds(Message):
 # ---- 10. safety (added by issue 11: not in the paper's Table 1) -------------------------------------------
 SafetyAction = Literal["pass", "limit_unseen", "slow", "stop", "no_state", "no_map", "no_perception",
                        "look",     # "look" added later (issue 11's persons out of sight): values are only appended
-                       "limit_degraded"]   # added by issue 12: an input the robot can drive without is stale
+                       "limit_degraded",   # added by issue 12: an input the robot can drive without is stale
+                       "ultrasonic"]       # added by issue 13: kept out of the lock-step app's ultrasonic stop zone
 
 
 class SafetyDecision(Message):

@@ -17,6 +17,9 @@ robot:
   camera_fov_half: 0.47
   command_timeout: 0.5             # the robot side stops on its own when no command frame comes for this long [s]
   app_loop: lockstep               # the simulated robot app's socket loop: lockstep (paper-era app) or stream
+  ultrasonic_half_angle: 0.26
+  ultrasonic_range: 1.5
+  ultrasonic_stop: 0.5             # the lock-step app: under this front range no forward motion, no turning [m]
 clock:
   rate: 1.0
   epoch: 0.0
@@ -174,3 +177,4 @@ safety:
   look_wait: 1.0
   v_back: 0.25
   scan_angle: 1.1
+  ultrasonic_margin: 0.1

@@ -68,7 +68,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from common.config import RobotConfig, SafetyConfig
-from common.geometry import wrap
+from common.geometry import front_range, wrap
 from common.messages import PERSON_WIDTH_RATIO
 
 APPROACH_MIN = 0.1                   # [m/s] a person out of sight behind the robot is checked if he walks at it
@@ -169,6 +169,10 @@ class SupervisorParams:
     look_wait: float = _SAFETY.look_wait
     v_back: float = _SAFETY.v_back
     scan_angle: float = _SAFETY.scan_angle
+    ultrasonic_margin: float = _SAFETY.ultrasonic_margin
+    ultrasonic_stop: float = RobotConfig().ultrasonic_stop
+    ultrasonic_half_angle: float = RobotConfig().ultrasonic_half_angle
+    ultrasonic_range: float = RobotConfig().ultrasonic_range
     w_look: float = RobotConfig().w_max
     v_evade: float = RobotConfig().v_max        # driving out of a walker's way (step 3's turn-then-drive escapes)
     default_radius: dict[str, float] = field(default_factory=lambda: {"object": 0.12, "person": 0.25})
@@ -179,8 +183,10 @@ class SupervisorParams:
         # an object of unknown extent is what the planner's default circle assumes it is
         default_radius = {"object": pc.safety_radius_object - pc.margin_object - fp,
                           "person": pc.safety_radius_person - pc.margin_person - fp}
-        return cls(footprint=fp, fov_half=cfg.robot.camera_fov_half, default_radius=default_radius,
-                   w_look=cfg.robot.w_max, v_evade=cfg.robot.v_max,
+        rc = cfg.robot
+        return cls(footprint=fp, fov_half=rc.camera_fov_half, default_radius=default_radius,
+                   w_look=rc.w_max, v_evade=rc.v_max, ultrasonic_stop=rc.ultrasonic_stop,
+                   ultrasonic_half_angle=rc.ultrasonic_half_angle, ultrasonic_range=rc.ultrasonic_range,
                    **cfg.safety.model_dump(exclude={"active"}))
 
 
@@ -554,6 +560,24 @@ class SafetySupervisor:
                       f"(margin {p.margin:.2f} m)" + ("" if passing else "; no command keeps it: the one with "
                                                       f"the most clearance ({clearance:.2f} m){escape}"))
         self._evading = None if passing_found else chosen
+        # 3b: the lock-step app's ultrasonic stop (robot.ultrasonic_stop): inside it the app lets the robot neither
+        # drive nor turn, so a robot that drove in facing an object stands there for good (an external pure-pursuit
+        # controller: 242 refused steps, stuck beside the second marker of static_objects).  Forward motion that ends nearer than
+        # the stop plus a margin to a mapped object in the beam is refused, the turn kept (outside the zone the
+        # app lets it turn, and the turn takes the object out of the beam).  Inside already, it is the app's to say
+        if v > 0.0 and p.ultrasonic_stop > 0.0:
+            circles = [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects if ob.reach is None]
+            _, tx, ty, tth = traj
+            def front(at):
+                return front_range(at, p.footprint, p.ultrasonic_half_angle, p.ultrasonic_range, circles)
+            now_range, stop_range = front(pose), front((float(tx[-1]), float(ty[-1]), float(tth[-1])))
+            if now_range >= p.ultrasonic_stop and stop_range < p.ultrasonic_stop + p.ultrasonic_margin:
+                v = 0.0
+                traj = stopping_trajectory(pose, v, w, v_now, latency, p.decel, p.look_ahead)
+                clearance = self._min_clearance(traj, objects)[0]
+                action = "ultrasonic"
+                reason = (f"{stop_range:.2f} m of front range at the stop (the robot app stops under "
+                          f"{p.ultrasonic_stop:.2f} m and then lets it neither drive nor turn): turning only")
         # 4: persons out of sight: look instead of driving into where one can be, or, standing (turning in place
         # included), instead of waiting where one could walk into the robot (not while stepping out of the way of
         # one it sees: step 3's evasion comes first)

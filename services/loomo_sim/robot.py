@@ -42,8 +42,7 @@ from .world import PHYSICS_DT, GoalMonitor, World
 IMAGE_PERIOD_STEPS = 10      # 0.1 s of pipeline time (stream)
 APP_SLEEP = 0.1              # [s] the lock-step app's sleep between two steps (§c.6)
 APP_W_IGNORED = 2.0          # [rad/s] the app ignores a command with |w| at least this
-APP_ULTRASONIC_STOP = 0.5    # [m] under this front range the app's safeControl refuses to drive forward
-APP_ULTRASONIC_MEAN = 3      # readings averaged
+APP_ULTRASONIC_MEAN = 3      # readings averaged (robot.ultrasonic_stop: the app's threshold)
 STATE_PERIOD_STEPS = 5       # 0.05 s
 RECORD_PERIOD_STEPS = 5      # 20 Hz truth
 ENDLESS_TRACE_KEEP = 20 * 600     # endless mode: truth keeps the last 10 min (20 Hz), not a trace growing 0.6 MB/min
@@ -378,7 +377,9 @@ class SimRobot:
             image, depth = self.render()
             o = self.world.odom
             state = lp.encode_state(o.pose[0], o.pose[1], o.pose[2], o.v, o.w)
-            self._ultrasonic.append(self.world.ultrasonic(self.cfg.robot.footprint_radius))
+            rc = self.cfg.robot
+            self._ultrasonic.append(self.world.ultrasonic(rc.footprint_radius, rc.ultrasonic_half_angle,
+                                                          rc.ultrasonic_range))
         srv[lp.PORT_IMAGE].send_direct(lp.encode_image(image, self.ds), done)
         srv[lp.PORT_STATE].send_direct(state, done)
         # block on the 25 floats, look them up in this image's depth, answer on +4 and +3
@@ -409,7 +410,7 @@ class SimRobot:
         if self._refused(cmd):
             self._execute((0.0, 0.0))
             return
-        if sum(self._ultrasonic) / len(self._ultrasonic) < APP_ULTRASONIC_STOP:   # the app's safeControl
+        if sum(self._ultrasonic) / len(self._ultrasonic) < self.cfg.robot.ultrasonic_stop:   # the app's safeControl
             if v > 0.0 or w != 0.0:
                 self.app["ultrasonic_stops"] += 1
             v, w = min(0.0, 0.2 - v), 0.0

@@ -12,13 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from common.geometry import compose, wrap
+from common.geometry import compose, front_range, wrap
 
 PHYSICS_DT = 0.01
-# The Loomo's front ultrasonic sensor, as modelled here (assumed figures: the app reads it in mm and averages the
-# last three readings, original-system.md §c.6; the beam and range are those of common ultrasonic rangers)
-ULTRASONIC_RANGE = 1.5            # [m] beyond this it reads its maximum
-ULTRASONIC_HALF_ANGLE = 0.26      # [rad] half-width of the beam (15°)
 
 
 def integrate_unicycle(pose: tuple[float, float, float], v: float, w: float, dt: float) -> tuple[float, float, float]:
@@ -257,21 +253,10 @@ class World:
         out += [("distractor", i, d.x, d.y, d.radius) for i, d in enumerate(self.distractors)]
         return out
 
-    def ultrasonic(self, offset: float) -> float:
-        """The front ultrasonic range [m]: from the sensor (on the heading, `offset` ahead of the robot's centre)
-        to the nearest surface of a body whose circle reaches into the beam, at most ULTRASONIC_RANGE."""
-        x, y, th = self.robot.pose
-        sx, sy = x + offset * math.cos(th), y + offset * math.sin(th)
-        best = ULTRASONIC_RANGE
-        for _kind, _i, bx, by, r in self.bodies():
-            dx, dy = bx - sx, by - sy
-            d = math.hypot(dx, dy)
-            if d <= r:
-                return 0.0
-            bearing = abs(wrap(math.atan2(dy, dx) - th))
-            if bearing - math.asin(min(1.0, r / d)) <= ULTRASONIC_HALF_ANGLE:
-                best = min(best, d - r)
-        return best
+    def ultrasonic(self, offset: float, half_angle: float, max_range: float) -> float:
+        """The front ultrasonic range [m] (common.geometry.front_range over every body)."""
+        return front_range(self.robot.pose, offset, half_angle, max_range,
+                           [(bx, by, r) for _kind, _i, bx, by, r in self.bodies()])
 
     def odom_expected(self) -> tuple[float, float, float]:
         """Noise-free odometry pose: start_odom ⊕ truth (for checks)."""

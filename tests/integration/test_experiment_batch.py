@@ -15,7 +15,9 @@ def test_forced_straight_planner_collides_and_the_report_counts_it(tmp_path):
     way is free and drives through the markers; the simulator's ground truth must count it."""
     # the colour detector with a box-size floor nothing reaches: no detection, so neither the planner nor the
     # safety supervisor knows of any marker
-    blind_straight = {"planning": {"algo": "straight"}, "perception": {"algo": "marker", "min_box_area_px": 10_000_000}}
+    # the stream robot: the lock-step app's ultrasonic stop would halt the blind robot short of the marker
+    blind_straight = {"planning": {"algo": "straight"}, "perception": {"algo": "marker", "min_box_area_px": 10_000_000},
+                      "robot": {"app_loop": "stream"}}
     # 45 s: with the look-around and a slow start on a loaded CI machine, 30 s once ended before the blind
     # robot reached the first marker (0 collisions, the assertion below failed)
     report = run_experiment("static_objects", runs=2, out=tmp_path, rate=2.0, jobs=2, progress=False,

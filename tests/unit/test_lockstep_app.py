@@ -139,7 +139,7 @@ def test_under_half_a_metre_of_ultrasonic_range_the_app_refuses_to_drive_forward
         pc.cycle(lp.encode_cmd(0.1, 0.4))
     assert robot.app["ultrasonic_stops"] >= 1
     assert robot.command == pytest.approx((0.0, 0.0))            # min(0, 0.2 - 0.1), w = 0
-    assert robot.world.ultrasonic(0.25) == pytest.approx(0.35, abs=0.03)
+    assert robot.world.ultrasonic(0.25, 0.26, 1.5) == pytest.approx(0.35, abs=0.03)
     pc.cycle(lp.encode_cmd(0.5, 0.0))
     assert wait_for(lambda: robot.command == pytest.approx((-0.3, 0.0)))   # 0.5 forward: min(0, 0.2 - 0.5) = -0.3
 

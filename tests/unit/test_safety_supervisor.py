@@ -542,3 +542,27 @@ def test_object_radius_agrees_with_the_planners_contact_radius(label, extent):
                                             radius=extent)])
     ob, = objects_from_map_obj(msg, P_DEFAULT)
     assert ob.radius + P_DEFAULT.footprint == pytest.approx(contact, abs=1e-9)
+
+
+def test_forward_motion_into_the_apps_ultrasonic_stop_zone_is_refused_the_turn_kept():
+    """Issue 13: under robot.ultrasonic_stop (0.5 m) of front range the lock-step app lets the robot neither drive
+    nor turn (a run of static_objects stood 0.16 m from its start for the rest of the run).  Creeping at a marker
+    0.95 m ahead (0.58 m from the sensor) is refused, the turn away kept; off the beam, or with ground enough
+    left before the zone, the command passes; inside the zone already, the app decides."""
+    sup, now = warmed()
+    marker = [static(1, 0.95, 0.05)]
+    d = sup.update(0.15, -0.3, state(v=0.15), marker, now, 0.05)
+    assert d.action == "ultrasonic" and (d.v, d.w) == (0.0, -0.3) and "front range" in d.reason
+    sup, now = warmed(pose=(0.0, 0.0, -0.9))                 # turned away: the marker is off the beam
+    d = sup.update(0.15, -0.3, state(pose=(0.0, 0.0, -0.9), v=0.15), marker, now, 0.05)
+    assert d.action == "pass" and (d.v, d.w) == (0.15, -0.3)
+    sup, now = warmed()                                        # 1.6 m ahead: the stop is far from the zone
+    d = sup.update(0.15, 0.0, state(v=0.15), [static(1, 1.6, 0.3)], now, 0.05)
+    assert d.action == "pass"
+    sup, now = warmed()                                        # inside the zone already: as the app does
+    d = sup.update(0.3, 0.0, state(v=0.0), [static(1, 0.7, 0.0)], now, 0.05)
+    assert d.action != "ultrasonic"
+    sup = SafetySupervisor(replace(P, ultrasonic_stop=0.0))    # a robot without the rule
+    for k in range(21):
+        sup.update(0.0, 0.0, state(), [], k * 0.05, 0.0)
+    assert sup.update(0.15, -0.3, state(v=0.15), marker, 1.1, 0.05).action == "pass"
