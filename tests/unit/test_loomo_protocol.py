@@ -389,3 +389,47 @@ def test_client_resynchronises_torn_odometry_over_tcp():
     finally:
         client.close()
         listener.close()
+
+
+@pytest.mark.parametrize("bounded", [True, False])
+def test_a_slow_image_reader_falls_behind_in_the_mailbox_not_in_the_kernel(bounded):
+    """Issue 13: a client reading one image every 0.1 s while the robot streams 50 per second.  With the kernel's
+    send buffer bounded to about one frame, the mailbox drops the old ones and the lag stays that of the few
+    frames in the buffers; with the kernel's own (megabytes on loopback) it grows (a client written for the
+    lock-step app fell 16 s behind, 158 frames, before anything was dropped)."""
+    port, size = _free_port(), 50_000
+    server = lp.ProtocolServer("127.0.0.1", port, "image", transmit=True,
+                               send_buffer=size if bounded else 0).start()
+    client = socket.socket()
+    client.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)    # the reader's own buffer: about one frame
+    client.connect(("127.0.0.1", port))
+    stop = threading.Event()
+    posted = [0]
+
+    def stream():
+        while not stop.is_set():
+            posted[0] += 1
+            server.send(posted[0].to_bytes(4, "little") * (size // 4))
+            time.sleep(0.02)
+    try:
+        assert _wait(lambda: server.connected)
+        t = threading.Thread(target=stream, daemon=True)
+        t.start()
+        lags = []
+        for _ in range(15):
+            time.sleep(0.1)
+            frame = b""
+            while len(frame) < size:
+                frame += client.recv(size - len(frame))
+            lags.append(posted[0] - int.from_bytes(frame[:4], "little"))
+        stop.set()
+        t.join(1.0)
+        # lag: frames posted since the one read (50 a second): the frames in the kernel's buffers, times 5
+        if bounded:     # about three frames in the buffers (0.3 s), however long it goes on
+            assert max(lags[5:]) <= 30 and server.frames_dropped > 30, lags
+        else:           # what the bound prevents: the lag grows by about four frames with each one read
+            assert lags[-1] >= 40 and lags[-1] - lags[7] >= 15, lags
+    finally:
+        stop.set()
+        client.close()
+        server.close()
