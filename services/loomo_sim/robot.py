@@ -196,14 +196,7 @@ class SimRobot:
         cmd = self._cmd_validator(frame)
         if cmd is None:
             return
-        if self._refused(cmd):
-            cmd = (0.0, 0.0)
-        with self._cmd_lock:
-            if self._cmd_timed_out:
-                self._cmd_timed_out = False
-                self.log.info("command frames resumed")
-            self._cmd, self._cmd_at = cmd, self.clock.now()
-            self.cmd_frames += 1
+        self._execute((0.0, 0.0) if self._refused(cmd) else cmd)
 
     def _on_cmd_disconnect(self, reason: str) -> None:
         with self._cmd_lock:

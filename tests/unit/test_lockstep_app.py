@@ -16,6 +16,7 @@ from common.config import config_from_dict
 from pillars.system.launcher import free_port_block
 from services.loomo_sim.robot import APP_SLEEP, SimRobot
 from services.loomo_sim.scenario import Scenario, StaticObject
+from tests.harness import wait_until
 
 W, H = lp.image_size(2)
 
@@ -73,15 +74,6 @@ def app():
         pc.close()
 
 
-def wait_for(cond, timeout=3.0):
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return cond()
-
-
 def test_one_image_and_state_per_step_and_the_app_waits_for_the_pc(app):
     robot, pc = app()
     pc.cycle(lp.encode_cmd(0.2, 0.0))
@@ -99,7 +91,7 @@ def test_one_image_and_state_per_step_and_the_app_waits_for_the_pc(app):
     pc.recv_exact(lp.PORT_POS_PRED, 40)
     pc.recv_exact(lp.PORT_POS_MAP, 40)
     pc.socks[lp.PORT_CMD].sendall(lp.encode_cmd(0.1, 0.0))
-    assert wait_for(lambda: robot.command == pytest.approx((0.1, 0.0)))
+    assert wait_until(lambda: robot.command == pytest.approx((0.1, 0.0)))
     for _ in range(5):
         pc.cycle(lp.encode_cmd(0.1, 0.0))
     st = robot.stats()
@@ -114,14 +106,14 @@ def test_two_commands_per_step_make_every_later_one_stale(app):
     for k in range(6):
         pc.cycle(lp.encode_cmd(0.01 * k, 0.0) + lp.encode_cmd(0.01 * k + 0.005, 0.0))
     # step k sent 0.01 k and 0.01 k + 0.005; the app read one a step: the sixth read is what step 2 sent second
-    assert wait_for(lambda: robot.command[0] == pytest.approx(0.025, abs=1e-6))
+    assert wait_until(lambda: robot.command[0] == pytest.approx(0.025, abs=1e-6))
     assert robot.stats()["app_cmd_backlog"] >= 5
 
 
 def test_the_apps_rules_w_ignored_refused_commands_and_ultrasonic_stop(app):
     robot, pc = app()
     pc.cycle(lp.encode_cmd(0.2, 0.3))
-    assert wait_for(lambda: robot.command == pytest.approx((0.2, 0.3)))
+    assert wait_until(lambda: robot.command == pytest.approx((0.2, 0.3)))
     pc.cycle(lp.encode_cmd(0.4, 2.5))                 # |w| >= 2: ignored, the base keeps the last command
     pc.cycle(None)                                    # (the app reads that frame at the end of the next step)
     assert robot.app["cmd_ignored_w"] == 1 and robot.command == pytest.approx((0.2, 0.3))
@@ -141,7 +133,7 @@ def test_under_half_a_metre_of_ultrasonic_range_the_app_refuses_to_drive_forward
     assert robot.command == pytest.approx((0.0, 0.0))            # min(0, 0.2 - 0.1), w = 0
     assert robot.world.ultrasonic(0.25, 0.26, 1.5) == pytest.approx(0.35, abs=0.03)
     pc.cycle(lp.encode_cmd(0.5, 0.0))
-    assert wait_for(lambda: robot.command == pytest.approx((-0.3, 0.0)))   # 0.5 forward: min(0, 0.2 - 0.5) = -0.3
+    assert wait_until(lambda: robot.command == pytest.approx((-0.3, 0.0)))   # 0.5 forward: min(0, 0.2 - 0.5) = -0.3
 
 
 def test_a_frame_split_by_the_pc_is_read_as_the_app_reads_it(app):
@@ -154,4 +146,4 @@ def test_a_frame_split_by_the_pc_is_read_as_the_app_reads_it(app):
     pc.socks[lp.PORT_BOXES].sendall(frame[:40])
     time.sleep(0.2)
     pc.socks[lp.PORT_BOXES].sendall(frame[40:])
-    assert wait_for(lambda: robot.app["short_reads"] >= 1)
+    assert wait_until(lambda: robot.app["short_reads"] >= 1)
