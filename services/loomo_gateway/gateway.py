@@ -174,6 +174,7 @@ class LoomoGateway:
         self._image_waiting: float | None = None     # the newest image, while no box frame has gone for it
         self._exchange: tuple[float, bool] | None = None    # (newest image's time, its box frame answered)
         self._cycle_at = -math.inf                   # the current robot cycle's start
+        self._cycle_periods: deque[float] = deque(maxlen=20)    # the last robot cycles' lengths, for the supervisor
         self._credit: float | None = None            # the current cycle's start, while its command is not sent
         self._last_frame = clock.now()               # the newest frame from the robot (any port)
         self._keepalive_sent = False                 # one keepalive per silence
@@ -284,7 +285,7 @@ class LoomoGateway:
                                    static_age if static is not None else None,
                                    None if self._bboxes_received is None else now - self._bboxes_received,
                                    now - self._perception_since, control_alive=self.gate.fresh(now),
-                                   degraded=degraded)
+                                   degraded=degraded, robot_cycle=max(self._cycle_periods, default=0.0))
         self.safety_counts[d.action] = self.safety_counts.get(d.action, 0) + 1
         # one line per change of action, at most one per LOG_EVERY (a change inside the window is logged when
         # it ends, if it still holds); every decision is on `safety` anyway
@@ -332,6 +333,8 @@ class LoomoGateway:
         with self._cycle_lock:
             self._last_frame, self._keepalive_sent = now, False
             if cycle_start and now - self._cycle_at > CYCLE_WINDOW:
+                if math.isfinite(self._cycle_at) and now - self._cycle_at < KEEPALIVE_SILENCE:
+                    self._cycle_periods.append(now - self._cycle_at)
                 self._cycle_at = self._credit = now
 
     def _box_deadline(self, now: float) -> None:

@@ -67,7 +67,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from common.config import RobotConfig, SafetyConfig
+from common.config import GatewayConfig, RobotConfig, SafetyConfig
 from common.geometry import front_range, wrap
 from common.messages import PERSON_WIDTH_RATIO
 
@@ -170,6 +170,7 @@ class SupervisorParams:
     v_back: float = _SAFETY.v_back
     scan_angle: float = _SAFETY.scan_angle
     ultrasonic_margin: float = _SAFETY.ultrasonic_margin
+    command_period: float = GatewayConfig().command_period
     ultrasonic_stop: float = RobotConfig().ultrasonic_stop
     ultrasonic_half_angle: float = RobotConfig().ultrasonic_half_angle
     ultrasonic_range: float = RobotConfig().ultrasonic_range
@@ -186,6 +187,7 @@ class SupervisorParams:
         rc = cfg.robot
         return cls(footprint=fp, fov_half=rc.camera_fov_half, default_radius=default_radius,
                    w_look=rc.w_max, v_evade=rc.v_max, ultrasonic_stop=rc.ultrasonic_stop,
+                   command_period=cfg.gateway.command_period,
                    ultrasonic_half_angle=rc.ultrasonic_half_angle, ultrasonic_range=rc.ultrasonic_range,
                    **cfg.safety.model_dump(exclude={"active"}))
 
@@ -484,7 +486,8 @@ class SafetySupervisor:
 
     def update(self, cmd_v: float, cmd_w: float, state, objects: list[SupervisedObject], now: float,
                objects_age: float | None, perception_age: float | None = 0.0,
-               perception_up: float = math.inf, control_alive: bool = True, degraded: str = "") -> Decision:
+               perception_up: float = math.inf, control_alive: bool = True, degraded: str = "",
+               robot_cycle: float = 0.0) -> Decision:
         p = self.p
         # a look-around once begun goes on while control is alive, whatever it asks meanwhile (its plan comes
         # and goes; left halfway, the robot stood at 56° to its way); a dead controller stops it
@@ -515,7 +518,9 @@ class SafetySupervisor:
             d = self._look_around(pose, cmd_v, cmd_w)
             if d is not None:
                 return d
-        latency = p.latency + max(0.0, float(state[5]))
+        # safety.latency is the gateway's command period plus the base's lag; a robot that reads one command per
+        # cycle (the lock-step app: 0.2 s, up to 0.45 s) holds each that long
+        latency = p.latency + max(0.0, robot_cycle - p.command_period) + max(0.0, float(state[5]))
         action, reason = "pass", ""
         v, w = float(cmd_v), float(cmd_w)
         # 2: unseen ground

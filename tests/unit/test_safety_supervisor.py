@@ -566,3 +566,15 @@ def test_forward_motion_into_the_apps_ultrasonic_stop_zone_is_refused_the_turn_k
     for k in range(21):
         sup.update(0.0, 0.0, state(), [], k * 0.05, 0.0)
     assert sup.update(0.15, -0.3, state(v=0.15), marker, 1.1, 0.05).action == "pass"
+
+
+def test_a_robot_that_holds_each_command_for_its_cycle_is_given_that_much_more_latency():
+    """A lock-step robot reads one command per cycle (0.2-0.45 s) and holds it: the stop is judged with the
+    command held that long, not just the gateway's 0.05 s command period."""
+    sup, now = warmed()
+    marker = [static(4, 0.75, 0.0)]
+    fast = sup.update(0.3, 0.0, state(v=0.3), marker, now, 0.05)
+    sup, now = warmed()
+    held = sup.update(0.3, 0.0, state(v=0.3), marker, now, 0.05, robot_cycle=0.45)
+    assert held.stop_distance > fast.stop_distance or held.v < fast.v
+    assert held.v <= fast.v
