@@ -14,14 +14,16 @@ nor starves a streaming one (images at 10 Hz, odometry at 20 Hz, commands read a
 * one box frame per image: bboxes go out only while the robot's newest image has had none; bboxes for no waiting
   image are dropped (counted).  No bboxes gateway.box_deadline after the image: an empty box frame instead, and its
   answer is not published (it would say "nothing there").
-* one command per robot cycle, the newest fresh one (or (0, 0)) as the supervisor lets it through.  A cycle
-  starts with a state frame or an image (the two of one cycle come within CYCLE_WINDOW).  With an image, the
-  robot reads its command after that image's box exchange: the command goes at the exchange's answer (the
-  freshest it can be); else at the first tick (every gateway.command_period) CYCLE_WINDOW after the cycle began.
-  A command more than the robot reads waits in its socket, and every later one is a cycle stale (the original's
-  bug): so nothing is sent without a cycle, except one command after KEEPALIVE_SILENCE without any frame
-  from the robot (a lock-step app blocked on its command read would never start the next cycle, and a real
-  base drives on meanwhile; the supervisor, with no fresh state, lets only (0, 0) through).
+* one command per robot cycle, the newest fresh one (or (0, 0)) as the supervisor lets it through.  Each step
+  of either app loop sends one state frame: that is the cycle.  When an image of the same step (within
+  CYCLE_WINDOW) awaits its box exchange, the robot reads its command after it: the command goes at the
+  exchange's answer (the freshest it can be); else at the first tick (every gateway.command_period) IMAGE_WAIT
+  after the state.  A command more than the robot reads waits in its socket, and every later one is a cycle
+  stale (the original's bug): so nothing is sent without a state frame, except one command after
+  KEEPALIVE_SILENCE without any frame from the robot and none sent since its last (a lock-step app blocked on
+  its command read would never start the next step, and a real base drives on meanwhile; the supervisor, with
+  no fresh state, lets only (0, 0) through).  Pairing by arrival times failed under load: an image and its
+  state handled more than 0.03 s apart counted as two cycles, and 5 steps of a CI run read a stale command.
 Stamps are the pipeline time of receipt, except p_obj: the robot answers every box frame with one position
 frame, computed from the image the boxes were found in (to within one camera period), so p_obj carries the
 image_stamp of the bboxes it answers.  Stamping it on receipt instead would place objects with the robot
@@ -46,7 +48,8 @@ from .supervisor import (MapPersonVelocity, SafetySupervisor, SupervisorParams, 
                          objects_from_p_obj, objects_from_t_obj, persons_from_map_obj)
 
 LOG_EVERY = 1.0     # [s] pipeline time between two log lines of the same supervisor action
-CYCLE_WINDOW = 0.03       # [s] a state and an image this close came from the same robot cycle (sent together)
+CYCLE_WINDOW = 0.1        # [s] an image this close to a state frame is of the same robot step (sent together)
+IMAGE_WAIT = 0.03         # [s] a state frame's command waits this long for the image of its step
 KEEPALIVE_SILENCE = 1.0   # [s] no frame from the robot this long: one command all the same (once per silence)
 
 
@@ -177,7 +180,7 @@ class LoomoGateway:
         self._cycle_periods: deque[float] = deque(maxlen=20)    # the last robot cycles' lengths, for the supervisor
         self._credit: float | None = None            # the current cycle's start, while its command is not sent
         self._last_frame = clock.now()               # the newest frame from the robot (any port)
-        self._keepalive_sent = False                 # one keepalive per silence
+        self._sent_since_frame = False               # a command went out since the robot's newest frame
         self._filler_logged = -math.inf
         g = cfg.gateway
         handlers = {lp.PORT_IMAGE: self._on_image, lp.PORT_STATE: self._on_state,
@@ -312,27 +315,28 @@ class LoomoGateway:
         exchange has just been answered, the robot reads its command next)."""
         with self._cycle_lock:
             if self._credit is None:
-                if self._keepalive_sent or now - self._last_frame < KEEPALIVE_SILENCE:
+                # the robot went quiet and nothing was sent since its last frame: it may be blocked on its
+                # command read (this cycle's state frame lost); once, until it sends again
+                if self._sent_since_frame or now - self._last_frame < KEEPALIVE_SILENCE:
                     return None
-                self._keepalive_sent = True
                 self.counts["cmds_keepalive"] = self.counts.get("cmds_keepalive", 0) + 1
                 self.log.warning("no frame from the robot for %.1f s: one command all the same (%d so far)",
                                  now - self._last_frame, self.counts["cmds_keepalive"])
             elif not answered:
-                if now - self._credit < CYCLE_WINDOW:
-                    return None          # the image of this cycle may still be on its way
+                if now - self._credit < IMAGE_WAIT:
+                    return None          # the image of this step may still be on its way
                 t_image, done = self._exchange if self._exchange is not None else (-math.inf, True)
                 if (not done and t_image >= self._credit - CYCLE_WINDOW
                         and now - t_image <= self.cfg.gateway.box_deadline + 2 * self.cfg.gateway.command_period):
                     return None          # the robot reads this cycle's command after its box exchange
-            self._credit = None
+            self._credit, self._sent_since_frame = None, True
             return self._send_command(now)
 
-    def _robot_frame(self, now: float, cycle_start: bool) -> None:
-        """Any frame from the robot; an image or a state starts a cycle unless one began CYCLE_WINDOW ago."""
+    def _robot_frame(self, now: float, state: bool) -> None:
+        """Any frame from the robot; a state frame starts a cycle (each step of either app loop sends one)."""
         with self._cycle_lock:
-            self._last_frame, self._keepalive_sent = now, False
-            if cycle_start and now - self._cycle_at > CYCLE_WINDOW:
+            self._last_frame, self._sent_since_frame = now, False
+            if state:
                 if math.isfinite(self._cycle_at) and now - self._cycle_at < KEEPALIVE_SILENCE:
                     self._cycle_periods.append(now - self._cycle_at)
                 self._cycle_at = self._credit = now
@@ -406,7 +410,7 @@ class LoomoGateway:
             self._newest_image = self._image_waiting = now
         with self._cycle_lock:
             self._exchange = (now, False)
-        self._robot_frame(now, cycle_start=True)
+        self._robot_frame(now, state=False)
         self.counts["camera"] += 1
 
     def _drop_mismatched(self, slots, image_stamp: float, depth_stamp: float | None, box_w: list[float]):
@@ -441,7 +445,7 @@ class LoomoGateway:
         self.gate.state_received(now)
         self._pub_x_imu.publish(stamp=now, x=s.x, y=s.y, theta=wrap(s.theta), v=s.v, w=s.w)
         self._odom.add(now, (s.x, s.y, s.theta))
-        self._robot_frame(now, cycle_start=True)
+        self._robot_frame(now, state=True)
         self.counts["x_imu"] += 1
 
     def _on_positions(self, frame: bytes) -> None:
@@ -459,5 +463,5 @@ class LoomoGateway:
         with self._cycle_lock:
             if self._exchange is not None:
                 self._exchange = (self._exchange[0], True)
-        self._robot_frame(now, cycle_start=False)
+        self._robot_frame(now, state=False)
         self._cycle_command(now, answered=True)

@@ -9,7 +9,6 @@ schema allows ("wide") where the consumer only has to survive without an unhandl
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -23,7 +22,7 @@ from common.config import config_from_dict
 from services.control.controller import Controller
 from services.estimation.algorithms import MAPPING_ALGOS, ROBOT_STATE_ALGOS
 from common.pose_history import PoseHistory
-from services.loomo_gateway.gateway import CYCLE_WINDOW, LoomoGateway
+from services.loomo_gateway.gateway import IMAGE_WAIT, LoomoGateway
 from services.perception.algorithms import DETECTORS
 from services.perception.detector import decode_image
 from services.planning.obstacles import (merge_obstacles, obstacles_from_map_obj, obstacles_from_p_obj,
@@ -75,11 +74,11 @@ class _Bus:
         pass
 
 
-def make_gateway(safety: bool = False):
+def make_gateway(safety: bool = False, clock=None):
     """A gateway whose robot ports record what is sent.  safety False: the command gate alone (these tests are
     about what the gate forwards; the supervisor has its own below and in tests/unit/test_safety_supervisor.py)."""
     cfg = CFG if safety else CFG.model_copy(update={"safety": CFG.safety.model_copy(update={"active": False})})
-    gw = LoomoGateway(cfg, "127.0.0.1", _Bus(), Clock())
+    gw = LoomoGateway(cfg, "127.0.0.1", _Bus(), clock or Clock())
     frames = {lp.PORT_BOXES: [], lp.PORT_CMD: []}
     for off in frames:
         gw.clients[off].send = lambda frame, off=off: frames[off].append(frame) or True
@@ -92,11 +91,10 @@ def robot_image(gw) -> None:
 
 
 def tick(gw):
-    """One robot cycle: the robot sent its state, and the gateway's next tick (once an image of the same cycle
+    """One robot cycle: the robot sent its state, and the gateway's next tick (once an image of the same step
     would have come) sends the command it is owed."""
-    time.sleep(1.2 * CYCLE_WINDOW)                 # a frame within CYCLE_WINDOW of the last is of the same cycle
     gw._on_state(lp.encode_state(0.0, 0.0, 0.0, 0.0, 0.0))
-    return gw.tick(gw.clock.now() + CYCLE_WINDOW)
+    return gw.tick(gw.clock.now() + IMAGE_WAIT)
 
 
 # ---- 1. camera -> perception ---------------------------------------------------------------------------------
@@ -415,3 +413,55 @@ def test_control_cmds_gateway_wide(msg):
     tick(gw)
     (frame,) = frames[lp.PORT_CMD]
     assert finite(*lp.decode_cmd(frame))
+
+
+class _ManualClock:
+    def __init__(self, t: float = 1000.0):
+        self.t = t
+
+    def now(self) -> float:
+        return self.t
+
+
+def test_the_gateway_sends_one_command_per_robot_step_at_the_answer_of_its_box_exchange():
+    """Issue 13: the lock-step robot reads one command per step, after answering the step's box frame.  The
+    command goes at that answer, however far apart the gateway handled the step's image and state (pairing them
+    by a 0.03 s window counted one step as two under load: a command too many, and every later one stale);
+    no state frame, no command, but for one after a second of silence with none sent since the robot's last
+    frame."""
+    clock = _ManualClock()
+    gw, frames = make_gateway(clock=clock)
+    image, state = bytes(gw.width * gw.height * 3), lp.encode_state(0.0, 0.0, 0.0, 0.0, 0.0)
+    boxes = m.BBoxes(header=header(clock.t, frame="camera"), image_width=320, image_height=240,
+                     image_stamp=clock.t, boxes=[])
+    for _step in range(3):
+        gw._on_image(image)
+        clock.t += 0.06                                  # the state handled 60 ms after the image
+        gw._on_state(state)
+        for _ in range(3):                               # ticks while perception works: nothing yet
+            clock.t += 0.05
+            assert gw.tick() is None
+        gw.on_bboxes(boxes.model_copy(update={"image_stamp": clock.t}))
+        n = len(frames[lp.PORT_CMD])
+        gw._on_positions(lp.encode_positions([]))        # the robot answers: its command goes now
+        assert len(frames[lp.PORT_CMD]) == n + 1
+        for _ in range(4):                               # the robot sleeps: no second command this step
+            clock.t += 0.05
+            assert gw.tick() is None
+    assert len(frames[lp.PORT_CMD]) == 3 and len(frames[lp.PORT_BOXES]) == 3
+    # a stream robot's state between images: sent at the tick (no exchange waits for it)
+    clock.t += 0.05
+    gw._on_state(state)
+    clock.t += IMAGE_WAIT + 1e-3
+    assert gw.tick() is not None and len(frames[lp.PORT_CMD]) == 4
+    # silence after a command: nothing; silence with none sent since the robot's last frame: one, once
+    clock.t += 2.0
+    assert gw.tick() is None
+    gw._on_image(image)                                  # (its state frame lost)
+    clock.t += 0.5
+    assert gw.tick() is None                             # (the empty box frame of box_deadline goes meanwhile)
+    gw._on_positions(lp.encode_positions([]))
+    clock.t += 1.1
+    assert gw.tick() is not None and gw.counts["cmds_keepalive"] == 1
+    clock.t += 1.1
+    assert gw.tick() is None and len(frames[lp.PORT_CMD]) == 5
