@@ -570,19 +570,30 @@ class SafetySupervisor:
         # controller: 242 refused steps, stuck beside the second marker of static_objects).  Forward motion that ends nearer than
         # the stop plus a margin to a mapped object in the beam is refused, the turn kept (outside the zone the
         # app lets it turn, and the turn takes the object out of the beam).  Inside already, it is the app's to say
-        if v > 0.0 and p.ultrasonic_stop > 0.0:
+        # A turn that sweeps the beam onto a near object freezes it the same way: then it stands.
+        if (v > 0.0 or w != 0.0) and p.ultrasonic_stop > 0.0:
             circles = [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects if ob.reach is None]
-            _, tx, ty, tth = traj
-            def front(at):
-                return front_range(at, p.footprint, p.ultrasonic_half_angle, p.ultrasonic_range, circles)
-            now_range, stop_range = front(pose), front((float(tx[-1]), float(ty[-1]), float(tth[-1])))
-            if now_range >= p.ultrasonic_stop and stop_range < p.ultrasonic_stop + p.ultrasonic_margin:
-                v = 0.0
-                traj = stopping_trajectory(pose, v, w, v_now, latency, p.decel, p.look_ahead)
-                clearance = self._min_clearance(traj, objects)[0]
-                action = "ultrasonic"
-                reason = (f"{stop_range:.2f} m of front range at the stop (the robot app stops under "
-                          f"{p.ultrasonic_stop:.2f} m and then lets it neither drive nor turn): turning only")
+
+            def stop_range(tr):
+                _, tx, ty, tth = tr
+                return front_range((float(tx[-1]), float(ty[-1]), float(tth[-1])), p.footprint,
+                                   p.ultrasonic_half_angle, p.ultrasonic_range, circles)
+            zone = p.ultrasonic_stop + p.ultrasonic_margin
+            now_range = front_range(pose, p.footprint, p.ultrasonic_half_angle, p.ultrasonic_range, circles)
+            at_stop = stop_range(traj)
+            # (only what brings something nearer into the beam: turning away from what is in it is the way out)
+            # (the robot's momentum it cannot help: a turn is refused only if it ends nearer than standing would)
+            stand = stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, p.look_ahead)
+            if now_range >= p.ultrasonic_stop and at_stop < min(zone, now_range - 1e-3):
+                turn = stopping_trajectory(pose, 0.0, w, v_now, latency, p.decel, p.look_ahead)
+                new_w = w if w != 0.0 and stop_range(turn) >= min(zone, stop_range(stand) - 1e-3) else 0.0
+                if (0.0, new_w) != (v, w):
+                    v, w, traj = 0.0, new_w, (turn if new_w != 0.0 else stand)
+                    clearance = self._min_clearance(traj, objects)[0]
+                    action = "ultrasonic"
+                    reason = (f"{at_stop:.2f} m of front range at the stop (the robot app stops under "
+                              f"{p.ultrasonic_stop:.2f} m and then lets it neither drive nor turn): "
+                              + ("turning only" if new_w != 0.0 else "standing"))
         # 4: persons out of sight: look instead of driving into where one can be, or, standing (turning in place
         # included), instead of waiting where one could walk into the robot (not while stepping out of the way of
         # one it sees: step 3's evasion comes first)

@@ -578,3 +578,14 @@ def test_a_robot_that_holds_each_command_for_its_cycle_is_given_that_much_more_l
     held = sup.update(0.3, 0.0, state(v=0.3), marker, now, 0.05, robot_cycle=0.45)
     assert held.stop_distance > fast.stop_distance or held.v < fast.v
     assert held.v <= fast.v
+
+
+def test_a_turn_that_sweeps_the_ultrasonic_beam_onto_a_near_object_is_refused():
+    """A marker 0.63 m off 35° to the left, out of the beam: turning left brings it in at under 0.6 m (frozen by
+    the app, as an external controller was in CI); turning right is free."""
+    sup, now = warmed()
+    marker = [static(1, 0.52, 0.36)]
+    d = sup.update(0.0, 1.0, state(), marker, now, 0.05)
+    assert d.action == "ultrasonic" and (d.v, d.w) == (0.0, 0.0) and "standing" in d.reason
+    d = sup.update(0.0, -1.0, state(), marker, now + 0.05, 0.05)
+    assert d.action == "pass" and d.w == -1.0
