@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import signal
 import sys
@@ -61,6 +62,10 @@ def install_stop_handlers(stop: threading.Event, grace: float | None = STOP_GRAC
             t = threading.Timer(grace, give_up, args=(signum,))
             t.daemon = True
             t.start()
+            # and the kernel's own backstop: SIGALRM's default action ends the process even when a native call
+            # holds the interpreter and the timer above cannot run (a router outlived its killed launcher by
+            # 30 s in two CI runs, the timer's 15 s notwithstanding)
+            signal.alarm(int(math.ceil(grace)) + 5)
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
 
