@@ -46,8 +46,7 @@ class RobotConfig(_Section):
     image_downscale: int = Field(2, ge=1, le=16)         # IMG_DOWNSCALE: images are 640/ds x 480/ds
     camera_fov_half: float = Field(0.47, gt=0, lt=1.6)   # depth camera half field of view [rad] (~27°, §e.8)
     # The robot side's own watchdog: no command frame on +0 for this long and the robot stops (the simulated Loomo;
-    # for the real app: docs/wire-format.md, "The Loomo socket protocol").  The gateway sends one every
-    # gateway.command_period.
+    # for the real app: docs/wire-format.md, "The Loomo socket protocol").  The gateway sends one per robot cycle.
     command_timeout: float = Field(0.5, gt=0)
     # The robot app's socket loop, as the simulated Loomo runs it.  lockstep: the paper-era app (original-system.md
     # §c.6): send one image and one state, block on the box frame (one recv()), answer it, block on the command
@@ -253,7 +252,7 @@ class ControlConfig(_Section):
 
 
 class GatewayConfig(_Section):
-    command_period: float = Field(0.05, gt=0)          # how often the newest command is sent to the robot
+    command_period: float = Field(0.05, gt=0)          # the gateway's tick: a due command goes out within this
     command_deadline: float = Field(0.6, gt=0)         # no fresh control_cmds for this long -> send (0, 0)
     # no bboxes for the robot's newest image this long after it came: an empty box frame goes instead (a lock-step
     # robot blocks on the box frame while its base drives on; the answer to an empty frame is not published)

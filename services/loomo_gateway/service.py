@@ -1,8 +1,10 @@
 """`python -m services.loomo_gateway [--config FILE] [--connect ENDPOINT] [--robot HOST] [--log-level L]`
 
 The robot address is --robot, else $PILLARS_ROBOT_HOST, else robot.host; its ports are robot.base_port..+5.
-The loop sends the newest command every gateway.command_period (pipeline time); everything else runs on the
-protocol clients' and Zenoh's threads.  On SIGTERM/SIGINT it sends (0, 0) to the robot, then closes.
+The loop ticks every gateway.command_period (pipeline time): an empty box frame for an image that waited too
+long, and the robot cycle's command when it is due there (gateway.py: one per robot cycle, most at the answer
+of the cycle's box exchange, on the protocol client's thread); everything else runs on the protocol clients'
+and Zenoh's threads.  On SIGTERM/SIGINT it sends (0, 0) to the robot, then closes.
 """
 from __future__ import annotations
 
