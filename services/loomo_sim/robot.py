@@ -404,9 +404,10 @@ class SimRobot:
             self._execute((0.0, 0.0))
             return
         if sum(self._ultrasonic) / len(self._ultrasonic) < self.cfg.robot.ultrasonic_stop:   # the app's safeControl
-            if v > 0.0 or w != 0.0:
+            ruled = (min(0.0, 0.2 - v), 0.0)
+            if ruled != (v, w):             # counted when the rule changed the command (reversing included)
                 self.app["ultrasonic_stops"] += 1
-            v, w = min(0.0, 0.2 - v), 0.0
+            v, w = ruled
         self._execute((v, w))
 
     def _as_read(self, r: "lp.DirectRead", size: int, name: str) -> bytes:
