@@ -50,6 +50,8 @@ from .supervisor import (MapPersonVelocity, SafetySupervisor, SupervisorParams, 
 LOG_EVERY = 1.0     # [s] pipeline time between two log lines of the same supervisor action
 CYCLE_WINDOW = 0.1        # [s] an image this close to a state frame is of the same robot step (sent together)
 IMAGE_WAIT = 0.03         # [s] a state frame's command waits this long for the image of its step
+LOCKSTEP_SHARE = 0.9      # steps with an image above this share: the robot sends one with every state
+IMAGE_SHARE_GAIN = 0.2    # of the running share, per step
 KEEPALIVE_SILENCE = 1.0   # [s] no frame from the robot this long: one command all the same (once per silence)
 
 
@@ -181,6 +183,11 @@ class LoomoGateway:
         self._credit: float | None = None            # the current cycle's start, while its command is not sent
         self._last_frame = clock.now()               # the newest frame from the robot (any port)
         self._sent_since_frame = False               # a command went out since the robot's newest frame
+        # the share of recent steps whose state came with an image: 1 for a lock-step robot (then a state's command
+        # waits up to CYCLE_WINDOW for the image its step is sending: 230 kB can come tens of ms after the
+        # state), about 0.5 for a stream one (then IMAGE_WAIT: half its states come alone)
+        self._image_share = 0.0
+        self._step_image = False
         self._filler_logged = -math.inf
         g = cfg.gateway
         handlers = {lp.PORT_IMAGE: self._on_image, lp.PORT_STATE: self._on_state,
@@ -323,7 +330,8 @@ class LoomoGateway:
                 self.log.warning("no frame from the robot for %.1f s: one command all the same (%d so far)",
                                  now - self._last_frame, self.counts["cmds_keepalive"])
             elif not answered:
-                if now - self._credit < IMAGE_WAIT:
+                wait = CYCLE_WINDOW if self._image_share > LOCKSTEP_SHARE else IMAGE_WAIT
+                if now - self._credit < wait and not self._step_image:
                     return None          # the image of this step may still be on its way
                 t_image, done = self._exchange if self._exchange is not None else (-math.inf, True)
                 if (not done and t_image >= self._credit - CYCLE_WINDOW
@@ -339,7 +347,10 @@ class LoomoGateway:
             if state:
                 if math.isfinite(self._cycle_at) and now - self._cycle_at < KEEPALIVE_SILENCE:
                     self._cycle_periods.append(now - self._cycle_at)
+                    self._image_share += IMAGE_SHARE_GAIN * (float(self._step_image) - self._image_share)
                 self._cycle_at = self._credit = now
+                # an image handled just before this state is of this step
+                self._step_image = self._exchange is not None and now - self._exchange[0] <= CYCLE_WINDOW
 
     def _box_deadline(self, now: float) -> None:
         """No bboxes for the waiting image within gateway.box_deadline: an empty box frame (a lock-step robot is
@@ -410,6 +421,8 @@ class LoomoGateway:
             self._newest_image = self._image_waiting = now
         with self._cycle_lock:
             self._exchange = (now, False)
+            if now - self._cycle_at <= CYCLE_WINDOW:
+                self._step_image = True
         self._robot_frame(now, state=False)
         self.counts["camera"] += 1
 
