@@ -252,11 +252,14 @@ class SimRobot:
         if srv is not None and srv.connected:
             srv.send(lp.encode_image(image, self.ds))
 
+    def _state_frame(self) -> bytes:
+        o = self.world.odom
+        return lp.encode_state(o.pose[0], o.pose[1], o.pose[2], o.v, o.w)
+
     def _send_state(self) -> None:
         srv = self.servers.get(lp.PORT_STATE)
         if srv is not None and srv.connected:
-            o = self.world.odom
-            srv.send(lp.encode_state(o.pose[0], o.pose[1], o.pose[2], o.v, o.w))
+            srv.send(self._state_frame())
 
     # -- loop -------------------------------------------------------------------------------------------------
     def run(self, stop: threading.Event, endless: bool = False) -> str:
@@ -368,8 +371,7 @@ class SimRobot:
         self.app["cycles"] += 1
         with self._world_lock:
             image, depth = self.render()
-            o = self.world.odom
-            state = lp.encode_state(o.pose[0], o.pose[1], o.pose[2], o.v, o.w)
+            state = self._state_frame()
             rc = self.cfg.robot
             self._ultrasonic.append(self.world.ultrasonic(rc.footprint_radius, rc.ultrasonic_half_angle,
                                                           rc.ultrasonic_range))
