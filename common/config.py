@@ -55,7 +55,7 @@ class RobotConfig(_Section):
     app_loop: Literal["lockstep", "stream"] = "lockstep"
     # The front ultrasonic sensor (on the heading, footprint_radius ahead of the centre; assumed beam and range of
     # common ultrasonic rangers) and the lock-step app's rule on it: under ultrasonic_stop of range (mean of three
-    # readings) v becomes min(0, 0.2 - v) and w 0 (original-system.md §c.6); 0: no such rule
+    # readings) v becomes min(0, 0.2 - v_now) (v_now the base's measured speed) and w 0 (original-system.md §c.6); 0: no such rule
     ultrasonic_half_angle: float = Field(0.26, gt=0, lt=1.6)      # [rad] (15°)
     ultrasonic_range: float = Field(1.5, gt=0)                    # [m] beyond this it reads its maximum
     ultrasonic_stop: float = Field(0.5, ge=0)                     # [m]

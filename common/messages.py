@@ -236,7 +236,8 @@ class ControlCmds(Message):
 SafetyAction = Literal["pass", "limit_unseen", "slow", "stop", "no_state", "no_map", "no_perception",
                        "look",     # "look" added later (issue 11's persons out of sight): values are only appended
                        "limit_degraded",   # added by issue 12: an input the robot can drive without is stale
-                       "ultrasonic"]       # added by issue 13: kept out of the lock-step app's ultrasonic stop zone
+                       "ultrasonic",       # added by issue 13: kept out of the lock-step app's ultrasonic stop zone
+                       "give_way"]         # added by issue 13: standing in a walker's way, the robot steps aside
 
 
 class SafetyDecision(Message):

@@ -33,7 +33,17 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    standing after that while the persons walk on (until EVADE_HOLD × look_ahead, their predictions extrapolated)
    is sent, backing off at v_back (straight or turning) and turning in place to one of EVADE_HEADINGS headings
    and driving off (escape_trajectory) among them: moving aside beats standing in his way, and leaving his line
-   beats backing off along it, which keeps the distance only while it lasts.
+   beats backing off along it, which keeps the distance only while it lasts.  Every trajectory is judged as
+   commanded and as the lock-step app would cut it short (`_app_stopped`: under robot.ultrasonic_stop of front
+   range to a body the app brakes and lets the robot neither drive nor turn), the worse of the two.
+3b. The app's ultrasonic stop (robot.ultrasonic_stop): forward motion or a turn that ends nearer than it plus
+   ultrasonic_margin to a static object in the beam is refused ("ultrasonic"): inside, the robot stays for good.
+3c. Giving way.  Where a seen walker's track (a tracker's velocity, extrapolated), or the remembered one of a
+   walker out of sight, runs through the robot within GIVE_WAY_HOLD × look_ahead both standing and going on with
+   the command (kept up until look_ahead, then standing): step 3's no-pass candidates, if one keeps further from
+   everything than the command ("give_way"); judged GIVE_WAY_KEEP times further on while it goes on.
+   Standing passes step 3 while he is more than look_ahead away, and by the time nothing passes, leaving his
+   line takes longer than he takes to arrive.
 4. Persons out of sight.  A person the map held and the camera no longer sees (not detected for seen_time: he
    walked out of the ±fov_half cone, or the robot turned away) is not gone: he is where his tracked velocity
    (t_obj) takes him, give or take what a change of velocity (at up to person_accel_unseen, by up to
@@ -79,6 +89,8 @@ APPROACH_EPS = 1e-3                  # [m] "not getting closer" tolerance for a 
 EVADE_HOLD = 2.0                     # the no-pass candidates (step 3) are judged until this × look_ahead
 EVADE_STICK = 0.05                   # [m] clearance advantage of the no-pass candidate chosen last time
 EVADE_HEADINGS = 12                  # turn-then-drive escapes (step 3): world headings k·360°/12
+GIVE_WAY_HOLD = 2.0                  # giving way (step 3c): to a walker who arrives within this × look_ahead
+GIVE_WAY_KEEP = 1.5                  # ... and, once begun, within this × that
 TRAVEL_WINDOW = 3.0                  # [s] the robot's way behind it (step 4's "behind") is its displacement over this
 TRAVEL_MIN = 0.3                     # [m] ... if at least this long
 BEHIND_COS = 0.5                     # "behind" (step 4): within acos(0.5) = 60° of straight behind the robot
@@ -98,7 +110,8 @@ class SupervisedObject:
     y: np.ndarray
     reach: tuple[float, float, float] | None = None   # (age at t = 0 [s], accel [m/s²], speed [m/s]): a person
     #                                               out of sight, whose circle grows by reach_distance(age + t)
-    predicted: bool = False          # the trajectory is Prediction's (t_obj), not the supervisor's own fit
+    predicted: bool = False          # the trajectory is a tracker's (t_obj, or the tracking map's filter's
+    #                                  velocity), not the supervisor's own fit
 
     def radius_at(self, t: np.ndarray):
         if self.reach is None:
@@ -264,7 +277,8 @@ class UnseenPerson:
     vy: float
     radius: float
     in_view_since: float | None = None   # since when the centre of his disc has been in the camera's view
-    predicted: bool = False              # the velocity is Prediction's (t_obj), not the supervisor's own fit
+    predicted: bool = False              # the velocity is a tracker's (t_obj, or the tracking map's filter),
+    #                                      not the supervisor's own fit
 
     def centre(self, t: float) -> tuple[float, float]:
         dt = max(0.0, t - self.t_seen)
@@ -308,6 +322,7 @@ class SafetySupervisor:
         self.persons: dict[int, UnseenPerson] = {}                           # step 4's memory, by map id
         self._scan: list[float] | None = None      # step 1b: headings still to look at (None: not begun)
         self.scan_done = p.scan_angle <= 0.0
+        self._giving_way = False             # the last decision was step 3c's
         self._evading: tuple | None = None   # step 3's last no-pass choice (EVADE_STICK): ("arc", v, w) or ("escape", heading)
 
     def observe_persons(self, persons: list[UnseenPerson], now: float, pose=None) -> None:
@@ -412,9 +427,59 @@ class SafetySupervisor:
             return self._poses[0][1]
         return None
 
+    def _app_stopped(self, traj, objects: list[SupervisedObject], extrapolate: bool = False):
+        """The trajectory as the lock-step app lets the robot run it (robot.ultrasonic_stop), or None where the
+        app would not step in: from the first point where the front ultrasonic range to a body (a mapped object,
+        a person where he is at that time; not the grown disc of one out of sight, whose body the sensor need not
+        meet) falls under ultrasonic_stop, the app gives v = min(0, 0.2 − v_now), w = 0: the robot brakes on its
+        heading and stands, whatever is commanded (a robot backing off a walker froze as he came within 0.5 m,
+        and he walked into it)."""
+        p = self.p
+        if p.ultrasonic_stop <= 0.0:
+            return None
+        t, x, y, th = traj
+        sx, sy = x + p.footprint * np.cos(th), y + p.footprint * np.sin(th)
+        near = np.zeros(len(t), dtype=bool)
+        for ob in objects:
+            if ob.reach is not None:
+                continue
+            ox, oy = ob.position(t, extrapolate)
+            dx, dy = ox - sx, oy - sy
+            d = np.hypot(dx, dy)
+            r = ob.radius
+            in_beam = (np.abs(wrap(np.arctan2(dy, dx) - th)) - np.arcsin(np.minimum(1.0, r / np.maximum(d, 1e-9)))
+                       <= p.ultrasonic_half_angle)
+            near |= (d <= r) | (in_beam & (d - r < p.ultrasonic_stop))
+        if not near.any():
+            return None
+        i = int(np.argmax(near))
+        if i + 1 >= len(t):
+            return None
+        dt_i = t[min(i + 1, len(t) - 1)] - t[max(i - 1, 0)]
+        v_i = float(np.hypot(x[min(i + 1, len(t) - 1)] - x[max(i - 1, 0)],
+                             y[min(i + 1, len(t) - 1)] - y[max(i - 1, 0)]) / dt_i) if dt_i > 0 else 0.0
+        ahead = 1.0 if (x[min(i + 1, len(t) - 1)] - x[i]) * math.cos(th[i]) \
+            + (y[min(i + 1, len(t) - 1)] - y[i]) * math.sin(th[i]) >= 0.0 else -1.0
+        tau = t[i:] - t[i]
+        s_brake = ahead * np.where(tau < v_i / p.decel, v_i * tau - 0.5 * p.decel * tau ** 2,
+                                   0.5 * v_i ** 2 / p.decel)
+        x, y, th = x.copy(), y.copy(), th.copy()
+        x[i:], y[i:], th[i:] = x[i] + s_brake * math.cos(th[i]), y[i] + s_brake * math.sin(th[i]), th[i]
+        return t, x, y, th
+
     def _min_clearance(self, traj, objects: list[SupervisedObject], extrapolate: bool = False
                        ) -> tuple[float, float, int]:
-        """(smallest clearance along the trajectory, clearance at its start, id of the closest object)."""
+        """(smallest clearance along the trajectory, clearance at its start, id of the closest object), the worse
+        of the trajectory as commanded and as the lock-step app's ultrasonic stop would cut it short (the sensor
+        may or may not meet what the map holds: both must keep clear)."""
+        best = self._clearance(traj, objects, extrapolate)
+        stopped = self._app_stopped(traj, objects, extrapolate)
+        if stopped is not None:
+            best = min(best, self._clearance(stopped, objects, extrapolate))
+        return best
+
+    def _clearance(self, traj, objects: list[SupervisedObject], extrapolate: bool = False
+                   ) -> tuple[float, float, int]:
         t, x, y, _ = traj
         best, start, best_id = math.inf, math.inf, 0
         for ob in objects:
@@ -446,7 +511,8 @@ class SafetySupervisor:
         v = p.v_evade if self._ground_seen(pose, p.v_evade, w, v_now, latency, now) else p.v_unseen
         return v, w
 
-    def _evasion(self, pose, v: float, w: float, v_now: float, objects: list[SupervisedObject], ahead: bool):
+    def _evasion(self, pose, v: float, w: float, v_now: float, objects: list[SupervisedObject], ahead: bool,
+                 hold: float | None = None):
         """Step 3's choice when no command passes (a person reaches the robot wherever it stops): the candidate
         with the most clearance, (candidate, trajectory, clearance, clearance at the start, object id); a
         candidate is ("arc", v, w) or ("escape", heading).  Each is judged as kept up until look_ahead (the check
@@ -462,7 +528,8 @@ class SafetySupervisor:
         more cautious, later candidate; the one chosen last time keeps EVADE_STICK of advantage (alternating arcs
         to the left and to the right backed off straight along the walker's line, with Prediction off)."""
         p = self.p
-        hold = EVADE_HOLD * p.look_ahead if ahead else p.look_ahead
+        if hold is None:
+            hold = EVADE_HOLD * p.look_ahead if ahead else p.look_ahead
         cands = ([("arc", v, w)] + [("arc", v * s, w * s) for s in SCALES]
                  + [("escape", 2.0 * math.pi * j / EVADE_HEADINGS) for j in range(EVADE_HEADINGS)]
                  + [("arc", -p.v_back, 0.0), ("arc", -p.v_back, 0.5 * p.w_look), ("arc", -p.v_back, -0.5 * p.w_look),
@@ -489,6 +556,7 @@ class SafetySupervisor:
                perception_up: float = math.inf, control_alive: bool = True, degraded: str = "",
                robot_cycle: float = 0.0) -> Decision:
         p = self.p
+        giving_way, self._giving_way = self._giving_way, False
         # a look-around once begun goes on while control is alive, whatever it asks meanwhile (its plan comes
         # and goes; left halfway, the robot stood at 56° to its way); a dead controller stops it
         moving = (cmd_v != 0.0 or cmd_w != 0.0
@@ -542,6 +610,7 @@ class SafetySupervisor:
 
         traj, clearance, start, oid = check(v, w)
         passing_found = True
+        last_evading = self._evading
         if not self._passes(clearance, start):
             first_clearance, first_id = clearance, oid
             # v and w scaled together (same arc, shorter stop), then the turn alone (a round footprint turning
@@ -571,8 +640,13 @@ class SafetySupervisor:
         # the stop plus a margin to a mapped object in the beam is refused, the turn kept (outside the zone the
         # app lets it turn, and the turn takes the object out of the beam).  Inside already, it is the app's to say
         # A turn that sweeps the beam onto a near object freezes it the same way: then it stands.
-        if (v > 0.0 or w != 0.0) and p.ultrasonic_stop > 0.0:
-            circles = [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects if ob.reach is None]
+        # (not while stepping out of a walker's way: that choice has judged where the app's stop would leave the
+        # robot already, markers included, and standing in his way is no way out)
+        if (v > 0.0 or w != 0.0) and p.ultrasonic_stop > 0.0 and passing_found:
+            # static objects only: a walker in the beam freezes the robot until he has walked on, and what that
+            # does to the clearance step 3 has judged already (_app_stopped)
+            circles = [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects
+                       if ob.reach is None and len(ob.t) == 1]
 
             def stop_range(tr):
                 _, tx, ty, tth = tr
@@ -594,10 +668,58 @@ class SafetySupervisor:
                     reason = (f"{at_stop:.2f} m of front range at the stop (the robot app stops under "
                               f"{p.ultrasonic_stop:.2f} m and then lets it neither drive nor turn): "
                               + ("turning only" if new_w != 0.0 else "standing"))
+        # 3c: giving way.  Standing (or turning in place) passes step 3 while a walker coming at the robot is more
+        # than look_ahead away; by the time nothing passes, stepping out of his line takes longer than he does
+        # to arrive (RRT*, Prediction off: no path while he blocks the way, the robot stood on his line from 1.6 m,
+        # backed off once he was 0.95 m away and froze in the app's ultrasonic stop).  So a robot that stands
+        # where a seen walker's track (extrapolated) runs through it within EVADE_HOLD × look_ahead steps out
+        # of his way, step 3's no-pass candidates judged as there, if one keeps further from everything than
+        # standing does
+        if passing_found and action != "look":
+            walkers = [ob for ob in objects if ob.reach is None and len(ob.t) > 1 and ob.label == "person"
+                       and _approach_speed(ob, pose) > APPROACH_MIN]
+            # and the tracks of walkers out of sight (step 4's memory; turning off a walker's line puts him out
+            # of the camera's view, and the map may drop him): his body on his track, not the growing disc
+            seen_ids = {ob.id for ob in objects}
+            hidden = ([replace(d, reach=None, predicted=True) for d in self.unseen_discs(now, pose)
+                       if d.id not in seen_ids and self.persons[d.id].predicted
+                       and self.persons[d.id].approach_speed(now, pose) > APPROACH_MIN] if self.scan_done else [])
+            walkers += hidden
+            if walkers:
+                # (judged further on while giving way already: a walker's speed estimate that wavers by 0.05 m/s
+                # put his arrival either side of the horizon from one command to the next, and the robot turned
+                # off his line and stood again by turns)
+                hold = GIVE_WAY_HOLD * p.look_ahead * (GIVE_WAY_KEEP if giving_way else 1.0)
+                stand = stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, hold)
+                walker_gap, _, wid = self._min_clearance(stand, walkers, extrapolate=True)
+                if walker_gap < p.margin and v != 0.0:
+                    # a move: judged as step 3's candidates are, kept up until look_ahead and then standing (a
+                    # plan that turned the robot back towards him, RRT* round his circle of the moment, passed
+                    # the 3-s check until nothing did)
+                    kept = stopping_trajectory(pose, v, w, v_now, p.look_ahead, p.decel, hold)
+                    kept_gap = self._min_clearance(kept, walkers, extrapolate=True)[0]
+                    walker_gap = min(walker_gap, kept_gap) if kept_gap < p.margin else p.margin
+                    base = self._min_clearance(kept, objects + hidden, extrapolate=True)[0]
+                else:
+                    base = self._min_clearance(stand, objects + hidden, extrapolate=True)[0]
+                if walker_gap < p.margin:
+                    self._evading = last_evading
+                    cand, e_traj, e_clear, _, _ = self._evasion(pose, v, w, v_now, objects + hidden, True, hold)
+                    if e_clear >= base + AWAY_MIN and cand != ("arc", v, w):
+                        v, w = self._command(cand, pose, v_now, latency, now)
+                        traj, clearance, oid, action = e_traj, e_clear, wid, "give_way"
+                        self._evading, self._giving_way = cand, True
+                        reason = (f"person {wid} walks into the robot ({walker_gap:.2f} m within {hold:.1f} s, "
+                                  f"standing or going on): stepping out of his way ({e_clear:.2f} m"
+                                  + (f", towards {math.degrees(wrap(cand[1])):+.0f}°)" if cand[0] == "escape"
+                                     else ")"))
+                    else:
+                        self._evading = None
         # 4: persons out of sight: look instead of driving into where one can be, or, standing (turning in place
         # included), instead of waiting where one could walk into the robot (not while stepping out of the way of
         # one it sees: step 3's evasion comes first)
-        discs = (self.unseen_discs(now, pose) if self.scan_done and (action != "slow" or passing_found) else [])
+        evading = (action == "slow" and not passing_found) or action == "give_way"
+        discs = (self.unseen_discs(now, pose) if self.scan_done and not evading else [])
         if discs:
             if v != 0.0:        # where the robot goes until it has stopped
                 tr = stopping_trajectory(pose, v, w, v_now, latency, p.decel)
@@ -658,6 +780,18 @@ class SafetySupervisor:
         return Decision(action, v, w, float(cmd_v), float(cmd_w), clearance, oid, dist, reason)
 
 
+def _approach_speed(ob: SupervisedObject, pose) -> float:
+    """How fast a moving object's track (its mean velocity over it) comes at the robot's position [m/s]."""
+    span = float(ob.t[-1] - ob.t[0])
+    if span <= 0.0:
+        return 0.0
+    dx, dy = pose[0] - float(ob.x[0]), pose[1] - float(ob.y[0])
+    d = math.hypot(dx, dy)
+    if d < 1e-6:
+        return 0.0
+    return ((float(ob.x[-1]) - float(ob.x[0])) * dx + (float(ob.y[-1]) - float(ob.y[0])) * dy) / (span * d)
+
+
 # ---- the supervisor's view of the pipeline's messages ------------------------------------------------------
 def _radius(params: SupervisorParams, label: str, extent: float) -> float:
     """An object's own radius, by the planner's rule (services.planning.obstacles.safety_radius less the robot's
@@ -709,6 +843,10 @@ class MapPersonVelocity:
             del self._hist[id_]
             self._tracked.pop(id_, None)
 
+    def tracked(self, id_: int) -> bool:
+        """His velocity is the tracking map's filter's (as good as Prediction's first step), not the 1-s fit."""
+        return id_ in self._tracked
+
     def velocity(self, id_: int) -> tuple[float, float]:
         if id_ in self._tracked:
             return self._tracked[id_]
@@ -734,7 +872,8 @@ def objects_from_map_obj(msg, params: SupervisorParams, now: float | None = None
             continue
         age = max(0.0, now - o.last_seen)
         t = np.array([0.0, params.look_ahead])
-        out.append(SupervisedObject(o.id, o.label, r, t, o.x + vx * (age + t), o.y + vy * (age + t)))
+        out.append(SupervisedObject(o.id, o.label, r, t, o.x + vx * (age + t), o.y + vy * (age + t),
+                                    predicted=velocity.tracked(o.id)))
     return out
 
 
@@ -771,8 +910,9 @@ def persons_from_map_obj(msg, t_obj, params: SupervisorParams,
             dt = pts[1].t - pts[0].t
             vel[tr.id] = ((pts[1].x - pts[0].x) / dt, (pts[1].y - pts[0].y) / dt)
     own = velocity.velocity if velocity is not None else (lambda _id: (0.0, 0.0))
+    tracked = velocity.tracked if velocity is not None else (lambda _id: False)
     return [UnseenPerson(o.id, float(o.last_seen), float(o.x), float(o.y), *vel.get(o.id, own(o.id)),
-                         _radius(params, o.label, o.radius), predicted=o.id in vel)
+                         _radius(params, o.label, o.radius), predicted=o.id in vel or tracked(o.id))
             for o in msg.objects if o.label == "person"]
 
 

@@ -7,7 +7,9 @@ It serves base_port+0..+5 (original-system.md §d) in one of two app loops (robo
   +4 and +3, block on the 8-byte command (+0, one recv()), apply the app's rules, sleep 0.1 s.  Reads and sends
   block without a timeout, as the app's do; meanwhile the base drives on (physics on its own thread).  The
   app's rules: a command with |w| >= 2 rad/s is ignored (the base keeps the last one); under 0.5 m of front
-  ultrasonic range (mean of the last three readings) v becomes min(0, 0.2 - v) and w 0.  A short read (a frame
+  ultrasonic range (mean of the last three readings) v becomes min(0, 0.2 - v_now) and w 0, v_now the base's
+  measured speed (original-system.md §c.6: a brake, whatever was asked: a robot under 0.2 m/s stands, one faster
+  is sent backwards by the excess, and none backs away or turns).  A short read (a frame
   the PC split) is decoded as the app would, zero-filled, and counted: the app never finds the framing again.
 * stream: the image every 0.1 s and odometry every 0.05 s whatever the PC does (each client has its own
   threads; a slow image reader loses frames in a one-frame mailbox, its kernel send buffer bounded to one
@@ -406,7 +408,7 @@ class SimRobot:
             self._execute((0.0, 0.0))
             return
         if sum(self._ultrasonic) / len(self._ultrasonic) < self.cfg.robot.ultrasonic_stop:   # the app's safeControl
-            ruled = (min(0.0, 0.2 - v), 0.0)
+            ruled = (min(0.0, 0.2 - self.world.robot.v), 0.0)      # v_now: the base's speed, not the command
             if ruled != (v, w):             # counted when the rule changed the command (reversing included)
                 self.app["ultrasonic_stops"] += 1
             v, w = ruled

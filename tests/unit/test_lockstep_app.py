@@ -124,16 +124,38 @@ def test_the_apps_rules_w_ignored_refused_commands_and_ultrasonic_stop(app):
     pc.socks[lp.PORT_CMD].sendall(lp.encode_cmd(0.0, 0.0))
 
 
-def test_under_half_a_metre_of_ultrasonic_range_the_app_refuses_to_drive_forward(app):
+def test_under_half_a_metre_of_ultrasonic_range_the_app_lets_the_robot_neither_drive_nor_turn(app):
     # an object 0.7 m ahead of the centre: 0.7 - 0.25 (sensor on the footprint) - 0.1 (its radius) = 0.35 m
     robot, pc = app(objects=[StaticObject(x=0.7, y=0.0, radius=0.1)])
     for _ in range(4):                                # three readings make the mean
         pc.cycle(lp.encode_cmd(0.1, 0.4))
     assert robot.app["ultrasonic_stops"] >= 1
-    assert robot.command == pytest.approx((0.0, 0.0))            # min(0, 0.2 - 0.1), w = 0
+    assert robot.command == pytest.approx((0.0, 0.0))            # min(0, 0.2 - v_now) with v_now 0, w = 0
     assert robot.world.ultrasonic(0.25, 0.26, 1.5) == pytest.approx(0.35, abs=0.03)
-    pc.cycle(lp.encode_cmd(0.5, 0.0))
-    assert wait_until(lambda: robot.command == pytest.approx((-0.3, 0.0)))   # 0.5 forward: min(0, 0.2 - 0.5) = -0.3
+    for cmd in ((0.5, 0.0), (-0.3, 0.0), (0.0, 1.0)):           # nor ahead, nor back, nor a turn (§c.6: v_now)
+        stops = robot.app["ultrasonic_stops"]
+        pc.cycle(lp.encode_cmd(*cmd))
+        assert wait_until(lambda: robot.app["ultrasonic_stops"] == stops + 1), cmd
+        assert robot.command == pytest.approx((0.0, 0.0)), cmd
+
+
+def test_driving_into_the_ultrasonic_zone_the_app_brakes_by_the_excess_over_0_2_m_per_s(app):
+    """min(0, 0.2 - v_now): a base faster than 0.2 m/s when the range drops under 0.5 m is sent backwards by the
+    excess (a hard brake), then stands."""
+    robot, pc = app(objects=[StaticObject(x=1.6, y=0.0, radius=0.1)])
+    sent_back, t_end = [], time.monotonic() + 8.0
+    while time.monotonic() < t_end and not sent_back:
+        pc.cycle(lp.encode_cmd(0.45, 0.0))
+        if robot.command[0] < 0.0:
+            sent_back.append((robot.command, robot.world.robot.v))
+    assert sent_back, "the base was never sent backwards"
+    (v_cmd, w_cmd), _ = sent_back[0]
+    assert w_cmd == 0.0 and -0.25 - 1e-6 <= v_cmd < 0.0      # 0.2 - v_now, v_now at most the 0.45 asked
+    ranges = []
+    for _ in range(8):          # asked on, it creeps in and out of the zone's edge (the app's own behaviour)
+        pc.cycle(lp.encode_cmd(0.45, 0.0))
+        ranges.append(robot.world.ultrasonic(0.25, 0.26, 1.5))
+    assert 0.2 < min(ranges) < 0.5                                   # braked short of the object
 
 
 def test_a_frame_split_by_the_pc_is_read_as_the_app_reads_it(app):

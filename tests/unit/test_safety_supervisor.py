@@ -370,15 +370,16 @@ def test_evading_a_walker_out_of_sight_is_not_turned_back_towards_him():
 def test_a_hidden_walker_coming_at_the_standing_robot_is_stepped_away_from_not_waited_for():
     """A walker 3 m ahead came at 0.8 m/s and has been out of sight for 0.7 s (hidden behind another person, in
     front of the robot).  Standing to look for him leaves the robot on his track: it steps out of his way,
-    whatever control asks (here: stand), and does not turn back to look the tick after."""
+    whatever control asks (here: stand; step 3c or step 4, whichever comes first), and does not turn back to look
+    the tick after."""
     sup, now = warmed()
     sup.observe_persons([person_seen(3, 3.0, 0.05, now, vx=-0.8)], now, (0.0, 0.0, 0.0))
     late = now + 0.7
     sup.observe_persons([], late, (0.0, 0.0, 0.0))
     d = sup.update(0.0, 0.0, state(), [], late, 0.05)
-    assert d.action == "slow" and (d.v, d.w) != (0.0, 0.0) and "out of his way" in d.reason, d
+    assert d.action in ("slow", "give_way") and (d.v, d.w) != (0.0, 0.0) and "out of his way" in d.reason, d
     again = sup.update(0.0, 0.0, state(), [], late + 0.05, 0.05)
-    assert again.action == "slow" and (again.v, again.w) == (d.v, d.w), again
+    assert again.action == d.action and (again.v, again.w) == (d.v, d.w), again
     # one who stood when last seen is looked for (where he is now is unknown)
     sup, now = warmed()
     sup.observe_persons([person_seen(3, 1.0, 0.05, now)], now, (0.0, 0.0, 0.0))
@@ -589,3 +590,52 @@ def test_a_turn_that_sweeps_the_ultrasonic_beam_onto_a_near_object_is_refused():
     assert d.action == "ultrasonic" and (d.v, d.w) == (0.0, 0.0) and "standing" in d.reason
     d = sup.update(0.0, -1.0, state(), marker, now + 0.05, 0.05)
     assert d.action == "pass" and d.w == -1.0
+
+
+def walker_at(id_, x0, y0, vx, vy, horizon=None):
+    """A seen person walking at (vx, vy) from (x0, y0), over the map's prediction horizon (look_ahead)."""
+    t = np.array([0.0, P.look_ahead if horizon is None else horizon])
+    return SupervisedObject(id_, "person", 0.25, t, x0 + vx * t, y0 + vy * t)
+
+
+def test_standing_in_a_walkers_way_the_robot_steps_aside_before_he_is_look_ahead_away():
+    """Issue 13, RRT* head-on: with no path (he blocks it), control asks the robot to stand; standing passes the
+    3-s check while he is 1.6 m out at 0.25 m/s, and by the time it fails, stepping out of his line takes longer
+    than he does to arrive.  Standing where his track runs through it within GIVE_WAY_HOLD × look_ahead, the robot
+    gives way: it turns off his line (and drives off, once facing away), ending further from him than standing."""
+    sup, now = warmed()
+    walker = walker_at(1, 1.9, 0.05, -0.25, 0.0)              # 1.4 m from the footprint: 5.6 s away
+    d = sup.update(0.0, 0.0, state(), [walker], now, 0.05)
+    assert d.action == "give_way" and (d.v, d.w) != (0.0, 0.0), d
+    assert "stepping out of his way" in d.reason
+    # kept up, it leaves his line: facing the escape heading, it drives off before he arrives (5.6 s)
+    pose, t = (0.0, 0.0, 0.0), now
+    for _ in range(90):                                           # 4.5 s of 0.05-s commands, integrated
+        d = sup.update(0.0, 0.0, state(pose), [walker_at(1, 1.9 - 0.25 * (t - now), 0.05, -0.25, 0.0)], t, 0.05)
+        pose = (pose[0] + d.v * math.cos(pose[2]) * 0.05, pose[1] + d.v * math.sin(pose[2]) * 0.05,
+                pose[2] + d.w * 0.05)
+        t += 0.05
+    # off his line by more than the two bodies' radii and the margin: he walks past the footprint
+    assert abs(pose[1] - 0.05) > 0.5 + P.margin, pose
+
+
+def test_no_giving_way_to_a_walker_who_passes_by_walks_away_or_stands():
+    sup, now = warmed()
+    for person in (walker_at(1, 2.1, 1.2, -0.25, 0.0),         # his line passes 1.2 m beside the robot
+                   walker_at(1, 1.5, 0.0, 0.25, 0.0),          # walking away along the robot's axis
+                   walker_at(1, 0.9, 0.0, 0.0, 0.0)):          # standing 0.4 m ahead of the footprint
+        d = sup.update(0.0, 0.0, state(), [person], now, 0.05)
+        assert d.action == "pass" and (d.v, d.w) == (0.0, 0.0), (person, d)
+        now += 0.05
+
+
+def test_a_move_back_into_a_walkers_way_is_given_way_to_and_one_away_from_him_passes():
+    """RRT* (Prediction off) plans round a walker's circle of the moment: the plan turned the robot back towards
+    him and passed the 3-s check until nothing did.  A move that, kept up and then standing, lets him walk into
+    the robot, as standing would, is replaced by a way out of his line; driving away from one who follows passes."""
+    sup, now = warmed()
+    d = sup.update(0.1, -0.4, state(v=0.1), [walker_at(1, 1.9, 0.05, -0.25, 0.0)], now, 0.05)
+    assert d.action == "give_way" and (d.v, d.w) != (0.1, -0.4), d
+    sup, now = warmed((0.0, 0.0, math.pi))
+    d = sup.update(0.25, 0.0, state((0.0, 0.0, math.pi), v=0.25), [walker_at(1, 1.9, 0.05, -0.2, 0.0)], now, 0.05)
+    assert d.action == "pass" and (d.v, d.w) == (0.25, 0.0), d
