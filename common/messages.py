@@ -252,6 +252,9 @@ class SafetyDecision(Message):
     object_id: int = 0            # the object that limited the command (map id; negative: a p_obj slot; 0: none)
     stop_distance: NonNeg = 0.0   # [m] the robot travels before standing still with the sent command
     reason: str = Field("", max_length=MAX_REASON_LEN)
+    held: bool = False            # added by issue 13: an object or person (where the map has it now) is under
+    #                               robot.ultrasonic_stop of front range: the lock-step app holds the robot whatever
+    #                               is sent
 
 
 # ---- wire format -------------------------------------------------------------------------------------------

@@ -67,7 +67,9 @@ class RunSummary(BaseModel):
       stopped at the goal), or the simulator left no truth.json;
     * goal_reached: the simulator saw the robot stop at the goal;
     * blocked: not at the goal, standing still (STILL_WINDOW), and the planner's `path` status has been
-      no_path without a break for at least BLOCKED_WINDOW s at the end of the run (no_path_for);
+      no_path without a break for at least BLOCKED_WINDOW s at the end of the run (no_path_for), or the safety
+      supervisor's decisions have said `held` (the lock-step app's ultrasonic stop holds the robot whatever
+      is sent) as long (held_for);
     * timeout: duration_max passed otherwise; interrupted: the simulator was stopped otherwise.
     A blocked run ends early (pillars.system.run.EARLY_STOP_AFTER; stopped_early), not at duration_max."""
     model_config = ConfigDict(extra="forbid")
@@ -81,6 +83,7 @@ class RunSummary(BaseModel):
     #                                            (markers, persons, distractors; None: the world has none)
     final_goal_distance: float | None = None   # robot centre to the goal at the end [m] (None: no truth)
     no_path_for: float = 0.0           # pipeline s of unbroken no_path at the end of the run
+    held_for: float = 0.0              # pipeline s of unbroken `held` safety decisions at the end (added)
     stopped_early: bool = False        # the runner ended the run because it was blocked
     cpu_share: dict[str, float] = Field(default_factory=dict)     # process -> share of one core
     died: list[str] = Field(default_factory=list)
@@ -107,7 +110,7 @@ def load_summary(run_dir: str | Path) -> RunSummary:
         raise RunFileError(f"{path}: not a valid summary.json: {e}") from None
 
 
-SERIES_TOPICS = ("x_v", "path", "control_cmds", "map_obj", "t_obj", "p_obj")
+SERIES_TOPICS = ("x_v", "path", "control_cmds", "map_obj", "t_obj", "p_obj", "safety")
 
 
 class RunSeries(BaseModel):
@@ -120,6 +123,7 @@ class RunSeries(BaseModel):
     map_obj: list[m.MapObj] = Field(default_factory=list)
     t_obj: list[m.TObj] = Field(default_factory=list)
     p_obj: list[m.PObj] = Field(default_factory=list)
+    safety: list[m.SafetyDecision] = Field(default_factory=list)
 
     @classmethod
     def from_messages(cls, messages: dict[str, list[m.Message]]) -> "RunSeries":
@@ -219,12 +223,23 @@ def no_path_since(paths: list[m.Path], t_end: float, gap_max: float = PATH_GAP_M
     message's) without a break up to t_end: the stamp of the first of the trailing no_path messages (stamps up to
     t_end), with no two of them, nor the last and t_end, more than gap_max apart.  None: the last message before
     t_end is not no_path, or the planner fell silent."""
-    stamps = sorted((p.header.stamp, blocked_status(p)) for p in paths if p.header.stamp <= t_end + 1e-9)
-    if not stamps or stamps[-1][1] != "no_path" or t_end - stamps[-1][0] > gap_max:
+    return _trailing_since([(p.header.stamp, blocked_status(p)) for p in paths], "no_path", t_end, gap_max)
+
+
+def held_since(decisions: list[m.SafetyDecision], t_end: float, gap_max: float = PATH_GAP_MAX) -> float | None:
+    """As no_path_since, for the safety supervisor's decisions that say `held` (the map puts an object under the
+    lock-step app's ultrasonic stop: the app holds the robot whatever is sent)."""
+    return _trailing_since([(d.header.stamp, "held" if d.held else "free") for d in decisions], "held", t_end,
+                           gap_max)
+
+
+def _trailing_since(stamped: list[tuple[float, str]], status: str, t_end: float, gap_max: float) -> float | None:
+    stamps = sorted(q for q in stamped if q[0] <= t_end + 1e-9)
+    if not stamps or stamps[-1][1] != status or t_end - stamps[-1][0] > gap_max:
         return None
     since = stamps[-1][0]
-    for t, status in reversed(stamps[:-1]):
-        if status != "no_path" or since - t > gap_max:
+    for t, st in reversed(stamps[:-1]):
+        if st != status or since - t > gap_max:
             break
         since = t
     return since
@@ -240,6 +255,7 @@ class OutcomeFacts:
     final_goal_distance: float | None
     no_path_for: float                 # pipeline s of unbroken no_path at the end (0: none)
     still: bool                        # standing still over the trace's last STILL_WINDOW s
+    held_for: float = 0.0              # pipeline s of unbroken `held` safety decisions at the end (0: none)
 
 
 def standing_still(truth: Truth, window: float = STILL_WINDOW) -> bool:
@@ -261,14 +277,17 @@ def run_outcome(truth: Truth | None, series: RunSeries) -> OutcomeFacts:
     t_end = truth.t0_pipeline + truth.duration      # the trace's end on the pipeline clock (message stamps)
     since = no_path_since(series.path, t_end)
     no_path_for = round(t_end - since, 3) if since is not None else 0.0
+    held = held_since(series.safety, t_end)
+    held_for = round(t_end - held, 3) if held is not None else 0.0
     still = standing_still(truth)
     n = len(truth.collisions)
     if n:
         outcome: Outcome = "failed"
     elif reached:
         outcome = "goal_reached"
-    elif still and no_path_for >= BLOCKED_WINDOW:
+    elif still and max(no_path_for, held_for) >= BLOCKED_WINDOW:
         outcome = "blocked"
     else:
         outcome = truth.outcome
-    return OutcomeFacts(outcome, reached, n, min_clearance(truth), truth.final_goal_distance, no_path_for, still)
+    return OutcomeFacts(outcome, reached, n, min_clearance(truth), truth.final_goal_distance, no_path_for, still,
+                        held_for)

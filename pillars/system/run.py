@@ -36,11 +36,12 @@ assert EARLY_STOP_AFTER > BLOCKED_WINDOW
 
 
 class BlockedWatch:
-    """Live view of the blocked condition from the bus (`path` and `x_v`), for ending a blocked run early.
+    """Live view of the blocked condition from the bus (`path`, `safety` and `x_v`), for ending a blocked run early.
 
     blocked_for(now): pipeline seconds for which the planner has reported no_path without a break (messages at
     most PATH_GAP_MAX apart, the newest at most PATH_GAP_MAX old) while the estimated state said the robot
-    stands still (|v| < V_STILL, |w| < W_STILL); 0 when not blocked.  Only a hint to stop: the outcome is
+    stands still (|v| < V_STILL, |w| < W_STILL); 0 when not blocked; held_for(now) the same for the safety
+    supervisor's decisions that say `held` (the lock-step app's ultrasonic stop holds the robot).  Only a hint to stop: the outcome is
     decided afterwards from the recording and truth.json (pillars.system.artifacts.run_outcome).
 
     moving_for(now): pipeline seconds for which every x_v said "moving" (for killing a process while the robot
@@ -53,6 +54,8 @@ class BlockedWatch:
         self._still_since: float | None = None       # stamp from which every x_v said "still"
         self._last_xv: float | None = None
         self._moving_since: float | None = None      # stamp from which every x_v said "not still"
+        self._held_since: float | None = None        # stamp of the first `held` of the current unbroken run
+        self._last_safety: float | None = None
 
     def on_path(self, msg: m.Path) -> None:
         t = msg.header.stamp
@@ -64,6 +67,17 @@ class BlockedWatch:
             elif self._no_path_since is None or t - self._last_path > PATH_GAP_MAX:
                 self._no_path_since = t
             self._last_path = t
+
+    def on_safety(self, msg: m.SafetyDecision) -> None:
+        t = msg.header.stamp
+        with self._lock:
+            if self._last_safety is not None and t < self._last_safety:
+                return
+            if not msg.held:
+                self._held_since = None
+            elif self._held_since is None or t - self._last_safety > PATH_GAP_MAX:
+                self._held_since = t
+            self._last_safety = t
 
     def on_x_v(self, msg: m.XV) -> None:
         t = msg.header.stamp
@@ -95,6 +109,15 @@ class BlockedWatch:
                 return 0.0                           # a silent planner or estimator is not "blocked"
             return max(0.0, now - max(self._no_path_since, self._still_since))
 
+    def held_for(self, now: float) -> float:
+        """As blocked_for, for the safety supervisor's decisions that say `held` (the app's ultrasonic stop)."""
+        with self._lock:
+            if self._held_since is None or self._still_since is None:
+                return 0.0
+            if now - self._last_safety > PATH_GAP_MAX or now - self._last_xv > PATH_GAP_MAX:
+                return 0.0
+            return max(0.0, now - max(self._held_since, self._still_since))
+
 
 def _open_watch(cfg: PillarsConfig, clock: Clock, endpoint: str, credentials_dir: str | None = None):
     """(bus, BlockedWatch) subscribed to path and x_v; (None, None) if the bus cannot be opened (then the run
@@ -105,6 +128,7 @@ def _open_watch(cfg: PillarsConfig, clock: Clock, endpoint: str, credentials_dir
         bus = Bus(open_client(endpoint, OBSERVER, credentials_dir), cfg.namespace, "pillars_run", clock)
         bus.subscribe("path", watch.on_path)
         bus.subscribe("x_v", watch.on_x_v)
+        bus.subscribe("safety", watch.on_safety)
     except Exception as e:          # the watch is an optimisation: the run goes on without it
         log.warning("no blocked watch (%s): a blocked run ends by duration_max", e)
         return None, None
@@ -150,6 +174,9 @@ class RunResult:
         if self.no_path_for > 0:
             lines.append(f"no path for    {self.no_path_for:.1f} s at the end"
                          + (" (run ended early: blocked)" if self.stopped_early else ""))
+        if self.summary_data.held_for > 0:
+            lines.append(f"held           {self.summary_data.held_for:.1f} s at the end by the robot app's "
+                         "ultrasonic stop" + (" (run ended early: blocked)" if self.stopped_early else ""))
         if self.cpu:
             lines.append("cpu share      " + ", ".join(f"{k} {v * 100:.0f}%" for k, v in self.cpu.items()))
         if self.died:
@@ -345,8 +372,10 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
         while sim.alive() and time.monotonic() < wall_limit:
             time.sleep(0.25)
             cpu.update(launcher.cpu_report())
-            if stop_when_blocked and watch is not None and watch.blocked_for(clock.now()) >= EARLY_STOP_AFTER:
-                log.warning("blocked for %.0f s (no path, robot still): ending the run", EARLY_STOP_AFTER)
+            if stop_when_blocked and watch is not None and max(watch.blocked_for(clock.now()),
+                                                               watch.held_for(clock.now())) >= EARLY_STOP_AFTER:
+                log.warning("blocked for %.0f s (no path, or held by the app's ultrasonic stop; robot still): ending "
+                            "the run", EARLY_STOP_AFTER)
                 stopped_early = True
                 launcher.stop("loomo_sim")      # SIGTERM: the simulator writes truth.json and exits
                 break
@@ -399,7 +428,8 @@ def run_scenario(scenario_path: str, out_dir: Path | None = None, rate: float = 
     summary = RunSummary(
         scenario=scn.name, outcome=facts.outcome, goal_reached=facts.goal_reached, collisions=facts.collisions,
         path_length=truth.path_length if truth else 0.0, duration=duration, min_clearance=facts.min_clearance,
-        final_goal_distance=facts.final_goal_distance, no_path_for=facts.no_path_for, stopped_early=stopped_early,
+        final_goal_distance=facts.final_goal_distance, no_path_for=facts.no_path_for, held_for=facts.held_for,
+        stopped_early=stopped_early,
         cpu_share={k: c / max(w, 1e-9) for k, (c, w) in cpu.items()}, died=died, restarts=dict(supervisor.restarts),
         clock_rate=rate, loops=loops,
         recording=str(rec_path.relative_to(out_dir) if rec_path.is_relative_to(out_dir) else rec_path.resolve()))

@@ -307,7 +307,8 @@ class LoomoGateway:
             self._safety_last = (d.action, now)
         self._pub_safety.publish(stamp=now, action=d.action, v=d.v, w=d.w, cmd_v=d.cmd_v, cmd_w=d.cmd_w,
                                  clearance=d.clearance if math.isfinite(d.clearance) else None,
-                                 object_id=d.object_id, stop_distance=d.stop_distance, reason=d.reason[:160])
+                                 object_id=d.object_id, stop_distance=d.stop_distance, reason=d.reason[:160],
+                                 held=d.held)
         return d
 
     def tick(self, now: float | None = None) -> tuple[float, float] | None:

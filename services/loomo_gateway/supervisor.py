@@ -38,6 +38,8 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    range to a body the app brakes and lets the robot neither drive nor turn), the worse of the two.
 3b. The app's ultrasonic stop (robot.ultrasonic_stop): forward motion or a turn that ends nearer than it plus
    ultrasonic_margin to a static object in the beam is refused ("ultrasonic"): inside, the robot stays for good.
+   Every decision says whether the map puts a body inside already (`held`: the app holds the robot whatever is sent;
+   a run held for good ends `blocked`, not at duration_max).
 3c. Giving way.  Where a seen walker's track (a tracker's velocity, extrapolated), or the remembered one of a
    walker out of sight, runs through the robot within GIVE_WAY_HOLD × look_ahead both standing and going on with
    the command (kept up until look_ahead, then standing): step 3's no-pass candidates, if one keeps further from
@@ -81,6 +83,7 @@ from common.config import GatewayConfig, RobotConfig, SafetyConfig
 from common.geometry import front_range, wrap
 from common.messages import PERSON_WIDTH_RATIO
 
+STAYS_SPREAD = 0.05                  # [m] an object whose predicted points spread less than this stays where it is
 APPROACH_MIN = 0.1                   # [m/s] a person out of sight behind the robot is checked if he walks at it
 SCAN_TOLERANCE = 0.1                 # [rad] a look-around heading counts as reached within this
 SCALES = (0.75, 0.5, 0.25)          # v, w scalings tried when a command fails the stopping check
@@ -154,6 +157,7 @@ class Decision:
     object_id: int = 0               # the object that limited the command (0: none)
     stop_distance: float = 0.0       # [m] travelled before standing still, for the sent command
     reason: str = ""
+    held: bool = False               # a body (where it is now) is under ultrasonic_stop of front range
 
 
 _SAFETY = SafetyConfig()     # the defaults below are the configuration's (common/config.py SafetyConfig)
@@ -555,6 +559,17 @@ class SafetySupervisor:
                objects_age: float | None, perception_age: float | None = 0.0,
                perception_up: float = math.inf, control_alive: bool = True, degraded: str = "",
                robot_cycle: float = 0.0) -> Decision:
+        d = self._update(cmd_v, cmd_w, state, objects, now, objects_age, perception_age, perception_up,
+                         control_alive, degraded, robot_cycle)
+        if self.p.ultrasonic_stop > 0.0 and state is not None:
+            # every body where it is now (the sensor meets a person too)
+            circles = [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects if ob.reach is None]
+            d.held = bool(_front_ranges(state[0], state[1], state[2], circles, self.p)[0] < self.p.ultrasonic_stop)
+        return d
+
+    def _update(self, cmd_v: float, cmd_w: float, state, objects: list[SupervisedObject], now: float,
+                objects_age: float | None, perception_age: float | None, perception_up: float,
+                control_alive: bool, degraded: str, robot_cycle: float) -> Decision:
         p = self.p
         giving_way, self._giving_way = self._giving_way, False
         # a look-around once begun goes on while control is alive, whatever it asks meanwhile (its plan comes
@@ -642,16 +657,19 @@ class SafetySupervisor:
         # A turn that sweeps the beam onto a near object freezes it the same way: then it stands.
         # (not while stepping out of a walker's way: that choice has judged where the app's stop would leave the
         # robot already, markers included, and standing in his way is no way out)
-        if (v > 0.0 or w != 0.0) and p.ultrasonic_stop > 0.0 and passing_found:
-            # static objects only: a walker in the beam freezes the robot until he has walked on, and what that
-            # does to the clearance step 3 has judged already (_app_stopped)
+        if (v != 0.0 or w != 0.0) and p.ultrasonic_stop > 0.0 and passing_found:
+            # objects that stay where they are only (t_obj predicts the markers too, standing): a walker in the
+            # beam freezes the robot until he has walked on, and what that does to the clearance step 3 has
+            # judged already (_app_stopped)
             circles = [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects
-                       if ob.reach is None and len(ob.t) == 1]
+                       if ob.reach is None and _stays(ob)]
 
             def stop_range(tr):
+                # the nearest the beam comes to a mapped object along the way, not only where the robot stops:
+                # an arc that turned the beam off a marker by its end passed and drove through the zone on the
+                # way, and the app held the robot there (small_markers)
                 _, tx, ty, tth = tr
-                return front_range((float(tx[-1]), float(ty[-1]), float(tth[-1])), p.footprint,
-                                   p.ultrasonic_half_angle, p.ultrasonic_range, circles)
+                return float(np.min(_front_ranges(tx, ty, tth, circles, p)))
             zone = p.ultrasonic_stop + p.ultrasonic_margin
             now_range = front_range(pose, p.footprint, p.ultrasonic_half_angle, p.ultrasonic_range, circles)
             at_stop = stop_range(traj)
@@ -778,6 +796,24 @@ class SafetySupervisor:
         _, x, y, _ = traj
         dist = float(np.sum(np.hypot(np.diff(x), np.diff(y)))) if len(x) > 1 else 0.0
         return Decision(action, v, w, float(cmd_v), float(cmd_w), clearance, oid, dist, reason)
+
+
+def _stays(ob: SupervisedObject) -> bool:
+    return len(ob.t) == 1 or (float(np.ptp(ob.x)) <= STAYS_SPREAD and float(np.ptp(ob.y)) <= STAYS_SPREAD)
+
+
+def _front_ranges(x, y, th, circles, p: "SupervisorParams") -> np.ndarray:
+    """common.geometry.front_range at every pose of a trajectory (x, y, th arrays), vectorised."""
+    x, y, th = np.atleast_1d(x), np.atleast_1d(y), np.atleast_1d(th)
+    sx, sy = x + p.footprint * np.cos(th), y + p.footprint * np.sin(th)
+    best = np.full(len(x), float(p.ultrasonic_range))
+    for cx, cy, r in circles:
+        dx, dy = cx - sx, cy - sy
+        d = np.hypot(dx, dy)
+        in_beam = (np.abs(wrap(np.arctan2(dy, dx) - th)) - np.arcsin(np.minimum(1.0, r / np.maximum(d, 1e-9)))
+                   <= p.ultrasonic_half_angle)
+        best = np.where(d <= r, 0.0, np.where(in_beam, np.minimum(best, d - r), best))
+    return best
 
 
 def _approach_speed(ob: SupervisedObject, pose) -> float:

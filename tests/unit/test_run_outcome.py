@@ -181,3 +181,31 @@ def test_waiting_for_a_walker_is_not_blocked():
         watch.on_x_v(m.XV(header=m.Header(stamp=T0 + t, seq=0, source="estimation", frame="world"),
                           x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0))
     assert watch.blocked_for(T0 + 30.0) == 0.0
+
+
+def _safety(stamp, held):
+    return m.SafetyDecision(header=m.Header(stamp=stamp, seq=0, source="loomo_gateway", frame="base_link",
+                                            valid=True), action="pass", v=0.2, w=0.0, cmd_v=0.2, cmd_w=0.0,
+                            held=held)
+
+
+def test_held_by_the_apps_ultrasonic_stop_for_the_window_is_blocked_and_the_watch_sees_it():
+    """A robot that starts inside the lock-step app's ultrasonic stop (mixed_sizes: a marker 0.4 m ahead) has a
+    plan and is held whatever is sent: decisions saying `held` for BLOCKED_WINDOW with the robot still end `blocked`, not
+    at duration_max; a held spell the robot got out of is not."""
+    plans = _series(("rrt", 0, 30.0))
+    held = RunSeries(path=plans.path, safety=[_safety(T0 + t, bool(t >= 20.0))
+                                              for t in np.arange(0.0, 30.0 + 1e-9, 0.05)])
+    f = run_outcome(_truth(), held)
+    assert f.outcome == "blocked" and f.no_path_for == 0.0 and f.held_for == pytest.approx(10.0, abs=0.06)
+    over = RunSeries(path=plans.path, safety=[_safety(T0 + t, bool(t < 25.0))
+                                              for t in np.arange(0.0, 30.0 + 1e-9, 0.05)])
+    assert run_outcome(_truth(), over).outcome != "blocked"
+    w = BlockedWatch()
+    for i in range(200):
+        t = 0.05 * i
+        w.on_safety(_safety(t, bool(t >= 2.0)))
+        w.on_x_v(_xv(t, 0.0))
+    assert w.held_for(9.95) == pytest.approx(7.95) and w.blocked_for(9.95) == 0.0
+    w.on_safety(_safety(10.0, False))
+    assert w.held_for(10.0) == 0.0

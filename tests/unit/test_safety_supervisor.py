@@ -88,7 +88,10 @@ def test_brakes_for_a_person_predicted_to_cross_the_path():
 
 
 def test_a_robot_already_too_close_may_back_off_or_turn_but_not_approach():
+    # (a robot without the lock-step app's ultrasonic stop, as the stream simulator: with it, the app holds this
+    # robot, 0.03 m of front range from the marker, whatever is sent: see ..._a_decision_says_held)
     sup, now = warmed()
+    sup.p = replace(P, ultrasonic_stop=0.0)
     near = static(3, 0.40, 0.0)                                # clearance 0.03 < margin
     assert sup.update(0.3, 0.0, state(), [near], now, 0.05).action == "stop"
     assert sup.update(-0.1, 0.0, state(), [near], now, 0.05).action == "pass"
@@ -639,3 +642,46 @@ def test_a_move_back_into_a_walkers_way_is_given_way_to_and_one_away_from_him_pa
     sup, now = warmed((0.0, 0.0, math.pi))
     d = sup.update(0.25, 0.0, state((0.0, 0.0, math.pi), v=0.25), [walker_at(1, 1.9, 0.05, -0.2, 0.0)], now, 0.05)
     assert d.action == "pass" and (d.v, d.w) == (0.25, 0.0), d
+
+
+def test_inside_the_apps_ultrasonic_stop_a_decision_says_held():
+    """A robot that starts 0.4 m of front range from a marker (mixed_sizes) is held by the lock-step app whatever
+    is sent; every decision says so (`held`), whatever else it decides, so that a run held for good can end
+    `blocked`; out of the zone it does not."""
+    sup, now = warmed()
+    marker = static(1, 0.25 + 0.4 + 0.15, 0.0, r=0.15)              # 0.40 m from the sensor to its surface
+    for cmd in ((0.0, 0.8), (-0.1, 0.0), (0.2, 0.0)):
+        d = sup.update(*cmd, state(), [marker], now, 0.05)
+        assert d.held, d
+        now += 0.05
+    far = static(1, 0.25 + 0.7 + 0.15, 0.0, r=0.15)
+    assert not sup.update(0.0, 0.8, state(), [far], now, 0.05).held
+
+
+def test_an_arc_that_turns_the_beam_off_a_marker_by_its_end_is_still_kept_out_of_the_zone():
+    """small_markers: the stop check of step 3b looked at the front range where the robot stops only; an arc that
+    turned the beam off a marker by its end passed, drove into the app's ultrasonic zone on the way, and the app
+    held the robot there for good.  The nearest the beam comes along the way counts: the drive is refused, the
+    turn kept."""
+    from common.geometry import front_range
+    sup, now = warmed()
+    marker = static(1, 0.92, 0.13, r=0.1)                       # 0.58 m of front range, near the beam's edge
+    _, x, y, th = stopping_trajectory((0.0, 0.0, 0.0), 0.25, -0.9, 0.25, P.latency, P.decel, P.look_ahead)
+    circles = [(0.92, 0.13, 0.1)]
+    assert front_range((x[-1], y[-1], th[-1]), P.footprint, P.ultrasonic_half_angle, 1.5, circles) == 1.5
+    assert min(front_range(q, P.footprint, P.ultrasonic_half_angle, 1.5, circles) for q in zip(x, y, th)) < 0.6
+    d = sup.update(0.25, -0.9, state(v=0.25), [marker], now, 0.05)
+    assert d.action == "ultrasonic" and (d.v, d.w) == (0.0, -0.9), d
+
+
+def test_markers_predicted_standing_by_t_obj_count_for_the_ultrasonic_zone_and_a_person_for_held():
+    """With Prediction on, t_obj carries the markers too, as standing trajectories: step 3b must count them (it
+    counted only single-point objects, and drove large_objects' robot into the zone); a person standing 0.4 m
+    ahead holds the robot (`held`) as a marker does (ahead_slow)."""
+    sup, now = warmed()
+    t = np.linspace(0.0, 3.0, 5)
+    marker = SupervisedObject(1, "object", 0.15, t, np.full(5, 0.25 + 0.55 + 0.15), np.zeros(5), predicted=True)
+    d = sup.update(0.25, 0.0, state(v=0.25), [marker], now, 0.05)
+    assert d.action == "ultrasonic" and d.v == 0.0 and not d.held, d
+    person = SupervisedObject(2, "person", 0.25, t, np.full(5, 0.25 + 0.4 + 0.25), np.zeros(5), predicted=True)
+    assert sup.update(0.0, 0.0, state(), [person], now + 0.05, 0.05).held
