@@ -48,14 +48,21 @@ def front_range(pose, offset: float, half_angle: float, max_range: float, circle
     the nearest surface of a circle (x, y, r) reaching into its beam (within half_angle of the heading), at most
     max_range; 0 when the sensor is inside one.  The robot's front ultrasonic sensor, in the simulator and in the
     gateway's model of it."""
-    x, y, th = pose
-    sx, sy = x + offset * math.cos(th), y + offset * math.sin(th)
-    best = max_range
+    return float(front_ranges(pose[0], pose[1], pose[2], offset, half_angle, max_range, circles)[0])
+
+
+def front_ranges(x, y, th, offset: float, half_angle: float, max_range: float, circles) -> np.ndarray:
+    """front_range at every pose of a trajectory (x, y, th: arrays, or scalars); a circle's centre may be arrays
+    of the same length (a body moving along with the trajectory's times)."""
+    x, y, th = (np.atleast_1d(np.asarray(a, dtype=float)) for a in (x, y, th))
+    sx, sy = x + offset * np.cos(th), y + offset * np.sin(th)
+    best = np.full(np.broadcast(sx, sy).shape, float(max_range))
+    inside = np.zeros(best.shape, dtype=bool)
     for cx, cy, r in circles:
         dx, dy = cx - sx, cy - sy
-        d = math.hypot(dx, dy)
-        if d <= r:
-            return 0.0
-        if abs(wrap(math.atan2(dy, dx) - th)) - math.asin(min(1.0, r / d)) <= half_angle:
-            best = min(best, d - r)
-    return best
+        d = np.hypot(dx, dy)
+        inside |= d <= r
+        in_beam = (np.abs(wrap(np.arctan2(dy, dx) - th)) - np.arcsin(np.minimum(1.0, r / np.maximum(d, 1e-12)))
+                   <= half_angle)
+        best = np.where(in_beam & (d > r), np.minimum(best, d - r), best)
+    return np.where(inside, 0.0, best)

@@ -80,7 +80,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from common.config import GatewayConfig, RobotConfig, SafetyConfig
-from common.geometry import front_range, wrap
+from common.geometry import front_range, front_ranges, wrap
 from common.messages import PERSON_WIDTH_RATIO
 
 STAYS_SPREAD = 0.05                  # [m] an object whose predicted points spread less than this stays where it is
@@ -442,18 +442,9 @@ class SafetySupervisor:
         if p.ultrasonic_stop <= 0.0:
             return None
         t, x, y, th = traj
-        sx, sy = x + p.footprint * np.cos(th), y + p.footprint * np.sin(th)
-        near = np.zeros(len(t), dtype=bool)
-        for ob in objects:
-            if ob.reach is not None:
-                continue
-            ox, oy = ob.position(t, extrapolate)
-            dx, dy = ox - sx, oy - sy
-            d = np.hypot(dx, dy)
-            r = ob.radius
-            in_beam = (np.abs(wrap(np.arctan2(dy, dx) - th)) - np.arcsin(np.minimum(1.0, r / np.maximum(d, 1e-9)))
-                       <= p.ultrasonic_half_angle)
-            near |= (d <= r) | (in_beam & (d - r < p.ultrasonic_stop))
+        bodies = [(*ob.position(t, extrapolate), ob.radius) for ob in objects if ob.reach is None]
+        near = front_ranges(x, y, th, p.footprint, p.ultrasonic_half_angle, p.ultrasonic_stop + 1.0,
+                            bodies) < p.ultrasonic_stop
         if not near.any():
             return None
         i = int(np.argmax(near))
@@ -564,7 +555,8 @@ class SafetySupervisor:
         if self.p.ultrasonic_stop > 0.0 and state is not None:
             # every body where it is now (the sensor meets a person too)
             circles = [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects if ob.reach is None]
-            d.held = bool(_front_ranges(state[0], state[1], state[2], circles, self.p)[0] < self.p.ultrasonic_stop)
+            d.held = front_range(state[:3], self.p.footprint, self.p.ultrasonic_half_angle, self.p.ultrasonic_range,
+                                 circles) < self.p.ultrasonic_stop
         return d
 
     def _update(self, cmd_v: float, cmd_w: float, state, objects: list[SupervisedObject], now: float,
@@ -669,7 +661,8 @@ class SafetySupervisor:
                 # an arc that turned the beam off a marker by its end passed and drove through the zone on the
                 # way, and the app held the robot there (small_markers)
                 _, tx, ty, tth = tr
-                return float(np.min(_front_ranges(tx, ty, tth, circles, p)))
+                return float(np.min(front_ranges(tx, ty, tth, p.footprint, p.ultrasonic_half_angle, p.ultrasonic_range,
+                                                 circles)))
             zone = p.ultrasonic_stop + p.ultrasonic_margin
             now_range = front_range(pose, p.footprint, p.ultrasonic_half_angle, p.ultrasonic_range, circles)
             at_stop = stop_range(traj)
@@ -800,20 +793,6 @@ class SafetySupervisor:
 
 def _stays(ob: SupervisedObject) -> bool:
     return len(ob.t) == 1 or (float(np.ptp(ob.x)) <= STAYS_SPREAD and float(np.ptp(ob.y)) <= STAYS_SPREAD)
-
-
-def _front_ranges(x, y, th, circles, p: "SupervisorParams") -> np.ndarray:
-    """common.geometry.front_range at every pose of a trajectory (x, y, th arrays), vectorised."""
-    x, y, th = np.atleast_1d(x), np.atleast_1d(y), np.atleast_1d(th)
-    sx, sy = x + p.footprint * np.cos(th), y + p.footprint * np.sin(th)
-    best = np.full(len(x), float(p.ultrasonic_range))
-    for cx, cy, r in circles:
-        dx, dy = cx - sx, cy - sy
-        d = np.hypot(dx, dy)
-        in_beam = (np.abs(wrap(np.arctan2(dy, dx) - th)) - np.arcsin(np.minimum(1.0, r / np.maximum(d, 1e-9)))
-                   <= p.ultrasonic_half_angle)
-        best = np.where(d <= r, 0.0, np.where(in_beam, np.minimum(best, d - r), best))
-    return best
 
 
 def _approach_speed(ob: SupervisedObject, pose) -> float:
