@@ -35,6 +35,7 @@ import logging
 import math
 import threading
 from collections import deque
+from types import SimpleNamespace
 
 from common import loomo as lp
 from common import messages as m
@@ -158,6 +159,7 @@ class LoomoGateway:
         self._latest: dict = {}
         self._bboxes_received: float | None = None
         self._perception_since = 0.0
+        self._detections: tuple[float, list] | None = None   # the newest p_obj this gateway published (stamp, objects)
         self._state = lp.FrameValidator("state (+2)", lp.decode_state, self.log)
         self._positions = lp.FrameValidator("positions (+3)", lp.decode_positions, self.log)
         self._positions_pred = lp.FrameValidator("positions (+4)", lp.decode_positions, self.log)
@@ -291,11 +293,18 @@ class LoomoGateway:
             lists.append(objects_from_p_obj(static, state, p))
         if t_obj is not None:                            # after map_obj: merge_objects lets the later list win
             lists.append(objects_from_t_obj(t_obj, p, now))
+        # the newest detections too, for the ultrasonic zone (supervisor 3b): the map confirms an object after a
+        # few detections, and a map rebuilt after an estimation restart was empty for 7 s while the camera saw the
+        # marker the robot then drove up to
+        detections = []
+        if self._detections is not None and state is not None and now - self._detections[0] <= p.obstacle_timeout:
+            detections = objects_from_p_obj(SimpleNamespace(objects=self._detections[1]), state, p)
         d = self.supervisor.update(v, w, state, merge_objects(*lists), now,
                                    static_age if static is not None else None,
                                    None if self._bboxes_received is None else now - self._bboxes_received,
                                    now - self._perception_since, control_alive=self.gate.fresh(now),
-                                   degraded=degraded, robot_cycle=max(self._cycle_periods, default=0.0))
+                                   degraded=degraded, robot_cycle=max(self._cycle_periods, default=0.0),
+                                   detections=detections)
         self.safety_counts[d.action] = self.safety_counts.get(d.action, 0) + 1
         # one line per change of action, at most one per LOG_EVERY (a change inside the window is logged when
         # it ends, if it still holds); every decision is on `safety` anyway
@@ -471,7 +480,9 @@ class LoomoGateway:
                                                                  else (self.clock.now(), [], [], [], None, False))
         if not filler:
             slots = self._drop_mismatched(slots, stamp, depth_stamp, box_w)
-            self._pub_p_obj.publish(stamp=stamp, objects=positions_to_objects(slots, labels, widths, self.fx))
+            objects = positions_to_objects(slots, labels, widths, self.fx)
+            self._pub_p_obj.publish(stamp=stamp, objects=objects)
+            self._detections = (stamp, objects)
             self.counts["p_obj"] += 1
         now = self.clock.now()
         with self._cycle_lock:

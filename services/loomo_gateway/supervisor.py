@@ -37,7 +37,8 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    commanded and as the lock-step app would cut it short (`_app_stopped`: under robot.ultrasonic_stop of front
    range to a body the app brakes and lets the robot neither drive nor turn), the worse of the two.
 3b. The app's ultrasonic stop (robot.ultrasonic_stop): forward motion or a turn that ends nearer than it plus
-   ultrasonic_margin to a static object in the beam is refused ("ultrasonic"): inside, the robot stays for good.
+   ultrasonic_margin to a static object in the beam (the map's, and the newest detections the gateway placed:
+   the map confirms an object only after a few) is refused ("ultrasonic"): inside, the robot stays for good.
    Every decision says whether the map puts a body inside already (`held`: the app holds the robot whatever is sent;
    a run held for good ends `blocked`, not at duration_max).
 3c. Giving way.  Where a seen walker's track (a tracker's velocity, extrapolated), or the remembered one of a
@@ -327,6 +328,7 @@ class SafetySupervisor:
         self._scan: list[float] | None = None      # step 1b: headings still to look at (None: not begun)
         self.scan_done = p.scan_angle <= 0.0
         self._giving_way = False             # the last decision was step 3c's
+        self._detections: list[SupervisedObject] = []   # update()'s, for step 3b
         self._evading: tuple | None = None   # step 3's last no-pass choice (EVADE_STICK): ("arc", v, w) or ("escape", heading)
 
     def observe_persons(self, persons: list[UnseenPerson], now: float, pose=None) -> None:
@@ -549,12 +551,16 @@ class SafetySupervisor:
     def update(self, cmd_v: float, cmd_w: float, state, objects: list[SupervisedObject], now: float,
                objects_age: float | None, perception_age: float | None = 0.0,
                perception_up: float = math.inf, control_alive: bool = True, degraded: str = "",
-               robot_cycle: float = 0.0) -> Decision:
+               robot_cycle: float = 0.0, detections: list[SupervisedObject] = ()) -> Decision:
+        """detections: the newest p_obj placed with the robot's pose, counted for the ultrasonic zone only (step
+        3b and `held`): what the camera sees now that the map has not confirmed yet."""
+        self._detections = list(detections)
         d = self._update(cmd_v, cmd_w, state, objects, now, objects_age, perception_age, perception_up,
                          control_alive, degraded, robot_cycle)
         if self.p.ultrasonic_stop > 0.0 and state is not None:
             # every body where it is now (the sensor meets a person too)
-            circles = [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects if ob.reach is None]
+            circles = [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects + self._detections
+                       if ob.reach is None]
             d.held = front_range(state[:3], self.p.footprint, self.p.ultrasonic_half_angle, self.p.ultrasonic_range,
                                  circles) < self.p.ultrasonic_stop
         return d
@@ -653,7 +659,7 @@ class SafetySupervisor:
             # objects that stay where they are only (t_obj predicts the markers too, standing): a walker in the
             # beam freezes the robot until he has walked on, and what that does to the clearance step 3 has
             # judged already (_app_stopped)
-            circles = [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects
+            circles = [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects + self._detections
                        if ob.reach is None and _stays(ob)]
 
             def stop_range(tr):

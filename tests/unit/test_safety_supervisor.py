@@ -685,3 +685,15 @@ def test_markers_predicted_standing_by_t_obj_count_for_the_ultrasonic_zone_and_a
     assert d.action == "ultrasonic" and d.v == 0.0 and not d.held, d
     person = SupervisedObject(2, "person", 0.25, t, np.full(5, 0.25 + 0.4 + 0.25), np.zeros(5), predicted=True)
     assert sup.update(0.0, 0.0, state(), [person], now + 0.05, 0.05).held
+
+
+def test_a_fresh_detection_the_map_has_not_confirmed_counts_for_the_ultrasonic_zone():
+    """Estimation restarted: its rebuilt map was empty for 7 s while the camera saw the marker 0.55 m ahead, and
+    the robot drove into the app's zone (held for good).  The newest detections count for step 3b and `held`."""
+    sup, now = warmed()
+    seen = static(-1, 0.25 + 0.55 + 0.12, 0.0)
+    assert sup.update(0.25, 0.0, state(v=0.25), [], now, 0.05).action != "ultrasonic"
+    d = sup.update(0.25, 0.0, state(v=0.25), [], now + 0.05, 0.05, detections=[seen])
+    assert d.action == "ultrasonic" and d.v == 0.0, d
+    near = static(-1, 0.25 + 0.4 + 0.12, 0.0)
+    assert sup.update(0.0, 0.0, state(), [], now + 0.1, 0.05, detections=[near]).held
