@@ -291,9 +291,7 @@ class UnseenPerson:
 
     def approach_speed(self, now: float, pose) -> float:
         """His tracked speed towards the robot at `pose` [m/s] (negative: walking away from it)."""
-        cx, cy = self.centre(now)
-        dx, dy = pose[0] - cx, pose[1] - cy
-        return (self.vx * dx + self.vy * dy) / max(1e-9, math.hypot(dx, dy))
+        return _speed_towards(self.vx, self.vy, *self.centre(now), pose)
 
     def disc(self, now: float, accel: float, speed: float, horizon: float) -> SupervisedObject:
         """Where he can be, as a SupervisedObject, times from now (centre moving on his track, radius growing)."""
@@ -328,7 +326,6 @@ class SafetySupervisor:
         self._scan: list[float] | None = None      # step 1b: headings still to look at (None: not begun)
         self.scan_done = p.scan_angle <= 0.0
         self._giving_way = False             # the last decision was step 3c's
-        self._detections: list[SupervisedObject] = []   # update()'s, for step 3b
         self._evading: tuple | None = None   # step 3's last no-pass choice (EVADE_STICK): ("arc", v, w) or ("escape", heading)
 
     def observe_persons(self, persons: list[UnseenPerson], now: float, pose=None) -> None:
@@ -452,11 +449,9 @@ class SafetySupervisor:
         i = int(np.argmax(near))
         if i + 1 >= len(t):
             return None
-        dt_i = t[min(i + 1, len(t) - 1)] - t[max(i - 1, 0)]
-        v_i = float(np.hypot(x[min(i + 1, len(t) - 1)] - x[max(i - 1, 0)],
-                             y[min(i + 1, len(t) - 1)] - y[max(i - 1, 0)]) / dt_i) if dt_i > 0 else 0.0
-        ahead = 1.0 if (x[min(i + 1, len(t) - 1)] - x[i]) * math.cos(th[i]) \
-            + (y[min(i + 1, len(t) - 1)] - y[i]) * math.sin(th[i]) >= 0.0 else -1.0
+        j, k = i + 1, max(i - 1, 0)          # its speed and direction at i, from the neighbouring points
+        v_i = float(np.hypot(x[j] - x[k], y[j] - y[k]) / (t[j] - t[k]))
+        ahead = 1.0 if (x[j] - x[i]) * math.cos(th[i]) + (y[j] - y[i]) * math.sin(th[i]) >= 0.0 else -1.0
         tau = t[i:] - t[i]
         s_brake = ahead * np.where(tau < v_i / p.decel, v_i * tau - 0.5 * p.decel * tau ** 2,
                                    0.5 * v_i ** 2 / p.decel)
@@ -554,20 +549,19 @@ class SafetySupervisor:
                robot_cycle: float = 0.0, detections: list[SupervisedObject] = ()) -> Decision:
         """detections: the newest p_obj placed with the robot's pose, counted for the ultrasonic zone only (step
         3b and `held`): what the camera sees now that the map has not confirmed yet."""
-        self._detections = list(detections)
+        detections = list(detections)
         d = self._update(cmd_v, cmd_w, state, objects, now, objects_age, perception_age, perception_up,
-                         control_alive, degraded, robot_cycle)
+                         control_alive, degraded, robot_cycle, detections)
         if self.p.ultrasonic_stop > 0.0 and state is not None:
-            # every body where it is now (the sensor meets a person too)
-            circles = [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects + self._detections
-                       if ob.reach is None]
+            circles = _body_circles(objects + detections)        # every body (the sensor meets a person too)
             d.held = front_range(state[:3], self.p.footprint, self.p.ultrasonic_half_angle, self.p.ultrasonic_range,
                                  circles) < self.p.ultrasonic_stop
         return d
 
     def _update(self, cmd_v: float, cmd_w: float, state, objects: list[SupervisedObject], now: float,
                 objects_age: float | None, perception_age: float | None, perception_up: float,
-                control_alive: bool, degraded: str, robot_cycle: float) -> Decision:
+                control_alive: bool, degraded: str, robot_cycle: float,
+                detections: list[SupervisedObject]) -> Decision:
         p = self.p
         giving_way, self._giving_way = self._giving_way, False
         # a look-around once begun goes on while control is alive, whatever it asks meanwhile (its plan comes
@@ -659,8 +653,7 @@ class SafetySupervisor:
             # objects that stay where they are only (t_obj predicts the markers too, standing): a walker in the
             # beam freezes the robot until he has walked on, and what that does to the clearance step 3 has
             # judged already (_app_stopped)
-            circles = [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects + self._detections
-                       if ob.reach is None and _stays(ob)]
+            circles = _body_circles(objects + detections, staying_only=True)
 
             def stop_range(tr):
                 # the nearest the beam comes to a mapped object along the way, not only where the robot stops:
@@ -801,16 +794,26 @@ def _stays(ob: SupervisedObject) -> bool:
     return len(ob.t) == 1 or (float(np.ptp(ob.x)) <= STAYS_SPREAD and float(np.ptp(ob.y)) <= STAYS_SPREAD)
 
 
+def _speed_towards(vx: float, vy: float, px: float, py: float, pose) -> float:
+    """The component of a velocity at (px, py) towards the robot's position [m/s] (negative: away from it)."""
+    dx, dy = pose[0] - px, pose[1] - py
+    return (vx * dx + vy * dy) / max(1e-9, math.hypot(dx, dy))
+
+
 def _approach_speed(ob: SupervisedObject, pose) -> float:
     """How fast a moving object's track (its mean velocity over it) comes at the robot's position [m/s]."""
     span = float(ob.t[-1] - ob.t[0])
     if span <= 0.0:
         return 0.0
-    dx, dy = pose[0] - float(ob.x[0]), pose[1] - float(ob.y[0])
-    d = math.hypot(dx, dy)
-    if d < 1e-6:
-        return 0.0
-    return ((float(ob.x[-1]) - float(ob.x[0])) * dx + (float(ob.y[-1]) - float(ob.y[0])) * dy) / (span * d)
+    return _speed_towards((float(ob.x[-1]) - float(ob.x[0])) / span, (float(ob.y[-1]) - float(ob.y[0])) / span,
+                          float(ob.x[0]), float(ob.y[0]), pose)
+
+
+def _body_circles(objects: list[SupervisedObject], staying_only: bool = False) -> list[tuple[float, float, float]]:
+    """(x, y, radius) of each body where it is now (not a grown disc of one out of sight), for the front range;
+    `staying_only`: not those whose predicted points move."""
+    return [(float(ob.x[0]), float(ob.y[0]), float(ob.radius)) for ob in objects
+            if ob.reach is None and (not staying_only or _stays(ob))]
 
 
 # ---- the supervisor's view of the pipeline's messages ------------------------------------------------------
