@@ -125,6 +125,11 @@ class TypedPublisher(Generic[M]):
         self._pub = bus.session.declare_publisher(t.key(bus.namespace))
         self.seq = 0
 
+    def matched(self) -> bool:
+        """Whether some subscriber on the bus would receive a put now (Zenoh's matching status): a test or a
+        tool waits on it rather than for a fixed time, which a loaded machine outlasts."""
+        return bool(self._pub.matching_status.matching)
+
     def header(self, stamp: float | None = None, valid: bool = True) -> m.Header:
         return m.Header(stamp=self._bus.clock.now() if stamp is None else stamp, seq=self.seq,
                         source=self._bus.source, frame=self.topic.frame, valid=valid)

@@ -52,7 +52,11 @@ def main(argv: list[str] | None = None) -> int:
     log.info("Zenoh router listening on %s%s%s", listen,
              f", credentials from {cred_dir}, access control from the process table" if access else "",
              f", rate limits per session ({len(limits[0]['rules'])} keys)" if limits else "")
-    stop.wait()
+    # wait in short slices: a signal the kernel hands to one of Zenoh's threads does not wake a main thread
+    # blocked in an untimed wait, so the SIGTERM handler would never run (a router outlived its killed
+    # launcher in CI); a timed wait returns and lets the interpreter run the pending handler
+    while not stop.wait(0.2):
+        pass
     session.close()
     log.info("stopped")
     return 0

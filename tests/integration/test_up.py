@@ -117,3 +117,26 @@ def test_kill_9_of_launcher_leaves_no_orphans(tmp_path):
     left = _wait_gone(kids)
     assert left == [], "children survived their launcher: " + ", ".join(
         Path(f"/proc/{p}/cmdline").read_text().replace("\0", " ") for p in left if _alive(p))
+
+
+def test_router_stops_on_a_signal_that_one_of_its_zenoh_threads_received(tmp_path):
+    """The kernel may hand a process-directed signal (a launcher's PR_SET_PDEATHSIG) to any thread; the router's
+    main thread must still run its handler and exit (it waited untimed, and outlived its killed launcher in CI)."""
+    import ctypes
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "pillars.system.router", "--listen", f"tcp/127.0.0.1:{port}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    try:
+        out = _Output(proc)
+        assert out.wait_for(lambda lines: any("listening" in line for line in lines), START_TIMEOUT)
+        threads = sorted(int(t.name) for t in Path(f"/proc/{proc.pid}/task").iterdir())
+        other = [t for t in threads if t != proc.pid]
+        assert other, "the router has no thread besides its main one"
+        SYS_TGKILL = 234                                                   # x86-64
+        assert ctypes.CDLL(None, use_errno=True).syscall(SYS_TGKILL, proc.pid, other[-1], signal.SIGTERM) == 0
+        proc.wait(timeout=10)                     # well inside STOP_GRACE: the handler ran, not the backstop
+        assert proc.returncode == 0, out.text()[-2000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

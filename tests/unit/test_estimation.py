@@ -530,7 +530,7 @@ def test_service_publishes_x_v_and_map():
         tb.subscribe("map_obj", maps.append)
         pub_imu, pub_pobj = tb.publisher("x_imu"), tb.publisher("p_obj")
         th = start()
-        time.sleep(0.3)
+        assert wait_until(lambda: pub_imu.matched() and pub_pobj.matched(), timeout=30.0)
         assert x_v == []                                  # nothing before the first x_imu
         # X0, stamped 1 s ago (a π/2 turn within a few ms would be an odometry restart).
         pub_imu.publish(stamp=clock.now() - 1.0, x=X0[0], y=X0[1], theta=X0[2], v=0.0, w=0.0)

@@ -214,7 +214,7 @@ def test_service_publishes_boxes_and_empty_lists():
         tb.subscribe("bboxes", got.append)
         cam = tb.publisher("camera")
         th = start()
-        time.sleep(0.3)
+        assert wait_until(cam.matched, timeout=30.0), "the service never subscribed to camera"
         img = scene()
         drawn = draw_marker(img, 40, 70, 20, 60)
         sent = cam.publish(width=W, height=H, encoding="rgb8", data=img[:, :, ::-1].tobytes())

@@ -217,7 +217,8 @@ def test_service(mapping_active):
         clock = tb.clock
         tb.subscribe("t_obj", got.append)
         th = start()
-        time.sleep(0.3)
+        inputs = [tb.publisher("map_obj")] if mapping_active else [tb.publisher("x_v"), tb.publisher("p_obj")]
+        assert wait_until(lambda: all(p.matched() for p in inputs), timeout=30.0)
         # A person walking +x at 0.5 m/s in the world; the robot sits at (1, 0) facing +y.
         pose = (1.0, 0.0, math.pi / 2)
         t0 = clock.now()
