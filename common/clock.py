@@ -32,6 +32,7 @@ CLOCK_KEY = "@clock"                    # <namespace>/@clock: driven time (see t
 ACK_KEY = "@clock/ack"                  # <namespace>/@clock/ack/<process>: lockstep acknowledgements
 STATS_KEY = "@stats"                    # <namespace>/@stats/<process>: the Rate loops' counters (common.runtime)
 FIRST_TIME_TIMEOUT = 60.0               # wall seconds a driven clock waits for its first time
+QUERY_AGAIN = 1.0                       # wall seconds between two queries for it meanwhile
 
 
 def in_order(callback):
@@ -185,20 +186,28 @@ class DrivenClock(Clock):
         self._await: set[str] = set()       # loops released by update `_seq` that are not back yet
         self._seq = -1
         self._session = None
+        self._namespace = ""
         self._ack_key = ""
         self._log = logging.getLogger("pillars.clock")
 
     # ---- bus side -------------------------------------------------------------------------------------
     def attach(self, session, namespace: str, source: str) -> None:
-        self._session = session
+        self._session, self._namespace = session, namespace
         key = f"{namespace}/{CLOCK_KEY}"
         self._ack_key = f"{namespace}/{ACK_KEY}/{source}"
         self._sub = session.declare_subscriber(key, in_order(lambda sample: self.on_update(sample.payload.to_bytes())))
-        try:                                   # the replay answers with its current time (no tick)
-            for reply in session.get(key, timeout=5.0):
+        self._query_time()
+
+    def _query_time(self, timeout: float = 5.0) -> None:
+        """Ask the replay for its current time (it answers without a tick); no replay yet: the first update
+        will bring the time."""
+        if self._session is None:
+            return
+        try:
+            for reply in self._session.get(f"{self._namespace}/{CLOCK_KEY}", timeout=timeout):
                 if reply.ok is not None:
                     self.set_time(msgpack.unpackb(reply.ok.payload.to_bytes())["t"])
-        except Exception as e:                 # no replay yet: the first update will bring the time
+        except Exception as e:
             self._log.debug("clock query failed: %s", e)
 
     def set_time(self, t: float) -> None:
@@ -236,13 +245,17 @@ class DrivenClock(Clock):
 
     # ---- process side ---------------------------------------------------------------------------------
     def now(self) -> float:
-        with self._cond:
-            if self._t is None:
-                self._cond.wait_for(lambda: self._t is not None, timeout=FIRST_TIME_TIMEOUT)
-                if self._t is None:
-                    raise RuntimeError(f"clock mode {self.mode!r}: no time received on @clock "
-                                       f"within {FIRST_TIME_TIMEOUT:.0f} s (is `pillars replay` running?)")
-            return self._t
+        deadline = time.monotonic() + FIRST_TIME_TIMEOUT
+        while True:
+            with self._cond:
+                if self._cond.wait_for(lambda: self._t is not None, timeout=QUERY_AGAIN):
+                    return self._t
+            if time.monotonic() >= deadline:
+                raise RuntimeError(f"clock mode {self.mode!r}: no time received on @clock "
+                                   f"within {FIRST_TIME_TIMEOUT:.0f} s (is `pillars replay` running?)")
+            # ask again: a query sent before the router knew the replay's queryable got no answer, and the
+            # replay publishes only when it advances time (a test's driver, a paused replay: never)
+            self._query_time(timeout=QUERY_AGAIN)
 
     def sleep(self, dt: float, stop: threading.Event | None = None) -> bool:
         """Wait until the driven time has advanced by dt (or `stop`)."""

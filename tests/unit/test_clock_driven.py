@@ -43,6 +43,20 @@ def test_follow_clock_takes_its_time_from_the_replay(bus_pair):
         driver.close()
 
 
+def test_follow_clock_asks_again_for_a_replay_that_came_up_after_it(bus_pair):
+    ep, ds = bus_pair
+    clock = DrivenClock("follow")
+    bus = Bus(open_client(ep, None), "t", "svc", clock)         # its query at attach finds no replay
+    driver = ClockDriver(ds, "t", 42.0)                           # which publishes nothing until it advances
+    try:
+        t0 = time.monotonic()
+        assert clock.now() == pytest.approx(42.0)
+        assert time.monotonic() - t0 < 30.0
+    finally:
+        bus.close()
+        driver.close()
+
+
 def test_lockstep_loop_ticks_only_when_told_and_acknowledges(bus_pair):
     ep, ds = bus_pair
     driver = ClockDriver(ds, "t", 5.0)
