@@ -41,12 +41,20 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    the map confirms an object only after a few) is refused ("ultrasonic"): inside, the robot stays for good.
    Every decision says whether the map puts a body inside already (`held`: the app holds the robot whatever is sent;
    a run held for good ends `blocked`, not at duration_max).
-3c. Giving way.  Where a seen walker's track (a tracker's velocity, extrapolated), or the remembered one of a
-   walker out of sight, runs through the robot within GIVE_WAY_HOLD × look_ahead both standing and going on with
-   the command (kept up until look_ahead, then standing): step 3's no-pass candidates, if one keeps further from
-   everything than the command ("give_way"); judged GIVE_WAY_KEEP times further on while it goes on.
-   Standing passes step 3 while he is more than look_ahead away, and by the time nothing passes, leaving his
-   line takes longer than he takes to arrive.
+3c. Giving way.  A walker coming at the robot (faster than APPROACH_MIN towards it, on a tracker's velocity:
+   seen, or remembered out of sight) has a lane: the strip his body sweeps over the next LANE_TIME × look_ahead,
+   as wide as his body, the footprint and LANE_MARGIN, widening by LANE_SPREAD per metre ahead of him (his
+   heading's error) (`in_lane`).  A robot inside a lane steps out of it across his line ("give_way"): to the
+   side that is quickest to leave by (turning in place, then forwards or backing off), kept once chosen
+   unless his line is re-estimated LANE_SWITCH over, if that way keeps `margin` from everything else (else the
+   other side; else it stands, "stop"), until LANE_EXIT outside.  A robot outside every lane is not let into one
+   (a command whose stop ends inside is turned into its turn alone, "give_way").  Standing passes step 3 while he
+   is more than look_ahead away, and by the time nothing passes, leaving his line takes longer than he takes
+   to arrive.  Walkers are remembered for their lane (LANE_MEMORY, walked on from their last estimate) until
+   their track has passed the robot, the camera sees them or someone where they would be, or it has looked
+   there for look_wait: turning off a walker's line turns him out of sight, and the plan of the moment drove
+   the robot back into his way.  A map track younger than LANE_TRACK_MIN where a remembered walker would be is
+   him, with his old velocity until it has settled.
 4. Persons out of sight.  A person the map held and the camera no longer sees (not detected for seen_time: he
    walked out of the ±fov_half cone, or the robot turned away) is not gone: he is where his tracked velocity
    (t_obj) takes him, give or take what a change of velocity (at up to person_accel_unseen, by up to
@@ -93,8 +101,16 @@ APPROACH_EPS = 1e-3                  # [m] "not getting closer" tolerance for a 
 EVADE_HOLD = 2.0                     # the no-pass candidates (step 3) are judged until this × look_ahead
 EVADE_STICK = 0.05                   # [m] clearance advantage of the no-pass candidate chosen last time
 EVADE_HEADINGS = 12                  # turn-then-drive escapes (step 3): world headings k·360°/12
-GIVE_WAY_HOLD = 2.0                  # giving way (step 3c): to a walker who arrives within this × look_ahead
-GIVE_WAY_KEEP = 1.5                  # ... and, once begun, within this × that
+LANE_TIME = 2.0                      # giving way (step 3c): a walker's lane runs as far ahead of him as he
+#                                      walks in this × look_ahead
+LANE_MARGIN = 0.1                    # [m] footprint to his body across the lane (planning.margin_person)
+LANE_SPREAD = 0.1                    # [m per m] the lane widens ahead of him: his heading is known to about ±6°
+LANE_EXIT = 0.05                     # [m] a robot stepping out of a lane goes on until this far outside it
+LANE_FACE = 0.35                     # [rad] ... driving once facing its way within this (turning meanwhile)
+LANE_SWITCH = 0.3                    # [m] ... on the side it chose, unless his line is re-estimated this far over
+LANE_TRACK_MIN = 1.5                 # [s] a map track younger than this near a remembered walker is that walker
+LANE_MEMORY = 10.0                   # [s] a walker out of sight keeps his lane (his track walked on) at most this
+#                                      long after his last detection, and only until his track has passed the robot
 TRAVEL_WINDOW = 3.0                  # [s] the robot's way behind it (step 4's "behind") is its displacement over this
 TRAVEL_MIN = 0.3                     # [m] ... if at least this long
 BEHIND_COS = 0.5                     # "behind" (step 4): within acos(0.5) = 60° of straight behind the robot
@@ -116,6 +132,7 @@ class SupervisedObject:
     #                                               out of sight, whose circle grows by reach_distance(age + t)
     predicted: bool = False          # the trajectory is a tracker's (t_obj, or the tracking map's filter's
     #                                  velocity), not the supervisor's own fit
+    track_age: float = math.inf      # [s] since the map first saw it (map_obj first_seen; inf: not known)
 
     def radius_at(self, t: np.ndarray):
         if self.reach is None:
@@ -238,23 +255,25 @@ def stopping_trajectory(pose, v: float, w: float, v_now: float, latency: float, 
 
 
 def escape_trajectory(pose, heading: float, v_now: float, p: "SupervisorParams", drive_for: float,
-                      hold_until: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                      hold_until: float, reverse: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(t, x, y, theta) of a turn-then-drive escape (step 3): the robot keeps its speed for `latency` and brakes
     at `decel` on its heading, meanwhile turning in place towards `heading` at w_look; once facing it, it drives
     forwards at v_unseen for seen_time (step 2: the camera has not seen that ground yet) and then at v_evade,
-    for `drive_for`; then it brakes and stands until `hold_until`."""
+    for `drive_for`; then it brakes and stands until `hold_until`.  `reverse`: facing `heading`, it backs off
+    at v_back instead."""
     err = wrap(heading - pose[2])
     t_face = p.latency + abs(err) / p.w_look
     t_fast = t_face + p.seen_time
     t_stop = t_face + drive_for
-    v_top = max(p.v_evade, p.v_unseen)
+    v_top = max(p.v_evade, p.v_unseen) if not reverse else p.v_back
     t_end = max(hold_until, t_stop + v_top / p.decel)
     t = np.arange(0.0, t_end + STEP_S, STEP_S)
     v0 = abs(v_now)
     brake0 = np.maximum(0.0, v0 - p.decel * np.maximum(0.0, t - p.latency)) * math.copysign(1.0, v_now or 1.0)
-    drive = np.where(t < t_face, 0.0, np.where(t < t_fast, p.v_unseen, v_top))
+    # (backing off: the camera never sees that ground, and v_back is the speed the robot may back off at)
+    drive = np.where(t < t_face, 0.0, v_top if reverse else np.where(t < t_fast, p.v_unseen, v_top))
     drive = np.where(t <= t_stop, drive, np.maximum(0.0, np.minimum(drive, v_top - p.decel * (t - t_stop))))
-    speed = np.where(t < t_face, brake0, drive)
+    speed = np.where(t < t_face, brake0, -drive if reverse else drive)
     omega = np.where((t > p.latency) & (t <= t_face), math.copysign(p.w_look, err), 0.0)
     dt = np.diff(t, prepend=0.0)
     theta = pose[2] + np.cumsum(omega * dt)
@@ -268,6 +287,33 @@ def _in_view(pose, px: float, py: float, fov_half: float, see_range: float) -> b
     c, s = math.cos(pose[2]), math.sin(pose[2])
     bx, by = c * dx + s * dy, -s * dx + c * dy
     return bx > 0.0 and math.hypot(bx, by) <= see_range and abs(math.atan2(by, bx)) <= fov_half
+
+
+@dataclass(frozen=True)
+class Walker:
+    """A person walking at the robot, for step 3c: where he is now (world frame), his tracked velocity, his body."""
+    id: int
+    x: float
+    y: float
+    vx: float
+    vy: float
+    radius: float
+
+
+def in_lane(walker: Walker, t, x, y, footprint: float, horizon: float, slack: float = 0.0):
+    """Whether the robot's centre at (x, y), `t` seconds from now, is inside `walker`'s lane (step 3c): the strip
+    his body sweeps as he walks on for `horizon` s from now, widened by the footprint, LANE_MARGIN and
+    LANE_SPREAD per metre ahead of him (his heading's error), plus `slack`.  Ahead of where he is at time t
+    only: the ground he has walked over is free again.  Returns (inside, lateral offset, half width) per point."""
+    speed = math.hypot(walker.vx, walker.vy)
+    ux, uy = walker.vx / speed, walker.vy / speed
+    dx, dy = np.asarray(x) - walker.x, np.asarray(y) - walker.y
+    along = dx * ux + dy * uy - speed * np.asarray(t)          # from where he is at time t
+    lateral = ux * dy - uy * dx                                 # > 0: on his left
+    r = walker.radius + footprint + LANE_MARGIN
+    half = r + LANE_SPREAD * np.maximum(0.0, along) + slack
+    inside = (along >= -r) & (along <= speed * (horizon - np.asarray(t)) + r) & (np.abs(lateral) < half)
+    return inside, lateral, half
 
 
 @dataclass
@@ -325,7 +371,10 @@ class SafetySupervisor:
         self.persons: dict[int, UnseenPerson] = {}                           # step 4's memory, by map id
         self._scan: list[float] | None = None      # step 1b: headings still to look at (None: not begun)
         self.scan_done = p.scan_angle <= 0.0
-        self._giving_way = False             # the last decision was step 3c's
+        self._lane_side: dict[int, tuple[float, bool]] = {}   # step 3c: walker id -> (side, backing off) of the exit
+        self._lane_inherit: dict[int, tuple[float, float]] = {}   # step 3c: young track id -> velocity it took over
+        self._lane_walkers: dict[int, tuple[float, Walker, float | None]] = {}  # step 3c's memory: id -> (time
+        #                                                     of the estimate, Walker then, in view since)
         self._evading: tuple | None = None   # step 3's last no-pass choice (EVADE_STICK): ("arc", v, w) or ("escape", heading)
 
     def observe_persons(self, persons: list[UnseenPerson], now: float, pose=None) -> None:
@@ -537,6 +586,158 @@ class SafetySupervisor:
             round(c[2] + (EVADE_STICK if cands[c[0]] == self._evading else 0.0), 3), c[0]))
         return cands[k], traj, clearance, start, oid
 
+    def _walkers(self, objects: list[SupervisedObject], now: float, pose) -> list[Walker]:
+        """Step 3c's walkers: the persons coming at the robot (faster than APPROACH_MIN) on a tracker's velocity,
+        seen (objects) or remembered out of sight (step 4's memory); and, from step 3c's own memory, each walker
+        of the last LANE_MEMORY s who is neither of those now, walked on from his last estimate: his track
+        flickers out of both as the robot turns off his line (out of the camera's view, a speed estimate under
+        APPROACH_MIN for a moment), and the plan of the moment drove the robot back into his way.  Forgotten
+        once his track has passed the robot, when the camera sees him (or someone where he would be) again, or
+        when it has looked where he would be for look_wait and found nobody."""
+        p = self.p
+        current: dict[int, Walker] = {}
+        persons = [ob for ob in objects if ob.label == "person" and ob.reach is None]
+        seen_ids = {ob.id for ob in persons}
+        for ob in persons:
+            (x0,), (y0,) = ob.position(np.array([0.0]), True)
+            vx = vy = 0.0
+            if len(ob.t) >= 2 and ob.predicted:
+                t1 = min(1.0, float(ob.t[-1])) if ob.t[-1] > 0 else 1.0
+                (x1,), (y1,) = ob.position(np.array([t1]), True)
+                vx, vy = float(x1 - x0) / t1, float(y1 - y0) / t1
+            if ob.track_age < LANE_TRACK_MIN:
+                # a young track where a walker of the memory would be is that walker seen again (the map lost
+                # him and started a new id): his velocity is the old track's until the new one has settled (a
+                # 0.9-s-old track of a head-on walker pointed 70° off his way and sent the robot back into it)
+                if ob.id not in self._lane_inherit:
+                    for id_, (t_est, wk, _) in self._lane_walkers.items():
+                        age = now - t_est
+                        reach = wk.radius + float(reach_distance(age, p.person_accel_unseen, p.person_speed_unseen))
+                        if id_ != ob.id and math.hypot(wk.x + wk.vx * age - x0, wk.y + wk.vy * age - y0) <= reach:
+                            self._lane_inherit[ob.id] = (wk.vx, wk.vy)
+                            break
+                vx, vy = self._lane_inherit.get(ob.id, (vx, vy))
+                if (vx, vy) == (0.0, 0.0) or ob.id not in self._lane_inherit and not ob.predicted:
+                    continue
+            else:
+                self._lane_inherit.pop(ob.id, None)
+                if len(ob.t) < 2 or not ob.predicted:
+                    continue
+            if _speed_towards(vx, vy, x0, y0, pose) > APPROACH_MIN:
+                current[ob.id] = Walker(ob.id, float(x0), float(y0), float(vx), float(vy), ob.radius)
+        for id_ in [k for k in self._lane_inherit if k not in seen_ids]:
+            del self._lane_inherit[id_]
+        for h in self.persons.values():
+            if (now - h.t_seen >= p.seen_time and h.id not in seen_ids and h.predicted
+                    and h.approach_speed(now, pose) > APPROACH_MIN):
+                current[h.id] = Walker(h.id, *h.centre(now), h.vx, h.vy, h.radius)
+        for id_, wk in current.items():
+            self._lane_walkers[id_] = (now, wk, None)
+        out = list(current.values())
+        for id_, (t_est, wk, in_view_since) in list(self._lane_walkers.items()):
+            if id_ in current:
+                continue
+            age = now - t_est
+            cx, cy = wk.x + wk.vx * age, wk.y + wk.vy * age
+            r = wk.radius + p.footprint + LANE_MARGIN
+            passed = (pose[0] - cx) * wk.vx + (pose[1] - cy) * wk.vy < -r * math.hypot(wk.vx, wk.vy)
+            reach = wk.radius + float(reach_distance(age, p.person_accel_unseen, p.person_speed_unseen))
+            there = any(math.hypot(float(ob.position(np.array([0.0]))[0][0]) - cx,
+                                   float(ob.position(np.array([0.0]))[1][0]) - cy) <= reach
+                        for ob in persons if ob.track_age >= LANE_TRACK_MIN or ob.id in self._lane_inherit)
+            if _in_view(pose, cx, cy, p.fov_half, p.see_range):
+                in_view_since = now if in_view_since is None else in_view_since
+            else:
+                in_view_since = None
+            looked = in_view_since is not None and now - in_view_since >= p.look_wait
+            if age > LANE_MEMORY or passed or there or looked or id_ in seen_ids:
+                del self._lane_walkers[id_]
+                continue
+            self._lane_walkers[id_] = (t_est, wk, in_view_since)
+            out.append(Walker(id_, cx, cy, wk.vx, wk.vy, wk.radius))
+        return out
+
+    def _give_way(self, pose, v: float, w: float, v_now: float, latency: float, now: float,
+                  objects: list[SupervisedObject], walkers: list[Walker], passing_found: bool):
+        """Step 3c: (v, w, trajectory, clearance, object id, action, reason) or None (the command stands).
+        Inside a walker's lane (the first to arrive): out of it across his line, on the side the robot is on
+        (kept once chosen), forwards or backing off, whichever turn is shorter (kept too), if that way keeps
+        `margin` from everything else (else the other side; else standing).  Outside every lane: a command
+        whose stop would end up inside one is turned into its turn alone."""
+        p = self.p
+        horizon = LANE_TIME * p.look_ahead
+        for id_ in [k for k in self._lane_side if k not in {wk.id for wk in walkers}]:
+            del self._lane_side[id_]
+        inside = []
+        for wk in walkers:
+            ins, lat, half = in_lane(wk, 0.0, pose[0], pose[1], p.footprint, horizon,
+                                     LANE_EXIT if wk.id in self._lane_side else 0.0)
+            if bool(ins):
+                inside.append((math.hypot(wk.x - pose[0], wk.y - pose[1]) / math.hypot(wk.vx, wk.vy), wk,
+                               float(lat), float(half) - (LANE_EXIT if wk.id in self._lane_side else 0.0)))
+            else:
+                self._lane_side.pop(wk.id, None)
+        others = [ob for ob in objects if ob.id not in {wk.id for wk in walkers}]
+        if inside:
+            _, wk, lat, half = min(inside, key=lambda c: c[0])
+            speed = math.hypot(wk.vx, wk.vy)
+            ux, uy = wk.vx / speed, wk.vy / speed
+            side0, back0 = self._lane_side.get(wk.id, (None, None))
+            if side0 is not None and side0 * lat < -LANE_SWITCH:   # his line, re-estimated, lies well over now
+                side0, back0 = None, None
+            options = []
+            for side in (1.0, -1.0):
+                across = math.atan2(side * ux, -side * uy)            # his left (side +1) or his right
+                need = max(0.0, half + LANE_EXIT - side * lat)
+                for back in ((False, True) if p.v_back > 0.0 else (False,)):
+                    face = wrap(across + math.pi) if back else across
+                    if back:
+                        drive_for = need / p.v_back
+                    else:
+                        slow = p.v_unseen * p.seen_time
+                        drive_for = (need / p.v_unseen if need <= slow
+                                     else p.seen_time + (need - slow) / max(p.v_evade, p.v_unseen))
+                    tr = escape_trajectory(pose, face, v_now, p, drive_for, p.look_ahead, reverse=back)
+                    gap = self._min_clearance(tr, others)
+                    takes = abs(wrap(face - pose[2])) / p.w_look + drive_for
+                    # kept once chosen, the side and then the way of driving (each switch costs a turn); else
+                    # the quickest way out
+                    options.append((not self._passes(gap[0], gap[1]), side0 is not None and side != side0,
+                                    back0 is not None and back != back0, takes, side, back, face, tr, gap))
+            best = min(options, key=lambda o: o[:4])
+            if best[0]:
+                traj = stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, p.look_ahead)
+                self._lane_side.pop(wk.id, None)
+                return (0.0, 0.0, traj, self._min_clearance(traj, objects)[0], wk.id, "stop",
+                        f"person {wk.id} walks at the robot, {lat:+.2f} m from his line: no way out of his lane "
+                        "keeps clear of the rest: standing")
+            _, _, _, _, side, back, face, tr, gap = best
+            self._lane_side[wk.id] = (side, back)
+            err = wrap(face - pose[2])
+            w_face = max(-p.w_look, min(p.w_look, 2.0 * err))
+            if abs(err) > LANE_FACE:                     # turn in place first (a round footprint sweeps nothing)
+                cmd = (0.0, math.copysign(min(p.w_look, max(0.3, 2.0 * abs(err))), err))
+            elif back:
+                cmd = (-p.v_back, w_face)
+            else:
+                fwd = p.v_evade if self._ground_seen(pose, p.v_evade, w_face, v_now, latency, now) else p.v_unseen
+                cmd = (fwd, w_face)
+            return (*cmd, tr, gap[0], wk.id, "give_way",
+                    f"person {wk.id} walks at the robot, {lat:+.2f} m from his line (lane half width {half:.2f} m): "
+                    f"stepping out to his {'left' if side > 0 else 'right'}, "
+                    + ("backing off" if back else "forwards") + f" facing {math.degrees(face):+.0f}°")
+        if not passing_found or (v == 0.0 and v_now == 0.0):
+            return None
+        t, x, y, _ = stopping_trajectory(pose, v, w, v_now, latency, p.decel)
+        entered = [wk for wk in walkers if bool(in_lane(wk, t, x, y, p.footprint, horizon)[0].any())]
+        if not entered or v == 0.0:
+            return None
+        wk = entered[0]
+        traj = stopping_trajectory(pose, 0.0, w, v_now, latency, p.decel, p.look_ahead)
+        return (0.0, w, traj, self._min_clearance(traj, objects)[0], wk.id, "give_way",
+                f"person {wk.id} walks at the robot: ({v:.2f}, {w:.2f}) would take it into his lane; waiting for "
+                "him to pass")
+
     def _command(self, cand: tuple, pose, v_now: float, latency: float, now: float) -> tuple[float, float]:
         return cand[1:] if cand[0] == "arc" else self._escape_command(pose, cand[1], v_now, latency, now)
 
@@ -563,7 +764,6 @@ class SafetySupervisor:
                 control_alive: bool, degraded: str, robot_cycle: float,
                 detections: list[SupervisedObject]) -> Decision:
         p = self.p
-        giving_way, self._giving_way = self._giving_way, False
         # a look-around once begun goes on while control is alive, whatever it asks meanwhile (its plan comes
         # and goes; left halfway, the robot stood at 56° to its way); a dead controller stops it
         moving = (cmd_v != 0.0 or cmd_w != 0.0
@@ -617,7 +817,6 @@ class SafetySupervisor:
 
         traj, clearance, start, oid = check(v, w)
         passing_found = True
-        last_evading = self._evading
         if not self._passes(clearance, start):
             first_clearance, first_id = clearance, oid
             # v and w scaled together (same arc, shorter stop), then the turn alone (a round footprint turning
@@ -678,53 +877,18 @@ class SafetySupervisor:
                     reason = (f"{at_stop:.2f} m of front range at the stop (the robot app stops under "
                               f"{p.ultrasonic_stop:.2f} m and then lets it neither drive nor turn): "
                               + ("turning only" if new_w != 0.0 else "standing"))
-        # 3c: giving way.  Standing (or turning in place) passes step 3 while a walker coming at the robot is more
-        # than look_ahead away; by the time nothing passes, stepping out of his line takes longer than he does
-        # to arrive (RRT*, Prediction off: no path while he blocks the way, the robot stood on his line from 1.6 m,
-        # backed off once he was 0.95 m away and froze in the app's ultrasonic stop).  So a robot that stands
-        # where a seen walker's track (extrapolated) runs through it within EVADE_HOLD × look_ahead steps out
-        # of his way, step 3's no-pass candidates judged as there, if one keeps further from everything than
-        # standing does
-        if passing_found and action != "look":
-            walkers = [ob for ob in objects if ob.reach is None and len(ob.t) > 1 and ob.label == "person"
-                       and _approach_speed(ob, pose) > APPROACH_MIN]
-            # and the tracks of walkers out of sight (step 4's memory; turning off a walker's line puts him out
-            # of the camera's view, and the map may drop him): his body on his track, not the growing disc
-            seen_ids = {ob.id for ob in objects}
-            hidden = ([replace(d, reach=None, predicted=True) for d in self.unseen_discs(now, pose)
-                       if d.id not in seen_ids and self.persons[d.id].predicted
-                       and self.persons[d.id].approach_speed(now, pose) > APPROACH_MIN] if self.scan_done else [])
-            walkers += hidden
+        # 3c: giving way to walkers coming at the robot (see the module docstring): out of a walker's lane, or
+        # not into it.  Judged by a strip along his line rather than by clearance over a time window: a window
+        # that moved with every fresh estimate of his speed put the robot's best escape heading 60° one way and
+        # then the other from one command to the next, and it turned on the spot until he arrived
+        if action != "look":
+            walkers = self._walkers(objects, now, pose)
             if walkers:
-                # (judged further on while giving way already: a walker's speed estimate that wavers by 0.05 m/s
-                # put his arrival either side of the horizon from one command to the next, and the robot turned
-                # off his line and stood again by turns)
-                hold = GIVE_WAY_HOLD * p.look_ahead * (GIVE_WAY_KEEP if giving_way else 1.0)
-                stand = stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, hold)
-                walker_gap, _, wid = self._min_clearance(stand, walkers, extrapolate=True)
-                if walker_gap < p.margin and v != 0.0:
-                    # a move: judged as step 3's candidates are, kept up until look_ahead and then standing (a
-                    # plan that turned the robot back towards him, RRT* round his circle of the moment, passed
-                    # the 3-s check until nothing did)
-                    kept = stopping_trajectory(pose, v, w, v_now, p.look_ahead, p.decel, hold)
-                    kept_gap = self._min_clearance(kept, walkers, extrapolate=True)[0]
-                    walker_gap = min(walker_gap, kept_gap) if kept_gap < p.margin else p.margin
-                    base = self._min_clearance(kept, objects + hidden, extrapolate=True)[0]
-                else:
-                    base = self._min_clearance(stand, objects + hidden, extrapolate=True)[0]
-                if walker_gap < p.margin:
-                    self._evading = last_evading
-                    cand, e_traj, e_clear, _, _ = self._evasion(pose, v, w, v_now, objects + hidden, True, hold)
-                    if e_clear >= base + AWAY_MIN and cand != ("arc", v, w):
-                        v, w = self._command(cand, pose, v_now, latency, now)
-                        traj, clearance, oid, action = e_traj, e_clear, wid, "give_way"
-                        self._evading, self._giving_way = cand, True
-                        reason = (f"person {wid} walks into the robot ({walker_gap:.2f} m within {hold:.1f} s, "
-                                  f"standing or going on): stepping out of his way ({e_clear:.2f} m"
-                                  + (f", towards {math.degrees(wrap(cand[1])):+.0f}°)" if cand[0] == "escape"
-                                     else ")"))
-                    else:
-                        self._evading = None
+                gave = self._give_way(pose, v, w, v_now, latency, now, objects, walkers, passing_found)
+                if gave is not None:
+                    v, w, traj, clearance, oid, action, reason = gave
+            else:
+                self._lane_side.clear()
         # 4: persons out of sight: look instead of driving into where one can be, or, standing (turning in place
         # included), instead of waiting where one could walk into the robot (not while stepping out of the way of
         # one it sees: step 3's evasion comes first)
@@ -897,7 +1061,7 @@ def objects_from_map_obj(msg, params: SupervisorParams, now: float | None = None
         age = max(0.0, now - o.last_seen)
         t = np.array([0.0, params.look_ahead])
         out.append(SupervisedObject(o.id, o.label, r, t, o.x + vx * (age + t), o.y + vy * (age + t),
-                                    predicted=velocity.tracked(o.id)))
+                                    predicted=velocity.tracked(o.id), track_age=max(0.0, now - o.first_seen)))
     return out
 
 
@@ -945,5 +1109,7 @@ def merge_objects(*lists: list[SupervisedObject]) -> list[SupervisedObject]:
     by_id: dict[int, SupervisedObject] = {}
     for lst in lists:
         for ob in lst:
-            by_id[ob.id] = ob
+            old = by_id.get(ob.id)
+            # (the map's track age stays: t_obj does not carry it)
+            by_id[ob.id] = ob if old is None or ob.track_age != math.inf else replace(ob, track_age=old.track_age)
     return list(by_id.values())

@@ -11,7 +11,8 @@ from common.config import PillarsConfig
 from services.loomo_gateway.supervisor import (SafetySupervisor, SupervisedObject, SupervisorParams, UnseenPerson,
                                                objects_from_map_obj, objects_from_t_obj, persons_from_map_obj,
                                                escape_trajectory, reach_distance, stopping_trajectory)
-from services.loomo_gateway.supervisor import EVADE_HOLD
+from services.loomo_gateway.supervisor import (EVADE_HOLD, LANE_MARGIN, LANE_MEMORY, LANE_SPREAD, Walker,
+                                               in_lane)
 
 CFG = PillarsConfig()
 P_DEFAULT = SupervisorParams.from_config(CFG)
@@ -192,13 +193,12 @@ def test_steps_aside_for_a_person_walking_at_it_rather_than_waiting_to_be_hit():
 
 def test_steps_off_a_slow_walkers_line_rather_than_backing_off_along_it():
     """A walker 1.2 m ahead comes at 0.3 m/s.  Backing off straight at v_back keeps its distance only while it
-    backs off, and he walks on: the supervisor judges the candidates until EVADE_HOLD × look_ahead, with him
-    walking on, and picks one that leaves his line (a turning one)."""
+    backs off, and he walks on: the robot, inside his lane (step 3c), turns to leave it across his line."""
     sup, now = warmed()
     t = np.linspace(0.0, 4.0, 9)
     person = SupervisedObject(9, "person", 0.25, t, 1.2 - 0.3 * t, np.zeros_like(t), predicted=True)
     d = sup.update(0.3, 0.0, state(), [person], now, 0.05)
-    assert d.action == "slow" and d.w != 0.0
+    assert d.action == "give_way" and d.v == 0.0 and d.w != 0.0, d
 
 
 def test_the_evasion_chosen_keeps_being_chosen_while_nothing_passes():
@@ -225,8 +225,8 @@ def test_escapes_across_a_walkers_line_by_turning_then_driving():
     walker = SupervisedObject(9, "person", 0.25, t, 2.6 - 0.8 * t, np.zeros_like(t), predicted=True)
     behind = [static(1, -0.55, 0.0), static(2, -0.5, 0.35), static(3, -0.5, -0.35)]
     d = sup.update(0.3, 0.0, state(), [walker, *behind], now, 0.05)
-    assert d.action == "slow" and d.v == 0.0 and abs(d.w) > 0.5, d
-    heading = math.radians(float(d.reason.rsplit("escaping towards ", 1)[1].rstrip("°")))
+    assert d.action == "give_way" and d.v == 0.0 and abs(d.w) > 0.5 and "forwards" in d.reason, d
+    heading = math.radians(float(d.reason.rsplit("facing ", 1)[1].rstrip("°")))
     assert 0.25 * math.pi <= abs(heading) <= 0.75 * math.pi        # across his line, not along it
     assert math.copysign(1.0, d.w) == math.copysign(1.0, heading)
     # judged as kept up, the escape keeps 0.3 m more from his body than standing in his way
@@ -241,7 +241,7 @@ def test_escapes_across_a_walkers_line_by_turning_then_driving():
     # ground was not seen before, or backing off, which now also leaves his line)
     later = SupervisedObject(9, "person", 0.25, t, 1.16 - 0.8 * t, np.zeros_like(t), predicted=True)
     go = sup.update(0.3, 0.0, state((0.0, 0.0, heading)), [later, *behind], now + 1.8, 0.05)
-    assert go.action == "slow" and abs(go.v) >= P.v_unseen - 1e-9 and abs(go.w) <= 0.5 * P.w_look, go
+    assert go.action == "give_way" and go.v >= P.v_unseen - 1e-9 and abs(go.w) <= 0.5 * P.w_look, go
 
 
 def test_too_close_to_advance_it_may_still_turn_away():
@@ -380,7 +380,7 @@ def test_a_hidden_walker_coming_at_the_standing_robot_is_stepped_away_from_not_w
     late = now + 0.7
     sup.observe_persons([], late, (0.0, 0.0, 0.0))
     d = sup.update(0.0, 0.0, state(), [], late, 0.05)
-    assert d.action in ("slow", "give_way") and (d.v, d.w) != (0.0, 0.0) and "out of his way" in d.reason, d
+    assert d.action in ("slow", "give_way") and (d.v, d.w) != (0.0, 0.0) and "stepping out" in d.reason, d
     again = sup.update(0.0, 0.0, state(), [], late + 0.05, 0.05)
     assert again.action == d.action and (again.v, again.w) == (d.v, d.w), again
     # one who stood when last seen is looked for (where he is now is unknown)
@@ -448,7 +448,13 @@ def test_a_person_out_of_sight_behind_the_robot_matters_only_if_he_walks_at_it()
     assert sup.update(0.0, 0.0, state(), [], late, 0.05).action == "pass"
     sup.observe_persons([person_seen(6, -1.0, 0.2, now, vx=0.5)], now, (0.0, 0.0, 0.0))    # coming after it
     d = sup.update(0.0, 0.0, state(), [], late, 0.05)
-    assert d.action == "look" and d.object_id == 6 and abs(d.w) > 0.0
+    # the robot stands in his lane: it steps out of it (step 3c) rather than waiting to see him
+    assert d.action == "give_way" and d.object_id == 6 and abs(d.w) > 0.0, d
+    # one 1 m beside his line is looked for
+    sup, now = warmed()
+    sup.observe_persons([person_seen(7, -1.0, 1.2, now, vx=0.5)], now, (0.0, 0.0, 0.0))
+    d = sup.update(0.0, 0.0, state(), [], now + 1.5, 0.05)
+    assert d.action == "look" and d.object_id == 7 and abs(d.w) > 0.0, d
 
 def test_a_standing_person_abeam_is_looked_for_one_well_behind_is_not():
     """Out of sight 2.6 m to the right and a little behind the axle (2°): not behind, looked for; 1 m straight
@@ -598,19 +604,19 @@ def test_a_turn_that_sweeps_the_ultrasonic_beam_onto_a_near_object_is_refused():
 def walker_at(id_, x0, y0, vx, vy, horizon=None):
     """A seen person walking at (vx, vy) from (x0, y0), over the map's prediction horizon (look_ahead)."""
     t = np.array([0.0, P.look_ahead if horizon is None else horizon])
-    return SupervisedObject(id_, "person", 0.25, t, x0 + vx * t, y0 + vy * t)
+    return SupervisedObject(id_, "person", 0.25, t, x0 + vx * t, y0 + vy * t, predicted=True)
 
 
 def test_standing_in_a_walkers_way_the_robot_steps_aside_before_he_is_look_ahead_away():
     """Issue 13, RRT* head-on: with no path (he blocks it), control asks the robot to stand; standing passes the
     3-s check while he is 1.6 m out at 0.25 m/s, and by the time it fails, stepping out of his line takes longer
-    than he does to arrive.  Standing where his track runs through it within GIVE_WAY_HOLD × look_ahead, the robot
-    gives way: it turns off his line (and drives off, once facing away), ending further from him than standing."""
+    than he does to arrive.  Standing in his lane (the strip he walks over within LANE_TIME × look_ahead), the
+    robot gives way: it turns off his line (and drives off, once facing away), ending further from him."""
     sup, now = warmed()
     walker = walker_at(1, 1.9, 0.05, -0.25, 0.0)              # 1.4 m from the footprint: 5.6 s away
     d = sup.update(0.0, 0.0, state(), [walker], now, 0.05)
     assert d.action == "give_way" and (d.v, d.w) != (0.0, 0.0), d
-    assert "stepping out of his way" in d.reason
+    assert "stepping out to his" in d.reason
     # kept up, it leaves his line: facing the escape heading, it drives off before he arrives (5.6 s)
     pose, t = (0.0, 0.0, 0.0), now
     for _ in range(90):                                           # 4.5 s of 0.05-s commands, integrated
@@ -697,3 +703,56 @@ def test_a_fresh_detection_the_map_has_not_confirmed_counts_for_the_ultrasonic_z
     assert d.action == "ultrasonic" and d.v == 0.0, d
     near = static(-1, 0.25 + 0.4 + 0.12, 0.0)
     assert sup.update(0.0, 0.0, state(), [], now + 0.1, 0.05, detections=[near]).held
+
+
+# ---- step 3c: walkers' lanes --------------------------------------------------------------------------------
+def test_a_walkers_lane_runs_ahead_of_him_widening_and_frees_behind_him():
+    wk = Walker(1, 2.0, 0.0, -0.5, 0.0, 0.25)                   # at (2, 0), walking -x at 0.5 m/s
+    horizon = 6.0                                               # 3 m of lane ahead of him
+    r = 0.25 + P.footprint + LANE_MARGIN
+    inside, lat, half = in_lane(wk, np.zeros(5), np.array([2.0, 1.0, -0.9, -1.7, 2.7]),
+                                np.array([0.0, 0.5, 0.0, 0.0, 0.0]), P.footprint, horizon)
+    assert list(inside) == [True, True, True, False, False]     # ahead of him up to 3 m + r (0.6); not behind
+    assert half[1] == pytest.approx(r + LANE_SPREAD * 1.0)      # 1 m ahead: wider by the heading's error
+    assert lat[1] == pytest.approx(-0.5)                        # walking -x, +y is his right
+    beside = in_lane(wk, 0.0, 1.0, r + LANE_SPREAD + 0.01, P.footprint, horizon)[0]
+    assert not bool(beside)
+    # 3 s on, he has walked 1.5 m: where he was is free, and the lane ends where it ended
+    later = in_lane(wk, np.full(3, 3.0), np.array([1.5, 0.0, -1.7]), np.zeros(3), P.footprint, horizon)[0]
+    assert list(later) == [False, True, False]
+
+
+def test_a_robot_outside_a_lane_is_not_let_into_it_and_waits_turning_only():
+    """A walker crosses 0.9 m ahead of the robot from its left at 0.5 m/s: driving on would take it into his lane
+    within its stop; the robot stands (the turn goes through) until he has passed, then drives on."""
+    sup, now = warmed(v=0.3)
+    d = sup.update(0.5, 0.2, state(v=0.3), [walker_at(1, 0.9, 2.0, 0.0, -0.5)], now, 0.05)
+    assert d.action == "give_way" and (d.v, d.w) == (0.0, 0.2) and "lane" in d.reason, d
+    # once he is past (0.9 m to the right of the robot's way), it drives on
+    d = sup.update(0.5, 0.2, state(v=0.0), [walker_at(1, 0.9, -0.9, 0.0, -0.5)], now + 5.0, 0.05)
+    assert d.action in ("pass", "limit_unseen") and d.v > 0.0, d
+
+
+def test_a_walker_lost_from_view_keeps_his_lane_and_a_young_track_there_takes_his_velocity():
+    """Head-on, RRT*: the robot stepped out of a walker's lane, turning him out of the camera's view; the map
+    dropped him and picked him up again as a new id whose first velocity pointed 70° off his way.  His lane stays
+    (walked on from his last estimate), and the young track where he would be keeps the old velocity: the
+    robot is not sent back into his way."""
+    pose = (0.0, 0.8, -math.pi / 2)                             # 0.8 m beside his line, facing it
+    sup, now = warmed(pose=pose)
+    here = state(pose=pose)
+    assert sup.update(0.0, 0.0, here, [walker_at(1, 1.5, 0.0, -0.25, 0.0)], now, 0.05).action == "pass"
+    # out of sight: driving towards his line is refused (his lane, walked on for 2 s: he is at x = 1.0)
+    d = sup.update(0.5, 0.0, here, [], now + 2.0, 0.05)
+    assert d.action == "give_way" and d.v == 0.0 and "into his lane" in d.reason, d
+    # a 0.5-s-old track where he would be (x = 0.875), walking 67° off his way: his lane, walked on, is what
+    # the robot keeps out of; on its own velocity, the young track's lane would have the robot step out of it
+    young = replace(walker_at(2, 0.875, 0.0, -0.05, 0.12), track_age=0.5)
+    d = sup.update(0.5, 0.0, here, [young], now + 2.5, 0.05)
+    assert d.action == "give_way" and d.v == 0.0 and d.object_id == 2 and "into his lane" in d.reason, d
+    fresh, now2 = warmed(pose=pose)
+    d = fresh.update(0.5, 0.0, here, [young], now2, 0.05)
+    assert "stepping out" in d.reason, d
+    # forgotten once his track has passed the robot (x = 1.5 - 0.25 t, behind it by then), LANE_MEMORY at most
+    d = sup.update(0.5, 0.0, here, [], now + LANE_MEMORY + 0.1, 0.05)
+    assert d.action != "give_way", d
