@@ -107,7 +107,9 @@ LANE_MARGIN = 0.1                    # [m] footprint to his body across the lane
 LANE_SPREAD = 0.1                    # [m per m] the lane widens ahead of him: his heading is known to about ±6°
 LANE_EXIT = 0.05                     # [m] a robot stepping out of a lane goes on until this far outside it
 LANE_FACE = 0.35                     # [rad] ... driving once facing its way within this (turning meanwhile)
-LANE_SWITCH = 0.3                    # [m] ... on the side it chose, unless his line is re-estimated this far over
+LANE_SWITCH = 0.5                    # [m] ... on the side it chose, unless his line is re-estimated this far over
+#                                      (a 2.5-m-distant walker's line jumped 0.6 m between two estimates, and at 0.3
+#                                      the robot switched sides into his true way: two_persons)
 LANE_TRACK_MIN = 1.5                 # [s] a map track younger than this near a remembered walker is that walker
 LANE_MEMORY = 10.0                   # [s] a walker out of sight keeps his lane (his track walked on) at most this
 #                                      long after his last detection, and only until his track has passed the robot
