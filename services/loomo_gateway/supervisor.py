@@ -111,6 +111,8 @@ LANE_SWITCH = 0.5                    # [m] ... on the side it chose, unless his 
 #                                      (a 2.5-m-distant walker's line jumped 0.6 m between two estimates, and at 0.3
 #                                      the robot switched sides into his true way: two_persons)
 LANE_TRACK_MIN = 1.5                 # [s] a map track younger than this near a remembered walker is that walker
+LANE_GATE = 0.5                      # [m] a person seen this near a remembered walker's walked-on track is him,
+LANE_GATE_GROWTH = 0.2               # [m/s] ... and this much further per second since his last estimate
 LANE_MEMORY = 10.0                   # [s] a walker out of sight keeps his lane (his track walked on) at most this
 #                                      long after his last detection, and only until his track has passed the robot
 TRAVEL_WINDOW = 3.0                  # [s] the robot's way behind it (step 4's "behind") is its displacement over this
@@ -614,8 +616,8 @@ class SafetySupervisor:
                 if ob.id not in self._lane_inherit:
                     for id_, (t_est, wk, _) in self._lane_walkers.items():
                         age = now - t_est
-                        reach = wk.radius + float(reach_distance(age, p.person_accel_unseen, p.person_speed_unseen))
-                        if id_ != ob.id and math.hypot(wk.x + wk.vx * age - x0, wk.y + wk.vy * age - y0) <= reach:
+                        if id_ != ob.id and math.hypot(wk.x + wk.vx * age - x0,
+                                                       wk.y + wk.vy * age - y0) <= _lane_gate(wk, age):
                             self._lane_inherit[ob.id] = (wk.vx, wk.vy)
                             break
                 vx, vy = self._lane_inherit.get(ob.id, (vx, vy))
@@ -643,7 +645,7 @@ class SafetySupervisor:
             cx, cy = wk.x + wk.vx * age, wk.y + wk.vy * age
             r = wk.radius + p.footprint + LANE_MARGIN
             passed = (pose[0] - cx) * wk.vx + (pose[1] - cy) * wk.vy < -r * math.hypot(wk.vx, wk.vy)
-            reach = wk.radius + float(reach_distance(age, p.person_accel_unseen, p.person_speed_unseen))
+            reach = _lane_gate(wk, age)
             there = any(math.hypot(float(ob.position(np.array([0.0]))[0][0]) - cx,
                                    float(ob.position(np.array([0.0]))[1][0]) - cy) <= reach
                         for ob in persons if ob.track_age >= LANE_TRACK_MIN or ob.id in self._lane_inherit)
@@ -954,6 +956,14 @@ class SafetySupervisor:
         _, x, y, _ = traj
         dist = float(np.sum(np.hypot(np.diff(x), np.diff(y)))) if len(x) > 1 else 0.0
         return Decision(action, v, w, float(cmd_v), float(cmd_w), clearance, oid, dist, reason)
+
+
+def _lane_gate(wk: Walker, age: float) -> float:
+    """How near his walked-on track a person seen `age` s after a walker's last estimate must be to be him (step
+    3c): his body, LANE_GATE, and LANE_GATE_GROWTH per second.  Not step 4's reach (where he can be at all):
+    that grew past a crosser 1.4 m from a hidden head-on walker within 2 s, the walker was taken for the
+    crosser and forgotten, and walked into the robot (two_persons)."""
+    return wk.radius + LANE_GATE + LANE_GATE_GROWTH * max(0.0, age)
 
 
 def _stays(ob: SupervisedObject) -> bool:

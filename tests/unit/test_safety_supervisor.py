@@ -756,3 +756,20 @@ def test_a_walker_lost_from_view_keeps_his_lane_and_a_young_track_there_takes_hi
     # forgotten once his track has passed the robot (x = 1.5 - 0.25 t, behind it by then), LANE_MEMORY at most
     d = sup.update(0.5, 0.0, here, [], now + LANE_MEMORY + 0.1, 0.05)
     assert d.action != "give_way", d
+
+
+def test_a_person_seen_near_a_hidden_walkers_track_is_not_taken_for_him_from_far():
+    """two_persons: a head-on walker out of sight for 2 s, a crosser standing 1.4 m from where his track has
+    taken him; step 4's reach (where he can be at all) covered the crosser, the walker was forgotten, and he
+    walked into the robot.  His lane stays; a person seen on his track (0.3 m off it) is him."""
+    sup, now = warmed()
+    b = walker_at(1, 3.0, 0.0, -0.8, 0.0)
+    assert sup.update(0.0, 0.0, state(), [b], now, 0.05).action == "give_way"
+    crosser = static(5, 1.4, 1.4, r=0.25, label="person")      # his track has taken him to (1.4, 0) by then
+    d = sup.update(0.0, 0.0, state(), [crosser], now + 2.0, 0.05)
+    assert d.action == "give_way" and d.object_id == 1, d
+    sup, now = warmed()
+    assert sup.update(0.0, 0.0, state(), [b], now, 0.05).action == "give_way"
+    standing = static(6, 1.4, 0.3, r=0.25, label="person")      # on his walked-on track, standing: it is him
+    d = sup.update(0.0, 0.0, state(), [standing], now + 2.0, 0.05)
+    assert d.action != "give_way", d
