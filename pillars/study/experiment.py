@@ -63,7 +63,8 @@ DETECTOR_VARIANTS = (Variant("hog", "colour markers + HOG persons", {"perception
                      Variant("cnn", "CNN (markers and persons)", {"perception": {"algo": "cnn"}}))
 
 # Issue 11's scenario suite: worlds only (no `config:`), each with the outcome it must end with: "reached" (the
-# goal, no collision) or "blocked" (no way to the goal exists inside the work area: the robot stops, no collision).
+# goal, no collision) or "blocked" (no way to the goal exists inside the work area, or the robot may not move at all:
+# the lock-step app holds it inside its ultrasonic stop; the robot stops, no collision).
 # Each layout's description says the same in words; a test keeps this table and the folder in step.
 SUITE_DIR = SCENARIO_DIR / "suite"
 SUITE_LAYOUTS = sorted(SUITE_DIR.glob("*.yaml"))
@@ -71,7 +72,8 @@ Expectation = Literal["reached", "blocked"]
 SUITE_EXPECTED: dict[str, Expectation] = {
     "small_markers": "reached",
     "large_objects": "reached",
-    "mixed_sizes": "reached",
+    "mixed_sizes": "blocked",             # starts inside the lock-step app's ultrasonic stop: held for good
+    "mixed_sizes_clear": "reached",
     "cluster_pair": "reached",
     "cluster_row": "reached",
     "wall_gap": "reached",
