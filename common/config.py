@@ -154,7 +154,9 @@ class PredictionConfig(_Section):
     # ones) and predicted 4 s ahead, and planning reads 4 s of it (planning.horizon).
     active: bool = True                                            # Prediction activated
     dt: float = Field(0.2, gt=0)                                   # Δt_pred
-    algo: Literal["linear"] = "linear"                             # Algo_pred
+    # Algo_pred. linear: constant velocity (services/prediction/linear.py); lstm: the trajectory model trained on
+    # ETH/UCY (services/prediction/lstm.py; docs/prediction.md), the linear one for tracks under 2.8 s
+    algo: Literal["linear", "lstm"] = "linear"
     horizon: float = Field(4.0, gt=0)                              # T_h_pred
     n_pred: int = Field(4, ge=1, le=100)                           # N_pred (points after the current one)
     n_past: int = Field(5, ge=2, le=50)                            # N_past_pred
@@ -162,6 +164,8 @@ class PredictionConfig(_Section):
     sigma_p: float = Field(0.05, ge=0)                             # position std of an observation [m]
     sigma_v_min: float = Field(0.1, ge=0)                          # floor of the velocity std [m/s]
     track_memory: float = Field(1.0, gt=0)                         # id memory when Mapping is off [s]
+    lstm_weights: str = ""                                         # lstm weights ("" = services/prediction/weights/lstm.pt)
+    lstm_threads: int = Field(1, ge=1)                             # torch CPU threads of the prediction process
 
 
 class PlanningConfig(_Section):

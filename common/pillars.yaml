@@ -88,6 +88,8 @@ prediction:
   sigma_p: 0.05
   sigma_v_min: 0.1
   track_memory: 1.0
+  lstm_weights: ''
+  lstm_threads: 1
 planning:
   dt: 0.9
   algo: prrt_star

@@ -8,6 +8,7 @@ from pathlib import Path
 from common.config import ConfigError
 from pillars.study import bench, experiment
 from pillars.study.perception import commands as perception_commands
+from pillars.study.prediction import commands as prediction_commands
 from pillars.system import access, record
 from pillars.system.launcher import RESTART_POLICIES
 from pillars.tools import replay, topics
@@ -145,11 +146,15 @@ def build_parser() -> argparse.ArgumentParser:
     # a broken or missing module is an error here, never a command that silently vanishes.
     for module in (bench, record, replay, topics, experiment, access):
         module.register(sub)
-    # learned models: `pillars train NAME`, `pillars eval NAME` (perception now; prediction joins later)
+    # learned models: `pillars train NAME`, `pillars eval NAME` (perception, prediction)
     s = sub.add_parser("train", help="train a learned model reproducibly (weights + provenance)")
-    perception_commands.add_train_parser(s.add_subparsers(dest="train", required=True))
+    t = s.add_subparsers(dest="train", required=True)
+    perception_commands.add_train_parser(t)
+    prediction_commands.add_train_parser(t)
     s = sub.add_parser("eval", help="evaluate a learned model against the classical methods")
-    perception_commands.add_eval_parser(s.add_subparsers(dest="eval", required=True))
+    e = s.add_subparsers(dest="eval", required=True)
+    perception_commands.add_eval_parser(e)
+    prediction_commands.add_eval_parser(e)
     return p
 
 
