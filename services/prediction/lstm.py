@@ -36,7 +36,6 @@ architecture's sizes and the calibration; a missing, unreadable or non-fitting f
 """
 from __future__ import annotations
 
-import math
 from collections import deque
 from pathlib import Path
 
@@ -93,7 +92,8 @@ class TrajectoryLSTM(nn.Module):
 
     def forward(self, obs, nb_pos=None, nb_vel=None, nb_mask=None):
         origin, R = local_frames(obs)
-        loc = torch.einsum("bij,btj->bti", R, obs - origin[:, None])
+        Rt = R.transpose(1, 2)
+        loc = (obs - origin[:, None]) @ Rt                                   # R @ (p - origin), every point
         disp = loc[:, 1:] - loc[:, :-1]                                      # (B, 7, 2) [m per step]
         _, (h, _) = self.lstm(self.embed(disp))
         feats = [h[-1]]
@@ -102,8 +102,8 @@ class TrajectoryLSTM(nn.Module):
             if nb_pos is None or nb_pos.shape[1] == 0:
                 feats.append(obs.new_zeros(B, self.sizes["social"]))
             else:
-                rp = torch.einsum("bij,bkj->bki", R, nb_pos - origin[:, None])
-                rv = torch.einsum("bij,bkj->bki", R, nb_vel) * DT           # [m per step], as disp
+                rp = (nb_pos - origin[:, None]) @ Rt
+                rv = (nb_vel @ Rt) * DT                                      # [m per step], as disp
                 x = torch.cat([rp, rv, rp.norm(dim=-1, keepdim=True)], dim=-1)
                 e = self.social(x)
                 e = e.masked_fill(~nb_mask[..., None], 0.0)                  # ReLU output >= 0: 0 is neutral
@@ -112,7 +112,7 @@ class TrajectoryLSTM(nn.Module):
         steps = torch.arange(1, PRED_LEN + 1, dtype=obs.dtype)
         cv = disp[:, -1:, :] * steps[None, :, None]                          # constant velocity, local
         loc_pred = cv + out[..., :2]
-        world = torch.einsum("bji,btj->bti", R, loc_pred) + origin[:, None]  # R^T back to the world
+        world = loc_pred @ R + origin[:, None]                               # R^T back to the world
         sigma = nn.functional.softplus(out[..., 2]) + 1e-3
         return world, sigma
 
@@ -207,24 +207,33 @@ class LstmPredictor:
             while len(h) > 2 and h[-1][0] - h[1][0] >= HISTORY:
                 h.popleft()                        # keep one observation older than HISTORY: the interpolation's
 
-    def _neighbours(self, id_: int, t_k: float, me: np.ndarray, movers: dict[int, np.ndarray]):
-        pos, vel = [], []
+    @staticmethod
+    def _mover_states(movers: dict[int, np.ndarray]) -> dict[int, tuple[float, np.ndarray, np.ndarray]]:
+        """id -> (time of its newest observation, position then, velocity over the 0.4 s before) for the
+        tracks with 0.4 s of history (a neighbour needs a velocity, as in the training data)."""
+        out = {}
         for j, h in movers.items():
-            if j == id_ or h[-1, 0] - h[0, 0] < DT - MIN_SPAN_SLACK:
-                continue
-            t_ref = min(t_k, h[-1, 0])
-            p0, p1 = resample(h, t_ref, 2)
-            v = (p1 - p0) / DT
-            p = p1 + v * (t_k - t_ref)             # a neighbour seen last before t_k: carried to t_k
-            if math.hypot(*(p - me)) <= NEIGHBOUR_RANGE:
-                pos.append(p)
-                vel.append(v)
-        order = np.argsort([math.hypot(*(p - me)) for p in pos], kind="stable")[:MAX_NEIGHBOURS]
+            if h[-1, 0] - h[0, 0] >= DT - MIN_SPAN_SLACK:
+                p0, p1 = resample(h, h[-1, 0], 2)
+                out[j] = (float(h[-1, 0]), p1, (p1 - p0) / DT)
+        return out
+
+    @staticmethod
+    def _neighbours(id_: int, t_k: float, me: np.ndarray, states) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(positions, velocities (MAX_NEIGHBOURS, 2), mask) of the nearest others within NEIGHBOUR_RANGE at
+        t_k; one seen last before or after t_k is carried there at its velocity."""
         P = np.zeros((MAX_NEIGHBOURS, 2))
         V = np.zeros((MAX_NEIGHBOURS, 2))
         M = np.zeros(MAX_NEIGHBOURS, dtype=bool)
-        for i, k in enumerate(order):
-            P[i], V[i], M[i] = pos[k], vel[k], True
+        others = [(t, p, v) for j, (t, p, v) in states.items() if j != id_]
+        if not others:
+            return P, V, M
+        pos = np.array([p + v * (t_k - t) for t, p, v in others])
+        vel = np.array([v for _, _, v in others])
+        d = np.hypot(*(pos - me).T)
+        near = np.flatnonzero(d <= NEIGHBOUR_RANGE)
+        near = near[np.argsort(d[near], kind="stable")][:MAX_NEIGHBOURS]
+        P[:len(near)], V[:len(near)], M[:len(near)] = pos[near], vel[near], True
         return P, V, M
 
     def predict(self, now: float) -> list[Trajectory]:
@@ -238,21 +247,20 @@ class LstmPredictor:
         self.last_sources = {t.id: "linear" for t in trajs}
         if not chosen:
             return trajs
+        states = self._mover_states(movers)
         obs, P, V, M, t_ks = [], [], [], [], []
         for t in chosen:
             h = movers[t.id]
             o = resample(h, h[-1, 0])
-            nb = self._neighbours(t.id, h[-1, 0], o[-1], movers)
+            nb = self._neighbours(t.id, h[-1, 0], o[-1], states)
             obs.append(o)
             P.append(nb[0])
             V.append(nb[1])
             M.append(nb[2])
             t_ks.append(h[-1, 0])
         with torch.inference_mode():
-            pred, sig = self.net(torch.tensor(np.array(obs), dtype=torch.float32),
-                                 torch.tensor(np.array(P), dtype=torch.float32),
-                                 torch.tensor(np.array(V), dtype=torch.float32),
-                                 torch.tensor(np.array(M)))
+            pred, sig = self.net(*(torch.from_numpy(np.array(x, dtype=np.float32)) for x in (obs, P, V)),
+                                 torch.from_numpy(np.array(M)))
         pred, sig = pred.numpy().astype(float), sig.numpy().astype(float) * self.sigma_scale
         taus = np.linspace(0.0, self.horizon, self.n_pred + 1)
         grid = DT * np.arange(PRED_LEN + 1)

@@ -81,8 +81,8 @@ def test_neighbours_come_from_the_other_tracks(cv_weights):
     p = lstm.LstmPredictor(weights=cv_weights)
     p.observe(walker(1, 3.0) + walker(2, 3.0, p0=(1.0, 0.0)) + walker(3, 3.0, p0=(50.0, 0.0)))
     me = lstm.resample(np.asarray(p._hist[1]), 3.0)[-1]
-    movers = {i: np.asarray(h) for i, h in p._hist.items()}
-    P, V, M = p._neighbours(1, 3.0, me, movers)
+    states = p._mover_states({i: np.asarray(h) for i, h in p._hist.items()})
+    P, V, M = p._neighbours(1, 3.0, me, states)
     assert M.tolist() == [True] + [False] * (MAX_NEIGHBOURS - 1)          # id 3 is 47 m away
     np.testing.assert_allclose(P[0], [4.0, 1.5], atol=1e-9)
     np.testing.assert_allclose(V[0], [1.0, 0.5], atol=1e-9)
