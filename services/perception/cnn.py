@@ -32,6 +32,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from common.messages import MAX_BOXES
+from common.weights import WeightsError, read_weights  # noqa: F401 - WeightsError is part of this module's API
 
 from .detector import Detection
 
@@ -42,10 +43,6 @@ STRIDE = 8
 CLASSES = ("object", "person")             # heatmap channel -> Detection.label (the simulator's "marker" = object)
 DEFAULT_CHANNELS = (8, 16, 32, 64, 64)     # strides 2, 4, 8, 16, 32 (the shipped weights name their own)
 DEFAULT_SCORE_THRESHOLD = 0.35             # training folds per-class thresholds into the heatmap bias to this
-
-
-class WeightsError(RuntimeError):
-    """The CNN detector's weights file is missing, unreadable or does not fit the network."""
 
 
 def _cbr(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
@@ -182,15 +179,7 @@ def decode(out: torch.Tensor, max_boxes: int = MAX_BOXES, score_threshold: float
 def load_weights(path: Path | str | None = None) -> tuple[CenterNetSmall, dict]:
     """(network in eval mode, the file's metadata); WeightsError naming the file if it is missing or does not fit."""
     path = Path(path) if path else WEIGHTS
-    if not path.is_file():
-        raise WeightsError(f"CNN detector weights not found: {path} (train them with `pillars train perception`)")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:        # noqa: BLE001 - any unreadable file is the same error for the user
-        raise WeightsError(f"CNN detector weights {path} cannot be read: {e}") from e
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        got = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
-        raise WeightsError(f"CNN detector weights {path} are not a {FORMAT} file (format {got!r})")
+    blob = read_weights(path, "CNN detector", FORMAT, "pillars train perception")
     try:
         net = CenterNetSmall(tuple(blob["channels"]), len(blob["classes"]))
         net.load_state_dict(blob["state_dict"])

@@ -44,6 +44,7 @@ import torch
 from torch import nn
 
 from common.messages import TrajPoint, Trajectory
+from common.weights import WeightsError, read_weights  # noqa: F401 - WeightsError is part of this module's API
 
 from .linear import STATIC_LABELS, ConstantVelocityPredictor
 
@@ -58,10 +59,6 @@ OBS_SPAN = DT * (OBS_LEN - 1)      # 2.8 s of track the model needs
 MIN_SPAN_SLACK = 0.05     # [s] a track this much short of OBS_SPAN still counts (stamp jitter)
 HISTORY = OBS_SPAN + 1.0  # [s] observations kept per id (older ones are never read)
 STILL = 0.01              # [m] a last step shorter than this gives no heading
-
-
-class WeightsError(RuntimeError):
-    """The trajectory model's weights file is missing, unreadable or does not fit the network."""
 
 
 def local_frames(obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -120,15 +117,7 @@ class TrajectoryLSTM(nn.Module):
 def load_weights(path: Path | str | None = None) -> tuple[TrajectoryLSTM, dict]:
     """(network in eval mode, the file's metadata: sigma_scale among it); WeightsError naming the file."""
     path = Path(path) if path else WEIGHTS
-    if not path.is_file():
-        raise WeightsError(f"trajectory model weights not found: {path} (train them with `pillars train prediction`)")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:        # noqa: BLE001 - any unreadable file is the same error for the user
-        raise WeightsError(f"trajectory model weights {path} cannot be read: {e}") from e
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        got = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
-        raise WeightsError(f"trajectory model weights {path} are not a {FORMAT} file (format {got!r})")
+    blob = read_weights(path, "trajectory model", FORMAT, "pillars train prediction")
     try:
         net = TrajectoryLSTM(**blob["sizes"])
         net.load_state_dict({k: v.float() for k, v in blob["state_dict"].items()})
