@@ -47,14 +47,18 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    heading's error) (`in_lane`).  A robot inside a lane steps out of it across his line ("give_way"): to the
    side that is quickest to leave by (turning in place, then forwards or backing off), kept once chosen
    unless his line is re-estimated LANE_SWITCH over, if that way keeps `margin` from everything else (else the
-   other side; else it stands, "stop"), until LANE_EXIT outside.  A robot outside every lane is not let into one
-   (a command whose stop ends inside is turned into its turn alone, "give_way").  Standing passes step 3 while he
+   other side; else the way that keeps furthest, unless standing keeps further, "stop"), until LANE_EXIT outside;
+   each way out is judged against everything, the walkers' tracks too (across a crosser's line in front of him
+   is no way out).  A robot outside every lane is not let into one, nor nearer a walker's line while within the
+   app's ultrasonic stop and its margin of the lane (a crosser passing right in front freezes the lock-step
+   robot): a command whose stop does so is turned into its turn alone ("give_way").  Standing passes step 3 while he
    is more than look_ahead away, and by the time nothing passes, leaving his line takes longer than he takes
    to arrive.  Walkers are remembered for their lane (LANE_MEMORY, walked on from their last estimate) until
    their track has passed the robot, the camera sees them or someone where they would be, or it has looked
    there for look_wait: turning off a walker's line turns him out of sight, and the plan of the moment drove
    the robot back into his way.  A map track younger than LANE_TRACK_MIN where a remembered walker would be is
-   him, with his old velocity until it has settled.
+   him, with his old velocity until it has settled; an estimate that jumps further than he can have walked off
+   his track keeps the old track as a second hypothesis (_GHOST), walked on, until the memory's rules drop it.
 4. Persons out of sight.  A person the map held and the camera no longer sees (not detected for seen_time: he
    walked out of the ±fov_half cone, or the robot turned away) is not gone: he is where his tracked velocity
    (t_obj) takes him, give or take what a change of velocity (at up to person_accel_unseen, by up to
@@ -113,6 +117,7 @@ LANE_SWITCH = 0.5                    # [m] ... on the side it chose, unless his 
 LANE_TRACK_MIN = 1.5                 # [s] a map track younger than this near a remembered walker is that walker
 LANE_GATE = 0.5                      # [m] a person seen this near a remembered walker's walked-on track is him,
 LANE_GATE_GROWTH = 0.2               # [m/s] ... and this much further per second since his last estimate
+_GHOST = -1_000_000                  # step 3c: the memory keeps a walker's superseded track under _GHOST - id
 LANE_MEMORY = 10.0                   # [s] a walker out of sight keeps his lane (his track walked on) at most this
 #                                      long after his last detection, and only until his track has passed the robot
 TRAVEL_WINDOW = 3.0                  # [s] the robot's way behind it (step 4's "behind") is its displacement over this
@@ -636,6 +641,15 @@ class SafetySupervisor:
                     and h.approach_speed(now, pose) > APPROACH_MIN):
                 current[h.id] = Walker(h.id, *h.centre(now), h.vx, h.vy, h.radius)
         for id_, wk in current.items():
+            old = self._lane_walkers.get(id_)
+            if old is not None:
+                age = now - old[0]
+                ox, oy = old[1].x + old[1].vx * age, old[1].y + old[1].vy * age
+                if math.hypot(wk.x - ox, wk.y - oy) > _lane_gate(old[1], age):
+                    # his estimate jumped further than he can have walked off his track (the map matched another
+                    # detection as he left the view: 1.3 m, and his speed doubled): the old track is kept as a
+                    # second hypothesis, walked on, until the memory's rules forget it
+                    self._lane_walkers[_GHOST - id_] = (old[0], replace(old[1], id=_GHOST - id_), None)
             self._lane_walkers[id_] = (now, wk, None)
         out = list(current.values())
         for id_, (t_est, wk, in_view_since) in list(self._lane_walkers.items()):
@@ -681,7 +695,10 @@ class SafetySupervisor:
                                float(lat), float(half) - (LANE_EXIT if wk.id in self._lane_side else 0.0)))
             else:
                 self._lane_side.pop(wk.id, None)
-        others = [ob for ob in objects if ob.id not in {wk.id for wk in walkers}]
+        seen_walkers = {ob.id for ob in objects}
+        walker_tracks = [SupervisedObject(wk.id, "person", wk.radius, np.array([0.0, 1.0]),
+                                          np.array([wk.x, wk.x + wk.vx]), np.array([wk.y, wk.y + wk.vy]),
+                                          predicted=True) for wk in walkers if wk.id not in seen_walkers]
         if inside:
             _, wk, lat, half = min(inside, key=lambda c: c[0])
             speed = math.hypot(wk.vx, wk.vy)
@@ -702,7 +719,9 @@ class SafetySupervisor:
                         drive_for = (need / p.v_unseen if need <= slow
                                      else p.seen_time + (need - slow) / max(p.v_evade, p.v_unseen))
                     tr = escape_trajectory(pose, face, v_now, p, drive_for, p.look_ahead, reverse=back)
-                    gap = self._min_clearance(tr, others)
+                    # against everything, the walkers too (their tracks walked on): the way out of one lane
+                    # must not cross a walker's body (across a crosser's line at v_evade, into the crosser)
+                    gap = self._min_clearance(tr, objects + walker_tracks, extrapolate=True)
                     takes = abs(wrap(face - pose[2])) / p.w_look + drive_for
                     # kept once chosen, the side and then the way of driving (each switch costs a turn); else
                     # the quickest way out
@@ -710,6 +729,14 @@ class SafetySupervisor:
                                     back0 is not None and back != back0, takes, side, back, face, tr, gap))
             best = min(options, key=lambda o: o[:4])
             if best[0]:
+                # no way out keeps clear of everything: the one that keeps furthest (stepping aside beats
+                # standing in his way), unless standing keeps further than that
+                stand_tr = stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, p.look_ahead)
+                stand_gap = self._min_clearance(stand_tr, objects + walker_tracks, extrapolate=True)[0]
+                far = max(options, key=lambda o: o[8][0])
+                if stand_gap < far[8][0] + AWAY_MIN:
+                    best = far
+            if best[0] and best is not far:
                 traj = stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, p.look_ahead)
                 self._lane_side.pop(wk.id, None)
                 return (0.0, 0.0, traj, self._min_clearance(traj, objects)[0], wk.id, "stop",
@@ -733,7 +760,18 @@ class SafetySupervisor:
         if not passing_found or (v == 0.0 and v_now == 0.0):
             return None
         t, x, y, _ = stopping_trajectory(pose, v, w, v_now, latency, p.decel)
-        entered = [wk for wk in walkers if bool(in_lane(wk, t, x, y, p.footprint, horizon)[0].any())]
+        # kept further off than the lane itself by the lock-step app's ultrasonic stop and its margin, without
+        # getting nearer than it is: a robot waiting at the edge of a crosser's lane had him pass 0.27 m in front
+        # of it, the app froze it for 2.5 s, and the head-on walker behind him arrived before it could step aside
+        slack = p.ultrasonic_stop + p.ultrasonic_margin if p.ultrasonic_stop > 0.0 else 0.0
+        entered = []
+        for wk in walkers:
+            if bool(in_lane(wk, t, x, y, p.footprint, horizon)[0].any()):
+                entered.append(wk)
+                continue
+            near, lat, _ = in_lane(wk, t, x, y, p.footprint, horizon, slack)
+            if bool(near.any()) and float(np.abs(lat[near]).min()) < abs(float(lat[0])) - 1e-3:
+                entered.append(wk)                              # nearer his line, within the slack
         if not entered or v == 0.0:
             return None
         wk = entered[0]

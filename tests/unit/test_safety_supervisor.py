@@ -360,7 +360,7 @@ def test_evading_a_walker_out_of_sight_is_not_turned_back_towards_him():
     assert d.action != "look" and d.v > 0.0
     towards = (0.0, 0.0, 1.2)                               # heading left, across his line: he is out of view
     d = sup.update(0.25, 0.0, state(pose=towards, v=0.25), [], late, 0.05)
-    assert d.action == "look" and d.v == 0.0
+    assert d.action in ("look", "give_way") and d.v == 0.0, d    # step 4 looks, or step 3c keeps out of his lane
     # one who stood when last seen may have set off anywhere: driving away from his place is no evasion, look
     aside = (0.0, 0.0, -0.6)                                # he is 1.25 rad to the left, in front of the axle
     for vx, action in ((-0.3, "limit_unseen"), (0.0, "look")):
@@ -399,7 +399,9 @@ def test_a_crossing_walker_out_of_sight_timed_to_meet_the_robot_is_looked_for():
     sup.observe_persons([], late, (0.0, 0.0, 0.0))
     assert sup.persons[5].approach_speed(late, (0.0, 0.0, 0.0)) > 0.1
     d = sup.update(0.25, 0.0, state(v=0.25), [], late, 0.05)
-    assert d.action == "look" and d.v == 0.0 and d.w > 0.0
+    # driving on is refused: step 3c keeps the robot out of his lane (by the app's ultrasonic stop and its margin
+    # too, so that he does not pass right in front of it and freeze it), or step 4 looks
+    assert d.action in ("look", "give_way") and d.v == 0.0, d
 
 
 def test_a_person_out_of_sight_is_forgotten_when_looked_for_and_not_there():
@@ -773,3 +775,35 @@ def test_a_person_seen_near_a_hidden_walkers_track_is_not_taken_for_him_from_far
     standing = static(6, 1.4, 0.3, r=0.25, label="person")      # on his walked-on track, standing: it is him
     d = sup.update(0.0, 0.0, state(), [standing], now + 2.0, 0.05)
     assert d.action != "give_way", d
+
+
+def test_a_walkers_estimate_that_jumps_keeps_his_old_track_as_well():
+    """two_persons: as the head-on walker left the camera's view, his map estimate jumped 1.3 m aside and his
+    speed doubled; by the new estimate the robot stood outside his lane and stopped stepping out, and he walked
+    into it.  A jump further than he can have walked off his track keeps the old track too, walked on."""
+    sup, now = warmed()
+    b = walker_at(1, 3.0, 0.1, -0.75, -0.02)
+    assert sup.update(0.0, 0.0, state(), [b], now, 0.05).action == "give_way"
+    jumped = walker_at(1, 1.6, 1.4, -1.4, 0.03)                  # 1.3 m aside: the robot is outside this lane
+    d = sup.update(0.0, 0.0, state(), [jumped], now + 0.2, 0.05)
+    assert d.action == "give_way" and "stepping out" in d.reason, d
+    # a smooth estimate (no jump) replaces the old one: no second lane
+    sup, now = warmed()
+    assert sup.update(0.0, 0.0, state(), [walker_at(1, 3.0, 1.4, -0.75, 0.0)], now, 0.05).action != "give_way"
+    d = sup.update(0.0, 0.0, state(), [walker_at(1, 2.85, 1.4, -0.75, 0.0)], now + 0.2, 0.05)
+    assert d.action != "give_way", d
+
+
+def test_the_way_out_of_a_crossers_lane_does_not_cross_in_front_of_him():
+    """two_persons: inside a crosser's lane, the way out chosen led across his line at v_evade, into him (the
+    ways out were judged against everything but the walkers).  A crosser 0.8 m to the robot's right comes at it
+    at 0.4 m/s; behind the robot stand markers, so backing off out of his lane is closed: the robot must not
+    drive forwards across his line in front of him."""
+    sup, now = warmed()
+    crosser = walker_at(1, 0.4, -0.8, 0.0, 0.4)                 # walks +y along x = 0.4, 0.3 m of gap now
+    behind = [static(2, -0.55, 0.0), static(3, -0.5, 0.35), static(4, -0.5, -0.35)]
+    d = sup.update(0.0, 0.0, state(), [crosser, *behind], now, 0.05)
+    assert d.v <= 0.0, d                             # facing +x: no drive forwards now
+    if d.action == "give_way" and "forwards" in d.reason:
+        heading = math.radians(float(d.reason.rsplit("facing ", 1)[1].rstrip("°")))
+        assert math.cos(heading) < 0.5, d           # not towards +x, across his line ahead of him
