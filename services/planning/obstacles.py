@@ -110,6 +110,8 @@ def positions_at(obstacles: list[Obstacle], t: float) -> np.ndarray:
     return np.array([[float(v) for v in ob.position(t)] for ob in obstacles])
 
 
+STAYS_SPREAD = 0.05       # [m] predicted points within this in x and in y: the obstacle stays where it is (as the
+#                           safety supervisor's _stays)
 ESCAPE_EPS = 1e-3         # robot inside a safety circle: it may not get closer than (current distance − this) [m]
 
 
@@ -136,14 +138,18 @@ class ObstacleSet:
     robot would freeze forever; for that obstacle only, the allowed radius shrinks to just below the current
     distance, so a plan may move away from it (or keep its distance) but never get closer.
 
+    `zone`: the robot app's ultrasonic stop (services/planning/ultrasonic.py), checked with the headings of
+    the path's segments by path_collides, or None.
+
     `inflate`: extra radius [m], used while searching so that the later resampling (which rounds the
     corners) has room; the final check of a path uses inflate = 0.
 
     A growing obstacle (`spread`): between two of its time stamps the check uses the larger of the two radii,
     which keeps the closed form and errs on the safe side."""
 
-    def __init__(self, obstacles: list[Obstacle], escape_from=None, inflate: float = 0.0):
+    def __init__(self, obstacles: list[Obstacle], escape_from=None, inflate: float = 0.0, zone=None):
         self.obstacles = list(obstacles)
+        self.zone = zone              # services.planning.ultrasonic.UltrasonicZone, or None: no such check
         radii = np.array([ob.radius for ob in self.obstacles], dtype=float) + inflate
         self.escaping: list[int] = []
         if escape_from is not None and self.obstacles:
@@ -229,7 +235,8 @@ class ObstacleSet:
 
 def path_collides(xy, t, obstacles, escape_from=None) -> bool:
     """True if the timed polyline (points xy at times t, straight and at constant speed between them) enters
-    any safety circle at the matching time; exact, see ObstacleSet."""
+    any safety circle at the matching time (exact, see ObstacleSet), or, driven along its segments, brings a
+    static object into the set's ultrasonic zone."""
     obs = obstacles if isinstance(obstacles, ObstacleSet) else ObstacleSet(obstacles, escape_from)
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     t = np.asarray(t, dtype=float).reshape(-1)
@@ -238,7 +245,9 @@ def path_collides(xy, t, obstacles, escape_from=None) -> bool:
     z = xy[:, 0] + 1j * xy[:, 1]
     if len(z) == 1:
         return bool(np.any(obs.collides(xy[:, 0], xy[:, 1], t)))
-    return bool(np.any(obs.segment_clearance(z[:-1], z[1:], t[:-1], t[1:]) <= 0.0))
+    if bool(np.any(obs.segment_clearance(z[:-1], z[1:], t[:-1], t[1:]) <= 0.0)):
+        return True
+    return obs.zone is not None and obs.zone.polyline_blocked(xy)
 
 
 # ---- building the obstacle list from messages --------------------------------------------------------------
@@ -256,7 +265,8 @@ def obstacles_from_t_obj(msg, planning_cfg, now: float, footprint: float | None 
     """T_obj (world frame): point times are relative to the message stamp; shift them to "seconds from now",
     replace the part already in the past by the interpolated position at t = 0, and drop points beyond the
     planning horizon (predictions that far ahead are not trusted, Table 9 T_h_path).  A person's safety
-    radius grows by planning.sigma_scale × each point's σ, capped at planning.person_radius_max."""
+    radius grows by planning.sigma_scale × each point's σ, capped at planning.person_radius_max.  An object
+    (not a person) predicted to stay within STAYS_SPREAD is a static obstacle where it is now."""
     age = max(0.0, now - msg.header.stamp)
     horizon = planning_cfg.horizon
     out = []
@@ -281,6 +291,12 @@ def obstacles_from_t_obj(msg, planning_cfg, now: float, footprint: float | None 
             spread = np.concatenate([[s0], spread[future]])
         else:
             t = np.zeros(1)
+        if (tr.label != "person" and float(np.ptp(x)) <= STAYS_SPREAD and float(np.ptp(y)) <= STAYS_SPREAD
+                and not np.any(spread > 0.0)):
+            # Prediction predicts the markers too, standing: a static obstacle where it is now (free_goal moves
+            # a goal out of static circles only, and the ultrasonic zone counts what stays)
+            out.append(Obstacle.static(tr.id, float(x[0]), float(y[0]), radius, tr.label, contact))
+            continue
         out.append(Obstacle(id=tr.id, radius=radius, t=t, x=x, y=y, label=tr.label, spread=spread,
                             contact_radius=contact))
     return out

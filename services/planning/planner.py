@@ -45,7 +45,8 @@ from common import messages as m
 from common.geometry import wrap
 from services.planning.obstacles import Obstacle, ObstacleSet, path_collides
 from services.planning.prrt_star import PRRTStar, straight_line_collides
-from services.planning.resample import T, THETA, V, X, Y, resample_path
+from services.planning.resample import T, THETA, V, X, Y, resample_cornered, resample_path
+from services.planning.ultrasonic import UltrasonicZone, ZoneSpec
 
 log = logging.getLogger("planning")
 
@@ -111,6 +112,7 @@ class Planner:
         self.improvement = cfg.planning.improvement
         self.max_offset = cfg.planning.max_offset        # robot further than this from the old plan -> it is not kept
         self.search_margin = cfg.planning.search_margin  # searched with radii + this; resampling rounds corners
+        self.zone_spec = ZoneSpec.from_config(cfg)       # the robot app's ultrasonic stop (None: it has none)
         # the last plan *made* (straight or PRRT*), t relative to _prev_stamp; a kept or held plan is cut from
         # it, so the robot's offset is always measured against a real plan, never against its own last pose
         self._prev: np.ndarray | None = None
@@ -138,11 +140,17 @@ class Planner:
         return self._prev is not None and now - self._still_since[0] >= STUCK_AFTER
 
     # ------------------------------------------------------------------------------------------------------
-    def resample(self, poly, heading: float, **kw) -> np.ndarray:
+    def resample(self, poly, heading: float, cornered: bool = False, **kw) -> np.ndarray:
+        if cornered:
+            return resample_cornered(poly, heading, self.pcfg.speed, self.dt_c, self.w_max)
         return resample_path(poly, heading, self.pcfg.speed, self.dt_c, self.w_max, **kw)
 
     def points_collide(self, pts: np.ndarray, obs: ObstacleSet) -> bool:
+        """The controller path enters a safety circle, or one of its poses (with its own heading: turns in place
+        included) has a static object in the ultrasonic zone."""
         if len(pts) == 0:
+            return True
+        if obs.zone is not None and bool(np.any(obs.zone.blocked(pts[:, X], pts[:, Y], pts[:, THETA]))):
             return True
         return path_collides(pts[:, :2], pts[:, T], obs)
 
@@ -305,6 +313,10 @@ class Planner:
                     # inside a circle, the resampler's rounded first corner (turning while it drives off along
                     # the old heading) comes closer, which escape mode forbids: turn in place onto the path first
                     tries.append((res.path, False, {"align_threshold": ESCAPE_ALIGN, "align_tolerance": ESCAPE_ALIGN}))
+                if obs.zone is not None and len(obs.zone):
+                    # a rounded corner swings the heading past the segments' and can point the ultrasonic beam at
+                    # an object the tree's edges kept out of it: the tree path with its corners turned on the spot
+                    tries.append((res.path, False, {"cornered": True}))
                 for poly, sm, kw in tries:
                     pts = self.resample(poly, pose[2], **kw)
                     if not self.points_collide(pts, obs):
@@ -372,8 +384,12 @@ class Planner:
         iters_all, blocked = 0, False
         budget = self.pcfg.time_budget
         for obs_list, margin, fallback, free_root in attempts:
-            obs = ObstacleSet(obs_list, escape_from=pos)                          # the final, exact check
-            obs_search = ObstacleSet(obs_list, escape_from=pos, inflate=margin)
+            zone = zone_search = None
+            if self.zone_spec is not None:
+                zone = UltrasonicZone(obs_list, self.zone_spec, pose)
+                zone_search = UltrasonicZone(obs_list, self.zone_spec.widened(), pose)
+            obs = ObstacleSet(obs_list, escape_from=pos, zone=zone)               # the final, exact check
+            obs_search = ObstacleSet(obs_list, escape_from=pos, inflate=margin, zone=zone_search)
             target = self.free_goal(goal, obs_search)
             blocked = target is None
             if blocked:

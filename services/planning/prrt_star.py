@@ -28,14 +28,17 @@ from scipy.interpolate import UnivariateSpline
 from common.geometry import wrap
 from services.planning.obstacles import ObstacleSet, path_collides
 
+GOAL_LINK_REACH = 1.0       # [m] nodes this near the goal try a straight edge to it (step 5b, ultrasonic zone)
+GOAL_LINK_SHORT = 0.6       # ... ending this share of planning.arrive_tolerance before it (the sim's truth counts
+#                             arrive_tolerance + 0.05 as reached: room for the estimate's error)
 SPLINE_STEP = 0.05          # the smoothing spline is evaluated this densely along the path [m]
 
 
 def straight_line_collides(start_xy, goal_xy, obstacles, speed: float, t0: float = 0.0,
                            escape_from=None) -> bool:
     """Paper steps 1-2: does the SEGMENT start→goal (not the infinite line, §f.4), driven at `speed` from
-    time t0, enter a safety circle?  Each obstacle is taken where it will be when the robot is there
-    (t = t0 + distance / speed), exactly (ObstacleSet.segment_clearance)."""
+    time t0, enter a safety circle, or bring an object into the set's ultrasonic zone?  Each obstacle is taken
+    where it will be when the robot is there (t = t0 + distance / speed), exactly (ObstacleSet.segment_clearance)."""
     start = np.asarray(start_xy, dtype=float)
     goal = np.asarray(goal_xy, dtype=float)
     obs = obstacles if isinstance(obstacles, ObstacleSet) else ObstacleSet(obstacles, escape_from)
@@ -43,6 +46,8 @@ def straight_line_collides(start_xy, goal_xy, obstacles, speed: float, t0: float
         return False
     L = float(np.hypot(*(goal - start)))
     a, b = complex(start[0], start[1]), complex(goal[0], goal[1])
+    if obs.zone is not None and obs.zone.polyline_blocked(np.array([start, goal])):
+        return True
     return bool(obs.segment_clearance(np.array([a]), np.array([b]), t0, t0 + L / speed)[0] <= 0.0)
 
 
@@ -177,7 +182,7 @@ class PRRTStar:
         x0, x1, y0, y1 = cfg.work_area
         max_iter = cfg.max_iter
         max_total = max(max_iter, cfg.max_iter_unfound)
-        n_max = max_total + 1
+        n_max = 2 * max_total + 1                        # every node, and the goal linked under as many (5b)
         # The tree: positions in a numpy array (the two whole-tree distance passes per iteration are
         # vectorised) mirrored in Python lists with everything else; per iteration only the few neighbours
         # within r are touched, where plain Python on scalars beats numpy's per-call cost.
@@ -214,11 +219,18 @@ class PRRTStar:
             samples += more.tolist()
         z_goal = complex(goal[0], goal[1])
         goal_tol = cfg.goal_tolerance
+        arrive_tol = min(cfg.arrive_tolerance, goal_tol)
         reached = False                                  # some node lies in the goal region
         static_list = list(zip(obs.static_z.tolist(), obs.static_r.tolist()))
         # moving obstacles: (bounding-circle centre, its radius + safety radius, (times, positions, radius))
         dynamic_list = [(complex(bz), float(br), (tt.tolist(), oz.tolist(), r.tolist()))
                         for bz, br, (tt, oz, r) in zip(obs.dynamic_z, obs.dynamic_reach, obs.dynamic)]
+        zone = obs.zone if obs.zone is not None and len(obs.zone) else None     # the app's ultrasonic stop
+        goal_link = zone.near(z_goal, goal_tol) if zone is not None else None     # step 5b (objects by the goal)
+        goal_link = goal_link or None
+        goal_link_best = math.inf
+        # the root's edges: the robot turns on the spot onto them first (or rounds the corner), sweeping the beam
+        root_turn_free = zone.turn_check(start[0], start[1], start_heading) if zone is not None else None
         it, budget_cut = 0, False
         for it in range(1, max_total + 1):
             if time.perf_counter() - t_start > budget:      # anytime: keep the best tree found so far
@@ -256,6 +268,7 @@ class PRRTStar:
             if gap <= 0.0:
                 continue
             mov = [traj for bz, br, traj in dynamic_list if abs(new - bz) - br <= reach]
+            zrel = zone.near(new, reach) if zone is not None else None
             # 4. neighbours within r (always including the nearest node)
             if dn is None:
                 dn = np.abs(Z[:n] - new)
@@ -284,6 +297,12 @@ class PRRTStar:
                     continue
                 if mov and not _moving_free(Zl[k], new, C[k], cand[0], mov):
                     continue
+                if zrel and not zone.edge_free(Zl[k], new, zrel, None if k == 0 else Uc[k].conjugate()):
+                    continue
+                if k == 0 and root_turn_free is not None:
+                    dz = new - z_start
+                    if not root_turn_free(math.atan2(dz.imag, dz.real)):
+                        continue
                 chosen = cand
                 break
             if chosen is None:
@@ -302,7 +321,41 @@ class PRRTStar:
             children[p].append(k_new)
             n += 1
             if not reached and abs(new - z_goal) <= goal_tol:
-                reached = True
+                # reached only if the last edge, to the goal itself (appended in _finish), can be driven: with
+                # the app's ultrasonic stop, near an object only some headings arrive (goal_by_obstacle), and
+                # a search that stopped at the first node in the region found no path at all
+                # (or the node itself is near enough to count as arrived, planning.arrive_tolerance: the path may
+                # end there)
+                rg = [(o, ro) for o, ro in static_list if abs(z_goal - o) - ro <= goal_tol]
+                reached = (abs(new - z_goal) <= arrive_tol
+                           or ((not rg or _segment_free(new, z_goal, rg))
+                               and (zone is None or zone.edge_free(new, z_goal, zone.near(z_goal, goal_tol)))))
+            # 5b. where the app's ultrasonic stop leaves only a narrow cone of headings onto the goal (an object
+            # beside it), edges of d_max rarely line up into it (goal_by_obstacle: 5 of 6 searches of 4000
+            # iterations found none): a node within GOAL_LINK_REACH tries the straight edge towards the goal, up
+            # to GOAL_LINK_SHORT of arrive_tolerance before it (the robot has arrived there, and the zone's cone
+            # is wider), checked as every edge, and adds that end under it where it arrives sooner
+            if goal_link is not None and arrive_tol < abs(new - z_goal) <= GOAL_LINK_REACH:
+                dzg = z_goal - new
+                Lg = abs(dzg)
+                z_end = z_goal - dzg * (GOAL_LINK_SHORT * arrive_tol / Lg)
+                Lg -= GOAL_LINK_SHORT * arrive_tol
+                cg = c_n + Lg * inv_speed
+                if (cg < goal_link_best - 1e-9 and (dzg * u_nc).real >= cos_psi * abs(dzg)
+                        and _segment_free(new, z_end, [(o, ro) for o, ro in static_list if abs(new - o) - ro <= Lg])
+                        and _moving_free(new, z_end, c_n, cg,
+                                         [traj for bz, br, traj in dynamic_list if abs(new - bz) - br <= Lg])
+                        and zone.edge_free(new, z_end, zone.near(new, Lg), u_n)):
+                    goal_link_best = cg
+                    Z[n] = z_end
+                    Zl.append(z_end)
+                    C.append(cg)
+                    Uc.append((dzg / Lg).conjugate())
+                    parent.append(k_new)
+                    children.append([])
+                    children[k_new].append(n)
+                    n += 1
+                    reached = True
             # 6. rewire neighbours through the new node where that is cheaper and the turn limits hold
             # (the parent and the root can never be cheaper through the new node)
             rew = []
@@ -318,6 +371,8 @@ class PRRTStar:
                 if rel and not _segment_free(new, Zl[k], rel):
                     continue
                 if mov and not _moving_free(new, Zl[k], c_n, cv, mov):
+                    continue
+                if zrel and not zone.edge_free(new, Zl[k], zrel, u_n):
                     continue
                 ch = children[k]
                 if ch and any((Uc[c] * uk).real < cos_psi for c in ch):
@@ -356,15 +411,21 @@ class PRRTStar:
         # cheapest first; each candidate's whole branch is re-checked with its final timing, because rewiring
         # makes a subtree earlier and its edges were checked at their old times (moving obstacles), and the
         # last edge to the goal itself was never checked
+        # (a node within arrive_tolerance may end the path where the last edge to the goal cannot be driven: the
+        # robot counts as arrived there; near an object the app's ultrasonic stop leaves only some headings in)
+        arrive_tol = min(cfg.arrive_tolerance, cfg.goal_tolerance)
         for i in in_goal[np.argsort(total)]:
             idx = self._branch(parent, int(i))
-            poly = xy[idx]
+            polys = [xy[idx]]
             if dg[i] > 1e-6:
-                poly = np.vstack([poly, goal])      # end exactly at the goal (the resampler clamps the turn)
-            if path_collides(poly, polyline_times(poly, speed, cost[0]), obs):
-                continue
-            best_path, best_cost = poly, polyline_length(poly) / speed
-            break
+                # end exactly at the goal (the resampler clamps the turn)
+                polys = [np.vstack([xy[idx], goal])] + (polys if dg[i] <= arrive_tol else [])
+            for poly in polys:
+                if not path_collides(poly, polyline_times(poly, speed, cost[0]), obs):
+                    best_path, best_cost = poly, polyline_length(poly) / speed
+                    break
+            if best_path is not None:
+                break
         found = best_path is not None
         res = PRRTResult(found=found, path=best_path if found else np.zeros((0, 2)), cost=best_cost,
                          iterations=int(it), plan_time=0.0, n_nodes=n,

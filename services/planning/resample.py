@@ -101,6 +101,39 @@ def resample_path(poly, start_heading: float, speed: float, dt: float, w_max: fl
     return _finish(rows, dt)
 
 
+def resample_cornered(poly, start_heading: float, speed: float, dt: float, w_max: float) -> np.ndarray:
+    """The polyline driven as the tree's edges are checked against the ultrasonic zone
+    (services/planning/ultrasonic.py): straight along each segment at up to `speed`, turning on the spot
+    (v = 0, at w_max/2 as resample_path's first turn) onto each segment's heading at its start.  Slower than
+    resample_path's rounded corners, whose heading swings past the segments' own near a corner; the planner
+    takes it where those do not keep the zone clear.  Same columns and timing as resample_path."""
+    poly = np.asarray(poly, dtype=float).reshape(-1, 2)
+    if len(poly) == 0:
+        return np.zeros((0, 5))
+    keep = np.concatenate([[True], np.hypot(*np.diff(poly, axis=0).T) > 1e-9])
+    poly = poly[keep]
+    e = speed * dt
+    step = 0.5 * w_max * dt
+    heading = float(wrap(start_heading))
+    rows: list[tuple[float, float, float, float]] = [(poly[0, 0], poly[0, 1], heading, 0.0)]
+    for a, b in zip(poly[:-1], poly[1:]):
+        want = math.atan2(b[1] - a[1], b[0] - a[0])
+        err = float(wrap(want - heading))
+        while abs(err) > 1e-9 and len(rows) < MAX_PATH_POINTS - 1:
+            heading = float(wrap(heading + math.copysign(min(step, abs(err)), err)))
+            rows.append((a[0], a[1], heading, 0.0))
+            err = float(wrap(want - heading))
+        L = float(np.hypot(*(b - a)))
+        n = max(1, int(math.ceil(L / e - 1e-9)))
+        for k in range(1, n + 1):
+            if len(rows) >= MAX_PATH_POINTS - 1:
+                break
+            q = a + (b - a) * (k / n)
+            rows.append((q[0], q[1], want, L / n / dt))
+    rows[-1] = (*rows[-1][:3], 0.0)                     # stopped at the goal
+    return _finish(rows, dt)
+
+
 def _finish(rows, dt) -> np.ndarray:
     a = np.array(rows, dtype=float).reshape(-1, 4)
     return np.column_stack([a, np.arange(len(a)) * dt])

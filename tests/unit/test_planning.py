@@ -504,9 +504,10 @@ def test_bug_f5_mapped_objects_are_valid_at_every_time_whatever_their_id():
 def test_bug_f4_straight_line_is_a_segment_timed_by_distance_over_speed():
     """§f.4: the original tested the infinite line through start and goal and timed its 20 points by
     i·Δt_control.  An object just beyond the goal on the line's extension must not block it, and a person
-    crossing where the robot will be at distance / speed must."""
+    crossing where the robot will be at distance / speed must.  (Beyond the reach of the app's ultrasonic stop
+    from the goal: nearer, the robot arriving facing it would be stopped short, services/planning/ultrasonic.py.)"""
     start, goal = (0.0, 0.0), (3.0, 0.0)
-    beyond = Obstacle.static(1, 3.7, 0.0, PC.safety_radius_object)
+    beyond = Obstacle.static(1, 4.0, 0.0, PC.safety_radius_object)
     assert not straight_line_collides(start, goal, [beyond], PC.speed)
     out = Planner(cfg_with(goal=goal)).update((0.0, 0.0, 0.0), [beyond], 0.0)
     assert out.status == "straight"
