@@ -51,11 +51,17 @@ def _pose(x_v) -> np.ndarray:
     return np.asarray(x_v, dtype=float).reshape(-1)[:3]
 
 
+PATH_END_TOLERANCE = 0.05      # [m] the robot this near the end of its path, with nothing of it beyond: stop
+
+
 class Controller:
     def __init__(self, cfg, mpc: MPC | None = None):
         self.cfg = cfg
         self.mpc = mpc or CONTROL_ALGOS.make(cfg.control.algo, cfg.control, cfg.robot)
-        self.tracker = PathTracker(self.mpc.N, cfg.planning.arrive_tolerance)
+        # the end of a path is reached within PATH_END_TOLERANCE, not planning.arrive_tolerance: arriving at the goal
+        # is the planner's to say (path status goal_reached, within arrive_tolerance of it), and a path that ends
+        # short of the goal (a goal moved out of a safety circle) stopped that much short again
+        self.tracker = PathTracker(self.mpc.N, min(cfg.planning.arrive_tolerance, PATH_END_TOLERANCE))
         self.u_prev = np.zeros(2)
 
     def _stop(self, status: str, path_seq: int = -1, solver_status: str = "") -> ControlOutput:

@@ -39,6 +39,7 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
 3b. The app's ultrasonic stop (robot.ultrasonic_stop): forward motion or a turn that ends nearer than it plus
    ultrasonic_margin to a static object in the beam (the map's, and the newest detections the gateway placed:
    the map confirms an object only after a few) is refused ("ultrasonic"): inside, the robot stays for good.
+   Not where the robot stops within planning.arrive_tolerance of the goal: held there, it has arrived.
    Every decision says whether the map puts a body inside already (`held`: the app holds the robot whatever is sent;
    a run held for good ends `blocked`, not at duration_max).
 3c. Giving way.  A walker coming at the robot (faster than APPROACH_MIN towards it, on a tracker's velocity:
@@ -221,6 +222,8 @@ class SupervisorParams:
     w_look: float = RobotConfig().w_max
     v_evade: float = RobotConfig().v_max        # driving out of a walker's way (step 3's turn-then-drive escapes)
     default_radius: dict[str, float] = field(default_factory=lambda: {"object": 0.12, "person": 0.25})
+    goal: tuple[float, float] | None = None      # planning.goal: 3b does not hold the robot from arriving there
+    arrive_tolerance: float = 0.15               # planning.arrive_tolerance
 
     @classmethod
     def from_config(cls, cfg) -> "SupervisorParams":
@@ -233,6 +236,7 @@ class SupervisorParams:
                    w_look=rc.w_max, v_evade=rc.v_max, ultrasonic_stop=rc.ultrasonic_stop,
                    command_period=cfg.gateway.command_period,
                    ultrasonic_half_angle=rc.ultrasonic_half_angle, ultrasonic_range=rc.ultrasonic_range,
+                   goal=(float(pc.goal[0]), float(pc.goal[1])), arrive_tolerance=pc.arrive_tolerance,
                    **cfg.safety.model_dump(exclude={"active"}))
 
 
@@ -909,7 +913,12 @@ class SafetySupervisor:
             # (only what brings something nearer into the beam: turning away from what is in it is the way out)
             # (the robot's momentum it cannot help: a turn is refused only if it ends nearer than standing would)
             stand = stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, p.look_ahead)
-            if now_range >= p.ultrasonic_stop and at_stop < min(zone, now_range - 1e-3):
+            # (nor where the robot stops within arrive_tolerance of the goal: the app holding it there holds it
+            # where it has arrived; the planner lets a path into the zone only that near the goal, where no
+            # heading that arrives keeps it clear, services/planning/ultrasonic.py)
+            arriving = p.goal is not None and math.hypot(traj[1][-1] - p.goal[0],
+                                                         traj[2][-1] - p.goal[1]) <= p.arrive_tolerance
+            if now_range >= p.ultrasonic_stop and at_stop < min(zone, now_range - 1e-3) and not arriving:
                 turn = stopping_trajectory(pose, 0.0, w, v_now, latency, p.decel, p.look_ahead)
                 new_w = w if w != 0.0 and stop_range(turn) >= min(zone, stop_range(stand) - 1e-3) else 0.0
                 if (0.0, new_w) != (v, w):

@@ -55,6 +55,8 @@ STUCK_RADIUS = 0.03             # [m] ... within this distance
 LATER_BUDGET = 0.2               # share of planning.time_budget an attempt after the first gets at least
 ESCAPE_ALIGN = math.radians(0.5)  # [rad] escaping a circle: the heading error left by the turn in place first
 FALLBACK_TRACKING_SLACK = 0.06   # [m] the MPC's tracking error on a fallback plan, beyond the supervisor's margin
+MOVED_ARRIVE_MIN = 0.08         # [m] see update(): above the controller's PATH_END_TOLERANCE
+ARRIVAL_ZONE_SHARE = 0.5        # share of planning.arrive_tolerance around the goal exempt from the ultrasonic zone
 EVADE_RINGS = (0.3, 0.5, 0.8)   # [m] evasion targets around the robot (5c)
 EVADE_ANGLES = 16
 EVADE_GAIN = 0.05               # [m] an evasion must keep this much more clearance than standing still
@@ -125,6 +127,7 @@ class Planner:
         self._still_since: tuple[float, np.ndarray] | None = None   # (time, position) the robot last moved from
         self.recoveries = 0                        # stuck recoveries (step 0) so far
         self._budget_cut = False                   # this cycle: a PRRT* search ended on its time budget
+        self._last_status = ""                     # the status of the last plan published
 
     def reset(self) -> None:
         self._prev, self._arrived, self._arrived_at = None, False, None
@@ -199,6 +202,7 @@ class Planner:
         else:
             self._prev = None
         kept = (not fresh and status in ("rrt", "hold")) if kept is None else kept
+        self._last_status = status
         return PlanOutput(status, pts, goal, now, obstacles, iters, time.perf_counter() - t0, smoothed,
                           kept=kept, budget_cut=self._budget_cut)
 
@@ -383,6 +387,16 @@ class Planner:
                 attempts.append((fallback_obs, 0.0, True, True))
         iters_all, blocked = 0, False
         budget = self.pcfg.time_budget
+        # standing without a path among static objects (last cycle no_path): the cycle's worst-case search time
+        # split evenly, as no attempt is known to be the promising one; with the trees of failed searches grown
+        # on from cycle to cycle (PRRTStar._kept), a narrow way that 4000 iterations rarely find is found in a
+        # few cycles (mixed_sizes_clear: a 0.75 m gap the fallback radii leave 0.23 m of, which the ultrasonic
+        # zone lets the robot enter on a few headings only); the first attempt's full budget went to the
+        # safety radii, under which the gap is closed
+        even = (self._last_status == "no_path" and not any(ob.label == "person" for ob in obstacles)
+                and len(attempts) > 1)
+        if even:
+            budget = self.pcfg.time_budget * (1.0 + LATER_BUDGET * (len(attempts) - 1)) / len(attempts)
         for obs_list, margin, fallback, free_root in attempts:
             zone = zone_search = None
             if self.zone_spec is not None:
@@ -394,9 +408,18 @@ class Planner:
             blocked = target is None
             if blocked:
                 continue
-            if target != goal and math.hypot(target[0] - pose[0], target[1] - pose[1]) <= tol:
+            if zone is not None:
+                # within this of the goal the robot has arrived whatever its beam meets (ultrasonic.py); the rest
+                # of arrive_tolerance is room for the estimate's error and the controller's stop short of the end
+                zone.arrive_at(target, ARRIVAL_ZONE_SHARE * tol)
+                zone_search.arrive_at(target, ARRIVAL_ZONE_SHARE * tol)
+            # a goal moved out of a safety circle: arrived once within arrive_tolerance of the goal through the
+            # target (nearer the target, by MOVED_ARRIVE_MIN at least), not within it of the target alone: with
+            # both tolerances added up the robot stood 0.22 m from a goal 0.06 m from its target
+            if target != goal and math.hypot(target[0] - pose[0], target[1] - pose[1]) <= max(
+                    MOVED_ARRIVE_MIN, tol - math.hypot(target[0] - goal[0], target[1] - goal[1])):
                 return arrived(target)
-            if fallback or free_root:
+            if (fallback or free_root) and not even:
                 # the cycle's search time: what the first attempt left, but at least LATER_BUDGET of the budget
                 # (a search that finds nothing runs on past max_iter until its budget is spent: with half the
                 # budget for each of three later attempts a blocked cycle could take 1.25 s, over planning.dt)

@@ -29,8 +29,12 @@ from common.geometry import wrap
 from services.planning.obstacles import ObstacleSet, path_collides
 
 GOAL_LINK_REACH = 1.0       # [m] nodes this near the goal try a straight edge to it (step 5b, ultrasonic zone)
-GOAL_LINK_SHORT = 0.6       # ... ending this share of planning.arrive_tolerance before it (the sim's truth counts
-#                             arrive_tolerance + 0.05 as reached: room for the estimate's error)
+SHORT_END_SHARE = 0.6       # a path may end at a node within this share of arrive_tolerance of the goal (the
+#                             controller stops up to its PATH_END_TOLERANCE before a path's end)
+RESUME_TOL = 0.02           # [m] a failed search is grown on while start, obstacles and radii stay within this
+RESUME_TOL_HEADING = 0.03   # [rad] ... and the heading within this
+RESUME_KEEP = 6             # failed searches kept (a cycle's attempts)
+RESUME_MAX_NODES = 60000    # a tree this large starts afresh
 SPLINE_STEP = 0.05          # the smoothing spline is evaluated this densely along the path [m]
 
 
@@ -121,6 +125,7 @@ class PRRTResult:
     n_nodes: int
     smoothed: np.ndarray | None = None   # (K, 2) smoothed path if it is collision-free, else None
     budget_cut: bool = False             # the wall-time budget, not an iteration count, ended the search
+    resumed: bool = False                # grown on from the same search's tree of the last call (it failed)
     tree_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     tree_parent: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
@@ -152,6 +157,7 @@ class PRRTStar:
         self._rng_fixed = rng
         self.plan_count = 0
         self.align_threshold = align_threshold
+        self._kept: list = []            # (signature, tree) of the last failed searches, newest first
 
     def _rng(self) -> np.random.Generator:
         if self._rng_fixed is not None:
@@ -186,20 +192,27 @@ class PRRTStar:
         # The tree: positions in a numpy array (the two whole-tree distance passes per iteration are
         # vectorised) mirrored in Python lists with everything else; per iteration only the few neighbours
         # within r are touched, where plain Python on scalars beats numpy's per-call cost.
-        Z = np.empty(n_max, dtype=complex)               # node positions x + iy
-        Zl: list[complex] = []                           # the same, as Python complex
-        C: list[float] = []                              # arrival time at the node [s from now] = cost
-        Uc: list[complex] = []                           # conj(unit direction of the edge into the node)
-        parent: list[int] = []
-        children: list[list[int]] = []
         z_start = complex(start[0], start[1])
-        Z[0] = z_start
-        Zl.append(z_start)
-        C.append(float(t0))
-        Uc.append(complex(math.cos(start_heading), -math.sin(start_heading)))
-        parent.append(-1)
-        children.append([])
-        n = 1
+        signature = self._signature(z_start, start_heading, goal, obs, free_root, t0)
+        kept = self._resumable(signature)
+        goal_link_best = math.inf
+        if kept is not None:
+            # the same search failed last cycle (the robot stands, the world as it was): grow that tree on
+            Zl, C, Uc, parent, children, goal_link_best = kept
+            n = len(Zl)
+            n_max += n
+            Z = np.empty(n_max, dtype=complex)
+            Z[:n] = Zl
+        else:
+            Z = np.empty(n_max, dtype=complex)           # node positions x + iy
+            Zl: list[complex] = [z_start]                # the same, as Python complex
+            C: list[float] = [float(t0)]                 # arrival time at the node [s from now] = cost
+            Uc: list[complex] = [complex(math.cos(start_heading), -math.sin(start_heading))]  # conj(unit
+            #                                              direction of the edge into the node)
+            parent: list[int] = [-1]
+            children: list[list[int]] = [[]]
+            Z[0] = z_start
+            n = 1
         r_tab = self.rewire_radius(np.arange(n_max + 1)).tolist()
         # A differential-drive robot facing away from the goal turns in place first (see resample_path),
         # so its current heading only limits the root's edges when the goal lies in front of it.
@@ -219,7 +232,7 @@ class PRRTStar:
             samples += more.tolist()
         z_goal = complex(goal[0], goal[1])
         goal_tol = cfg.goal_tolerance
-        arrive_tol = min(cfg.arrive_tolerance, goal_tol)
+        arrive_tol = min(cfg.arrive_tolerance, goal_tol) * SHORT_END_SHARE
         reached = False                                  # some node lies in the goal region
         static_list = list(zip(obs.static_z.tolist(), obs.static_r.tolist()))
         # moving obstacles: (bounding-circle centre, its radius + safety radius, (times, positions, radius))
@@ -228,7 +241,6 @@ class PRRTStar:
         zone = obs.zone if obs.zone is not None and len(obs.zone) else None     # the app's ultrasonic stop
         goal_link = zone.near(z_goal, goal_tol) if zone is not None else None     # step 5b (objects by the goal)
         goal_link = goal_link or None
-        goal_link_best = math.inf
         # the root's edges: the robot turns on the spot onto them first (or rounds the corner), sweeping the beam
         root_turn_free = zone.turn_check(start[0], start[1], start_heading) if zone is not None else None
         it, budget_cut = 0, False
@@ -332,14 +344,13 @@ class PRRTStar:
                                and (zone is None or zone.edge_free(new, z_goal, zone.near(z_goal, goal_tol)))))
             # 5b. where the app's ultrasonic stop leaves only a narrow cone of headings onto the goal (an object
             # beside it), edges of d_max rarely line up into it (goal_by_obstacle: 5 of 6 searches of 4000
-            # iterations found none): a node within GOAL_LINK_REACH tries the straight edge towards the goal, up
-            # to GOAL_LINK_SHORT of arrive_tolerance before it (the robot has arrived there, and the zone's cone
-            # is wider), checked as every edge, and adds that end under it where it arrives sooner
+            # iterations found none): a node within GOAL_LINK_REACH tries the straight edge to the goal, checked
+            # as every edge (the zone up to its arrival circle, UltrasonicZone.arrive_at), and adds the goal
+            # under it where that arrives sooner
             if goal_link is not None and arrive_tol < abs(new - z_goal) <= GOAL_LINK_REACH:
                 dzg = z_goal - new
                 Lg = abs(dzg)
-                z_end = z_goal - dzg * (GOAL_LINK_SHORT * arrive_tol / Lg)
-                Lg -= GOAL_LINK_SHORT * arrive_tol
+                z_end = z_goal
                 cg = c_n + Lg * inv_speed
                 if (cg < goal_link_best - 1e-9 and (dzg * u_nc).real >= cos_psi * abs(dzg)
                         and _segment_free(new, z_end, [(o, ro) for o, ro in static_list if abs(new - o) - ro <= Lg])
@@ -391,7 +402,43 @@ class PRRTStar:
         xy = np.column_stack([Z[:n].real, Z[:n].imag])
         res = self._finish(xy, np.array(parent, dtype=int), np.array(C), n, it, goal, obs, t_start)
         res.budget_cut = budget_cut
+        res.resumed = kept is not None
+        self._keep(signature, None if res.found else (Zl, C, Uc, parent, children, goal_link_best))
         return res
+
+    # -- a failed search grown on in the next cycle -------------------------------------------------------------
+    @staticmethod
+    def _signature(z_start: complex, heading: float, goal, obs: ObstacleSet, free_root: bool, t0: float):
+        """What a search depends on; None where it cannot be resumed (moving obstacles: their times run on)."""
+        if obs.dynamic:
+            return None
+        zone = obs.zone.reach if obs.zone is not None else np.zeros(0)
+        return (z_start, float(heading), complex(goal[0], goal[1]), bool(free_root), float(t0),
+                obs.static_z.copy(), obs.static_r.copy(), np.asarray(zone, dtype=float).copy())
+
+    @staticmethod
+    def _same(a, b) -> bool:
+        """Two signatures of the same search, up to the estimates' jitter while the robot stands (RESUME_TOL).
+        The tree's edges were checked against the old estimates: a path from it is checked again, exactly, in
+        _finish and by the planner, so a stale edge can cost a path, never a collision."""
+        if a is None or b is None or a[3] != b[3] or a[4] != b[4] or any(len(x) != len(y) for x, y in zip(a[5:], b[5:])):
+            return False
+        return (abs(a[0] - b[0]) <= RESUME_TOL and abs(float(wrap(a[1] - b[1]))) <= RESUME_TOL_HEADING
+                and abs(a[2] - b[2]) <= 1e-6
+                and all(float(np.max(np.abs(x - y), initial=0.0)) <= RESUME_TOL for x, y in zip(a[5:], b[5:])))
+
+    def _resumable(self, signature):
+        for i, (sig, tree) in enumerate(self._kept):
+            if self._same(sig, signature):
+                del self._kept[i]
+                return tree
+        return None
+
+    def _keep(self, signature, tree) -> None:
+        """Keep a failed search's tree (at most RESUME_KEEP, one per attempt of a cycle, under RESUME_MAX_NODES)."""
+        if signature is None or tree is None or len(tree[0]) > RESUME_MAX_NODES:
+            return
+        self._kept = [(signature, tree)] + self._kept[:RESUME_KEEP - 1]
 
     @staticmethod
     def _branch(parent, i) -> list[int]:
@@ -413,7 +460,7 @@ class PRRTStar:
         # last edge to the goal itself was never checked
         # (a node within arrive_tolerance may end the path where the last edge to the goal cannot be driven: the
         # robot counts as arrived there; near an object the app's ultrasonic stop leaves only some headings in)
-        arrive_tol = min(cfg.arrive_tolerance, cfg.goal_tolerance)
+        arrive_tol = min(cfg.arrive_tolerance, cfg.goal_tolerance) * SHORT_END_SHARE
         for i in in_goal[np.argsort(total)]:
             idx = self._branch(parent, int(i))
             polys = [xy[idx]]

@@ -71,6 +71,7 @@ class UltrasonicZone:
 
     def __init__(self, objects, spec: ZoneSpec, pose=None):
         self.spec = spec
+        self.arrival: tuple[complex, float] | None = None          # arrive_at()
         static = [ob for ob in objects if ob.is_static or (float(np.ptp(ob.x)) <= STAYS_SPREAD
                                                            and float(np.ptp(ob.y)) <= STAYS_SPREAD)]
         self.cx = np.array([float(ob.x[0]) for ob in static])
@@ -91,14 +92,23 @@ class UltrasonicZone:
     def __len__(self):
         return len(self.items)
 
+    def arrive_at(self, goal, radius: float) -> None:
+        """Poses within `radius` of `goal` are not checked: there the robot has arrived (planning.arrive_tolerance),
+        and the app, or the supervisor before it, stopping it there is arriving.  Near an object the cone of
+        headings that reach the goal itself can be empty where one that reaches this circle is not."""
+        self.arrival = (complex(goal[0], goal[1]), float(radius))
+
     def blocked(self, x, y, th) -> np.ndarray:
-        """Per pose: some object nearer than its reach in the beam."""
+        """Per pose: some object nearer than its reach in the beam (not within the arrival circle)."""
         th = np.atleast_1d(np.asarray(th, dtype=float))
         if not len(self.items) or not len(th):
             return np.zeros(len(th), dtype=bool)
-        rng = _ranges(np.atleast_1d(x), np.atleast_1d(y), th, self.spec.footprint, self.spec.half_angle,
-                      self.cx, self.cy, self.r)
-        return np.any(rng < self.reach[None, :], axis=1)
+        x, y = np.atleast_1d(np.asarray(x, dtype=float)), np.atleast_1d(np.asarray(y, dtype=float))
+        rng = _ranges(x, y, th, self.spec.footprint, self.spec.half_angle, self.cx, self.cy, self.r)
+        out = np.any(rng < self.reach[None, :], axis=1)
+        if self.arrival is not None:
+            out &= np.abs(x + 1j * y - self.arrival[0]) > self.arrival[1]
+        return out
 
     def polyline_blocked(self, xy) -> bool:
         """A polyline driven forward along its segments (heading = each segment's direction), checked at least
@@ -156,6 +166,9 @@ class UltrasonicZone:
             poses += [(a, u_in * cmath.exp(1j * turn * j / (m + 1))) for j in range(m + 1)]
         n = max(1, int(math.ceil(L / ZONE_STEP)))
         poses += [(a + d * (k / n), u) for k in range(n + 1)]
+        if self.arrival is not None:
+            g, rg = self.arrival
+            poses = [(p, h) for p, h in poses if abs(p - g) > rg]
         fp = self.spec.footprint
         half = self.spec.half_angle
         cos_half = self._cos_half

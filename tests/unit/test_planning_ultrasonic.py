@@ -117,3 +117,20 @@ def test_a_marker_predicted_standing_is_a_static_obstacle_and_a_walker_is_not():
     out = {o.id: o for o in obstacles_from_t_obj(msg, CFG.planning, 5.0, FP)}
     assert out[1].is_static and not out[2].is_static and not out[3].is_static
     assert abs(float(out[1].x[0]) - 1.0) < 1e-9
+
+
+def test_a_failed_search_is_grown_on_while_the_robot_stands_and_started_afresh_when_it_moved():
+    from services.planning import PRRTStar
+    from services.planning.obstacles import ObstacleSet
+    pc = CFG.planning.model_copy(update={"max_iter": 50, "max_iter_unfound": 50})
+    wall = [Obstacle.static(i, 1.5, y, 0.3) for i, y in enumerate(np.arange(-1.0, 1.01, 0.25))]   # closed
+    prrt = PRRTStar(pc)
+    first = prrt.plan((0.0, 0.0), 0.0, (2.5, 0.0), ObstacleSet(wall, np.zeros(2)))
+    again = prrt.plan((0.005, 0.0), 0.0, (2.5, 0.0), ObstacleSet(wall, np.zeros(2)))
+    assert not first.found and not again.found
+    assert again.resumed and again.n_nodes > first.n_nodes
+    moved = prrt.plan((0.3, 0.0), 0.0, (2.5, 0.0), ObstacleSet(wall, np.array([0.3, 0.0])))
+    assert not moved.resumed
+    walker = Obstacle(id=99, radius=0.6, t=[0.0, 4.0], x=[2.0, 2.0], y=[-1.0, 1.0], label="person")
+    prrt.plan((0.3, 0.0), 0.0, (2.5, 0.0), ObstacleSet(wall + [walker], np.array([0.3, 0.0])))
+    assert not prrt.plan((0.3, 0.0), 0.0, (2.5, 0.0), ObstacleSet(wall + [walker], np.array([0.3, 0.0]))).resumed
