@@ -42,15 +42,20 @@ def _project(poly: np.ndarray, s_cum: np.ndarray, p: np.ndarray, s_lo: float, s_
     return float(s[np.argmin(d)])
 
 
+def _distinct(poly) -> np.ndarray:
+    """(M, 2) without repeated points: they carry no direction."""
+    poly = np.asarray(poly, dtype=float).reshape(-1, 2)
+    if len(poly) == 0:
+        return poly
+    return poly[np.concatenate([[True], np.hypot(*np.diff(poly, axis=0).T) > 1e-9])]
+
+
 def resample_path(poly, start_heading: float, speed: float, dt: float, w_max: float,
                   align_threshold: float = math.pi / 2, align_tolerance: float = math.radians(10.0)) -> np.ndarray:
     """Polyline (M, 2) starting at the robot -> (K, 5) array of [x, y, theta, v, t]."""
-    poly = np.asarray(poly, dtype=float).reshape(-1, 2)
+    poly = _distinct(poly)
     if len(poly) == 0:
         return np.zeros((0, 5))
-    # drop repeated points: they carry no direction
-    keep = np.concatenate([[True], np.hypot(*np.diff(poly, axis=0).T) > 1e-9])
-    poly = poly[keep]
     e = speed * dt
     dth_max = w_max * dt
     start = poly[0]
@@ -107,11 +112,9 @@ def resample_cornered(poly, start_heading: float, speed: float, dt: float, w_max
     (v = 0, at w_max/2 as resample_path's first turn) onto each segment's heading at its start.  Slower than
     resample_path's rounded corners, whose heading swings past the segments' own near a corner; the planner
     takes it where those do not keep the zone clear.  Same columns and timing as resample_path."""
-    poly = np.asarray(poly, dtype=float).reshape(-1, 2)
+    poly = _distinct(poly)
     if len(poly) == 0:
         return np.zeros((0, 5))
-    keep = np.concatenate([[True], np.hypot(*np.diff(poly, axis=0).T) > 1e-9])
-    poly = poly[keep]
     e = speed * dt
     step = 0.5 * w_max * dt
     heading = float(wrap(start_heading))
