@@ -82,6 +82,8 @@ SUITE_EXPECTED: dict[str, Expectation] = {
     "narrow_passage": "reached",
     "goal_behind": "reached",
     "goal_by_obstacle": "reached",
+    "goal_before_pole": "reached",
+    "gap_two_sizes": "reached",
     "cross_left": "reached",
     "cross_right": "reached",
     "cross_right_fast": "reached",
