@@ -580,6 +580,18 @@ def test_forward_motion_into_the_apps_ultrasonic_stop_zone_is_refused_the_turn_k
     assert sup.update(0.15, -0.3, state(v=0.15), marker, 1.1, 0.05).action == "pass"
 
 
+def test_the_ultrasonic_zone_does_not_hold_a_robot_stopping_at_the_goal():
+    """Held by the app within planning.arrive_tolerance of the goal, the robot has arrived: the planner lets a path
+    into the zone only that near the goal (goal_by_obstacle: no heading that arrives keeps both objects out)."""
+    marker = [static(1, 1.85, 0.05)]                 # the first case above, 0.9 m further on
+    for goal, action in (((3.0, 1.0), "ultrasonic"), ((1.0, 0.0), "pass")):
+        sup = SafetySupervisor(replace(P, goal=goal))
+        for k in range(21):
+            sup.update(0.0, 0.0, state(pose=(0.9, 0.0, 0.0)), [], k * 0.05, 0.0)
+        d = sup.update(0.15, 0.0, state(pose=(0.9, 0.0, 0.0), v=0.15), marker, 1.1, 0.05)
+        assert d.action == action, (goal, d)
+
+
 def test_a_robot_that_holds_each_command_for_its_cycle_is_given_that_much_more_latency():
     """A lock-step robot reads one command per cycle (0.2-0.45 s) and holds it: the stop is judged with the
     command held that long, not just the gateway's 0.05 s command period."""
