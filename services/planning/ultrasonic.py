@@ -64,7 +64,8 @@ def _ranges(x, y, th, footprint: float, half_angle: float, cx, cy, r) -> np.ndar
 class UltrasonicZone:
     """The zone in front of the robot that a path must keep static objects out of.
 
-    `objects`: planning Obstacles; those that stay where they are count (static, or predicted standing), each
+    `objects`: planning Obstacles; those that stay where they are count (static, or predicted standing), persons
+    not, each
     where it is now and by its own radius (contact_radius less the footprint: the radius the supervisor gives it
     too).  `pose`: the robot's (x, y, theta) now, for the shrunk
     reach of an object already in the zone."""
@@ -72,8 +73,10 @@ class UltrasonicZone:
     def __init__(self, objects, spec: ZoneSpec, pose=None):
         self.spec = spec
         self.arrival: tuple[complex, float] | None = None          # arrive_at()
-        static = [ob for ob in objects if ob.is_static or (float(np.ptp(ob.x)) <= STAYS_SPREAD
-                                                           and float(np.ptp(ob.y)) <= STAYS_SPREAD)]
+        # (not persons, even standing ones: a young track has no velocity yet, and a person in the beam holds
+        # the robot only until he walks on; paths round persons are the timed checks' and the supervisor's)
+        static = [ob for ob in objects if ob.label != "person" and (
+            ob.is_static or (float(np.ptp(ob.x)) <= STAYS_SPREAD and float(np.ptp(ob.y)) <= STAYS_SPREAD))]
         self.cx = np.array([float(ob.x[0]) for ob in static])
         self.cy = np.array([float(ob.y[0]) for ob in static])
         self.r = np.array([max(0.0, float(ob.contact_radius) - spec.footprint) for ob in static])

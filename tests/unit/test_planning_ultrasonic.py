@@ -134,3 +134,9 @@ def test_a_failed_search_is_grown_on_while_the_robot_stands_and_started_afresh_w
     walker = Obstacle(id=99, radius=0.6, t=[0.0, 4.0], x=[2.0, 2.0], y=[-1.0, 1.0], label="person")
     prrt.plan((0.3, 0.0), 0.0, (2.5, 0.0), ObstacleSet(wall + [walker], np.array([0.3, 0.0])))
     assert not prrt.plan((0.3, 0.0), 0.0, (2.5, 0.0), ObstacleSet(wall + [walker], np.array([0.3, 0.0]))).resumed
+
+
+def test_persons_do_not_count_for_the_zone():
+    """A person in the beam holds the robot only until he walks on, and a young track has no velocity yet."""
+    standing = Obstacle.static(5, 1.0, 0.0, 0.6, "person", 0.5)
+    assert len(UltrasonicZone([standing, marker(1, 2.0, 0.0, 0.12)], SPEC)) == 1
