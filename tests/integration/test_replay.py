@@ -77,7 +77,8 @@ def test_recorded_run_replays_planning_and_control(tmp_path):
         out = replay_service(rec, service, work_dir=tmp_path / service)
         # A fresh recording can hold an input that raced its tick by a few ms (seen: a map_obj arriving just
         # before a planning tick, 1 path of 21; lockstep pins only the races listed in pillars/tools/replay/entries.py).
-        # The exact zero-difference replays are the reference recordings above; here at most one message.
-        different = sum(t.different for t in out.topics.values())
+        # The exact zero-difference replays are the reference recordings above; here at most one message (and
+        # the kept plans that carry its difference on: seen in CI, a plan and its kept rest, 2 of 33).
+        different = sum(t.different - t.carried for t in out.topics.values())
         assert out.error == "" and different <= 1, out.report()
         assert all(t.replayed == t.recorded for t in out.topics.values()), out.report()

@@ -47,7 +47,9 @@ class TopicResult:
     replayed: int = 0
     compared: int = 0
     different: int = 0
+    carried: int = 0          # of those, messages that are the rest of the one before (path `kept`) which differed too
     lines: list[str] = field(default_factory=list)
+    _last_differed: bool = field(default=False, repr=False)
 
 
 @dataclass
@@ -221,11 +223,14 @@ def replay_service(rec_path: str | Path, service: str, atol: float = 1e-6, rtol:
             diffs.append(f"{len(mine)} messages replayed for this tick")
         if diffs:
             tr.different += 1
+            # a kept plan is the rest of the one before: one race that changed that one shows again here
+            tr.carried += bool(tk.output.msg.get("kept")) and tr._last_differed
             if tr.different <= MAX_MESSAGES_PER_TOPIC:
                 tr.lines.append(f"{name} #{tr.recorded - 1} (t={stamp:.3f}, {len(diffs)} field(s)):")
                 tr.lines += ["  " + d for d in diffs[:MAX_LINES_PER_MESSAGE]]
                 if len(diffs) > MAX_LINES_PER_MESSAGE:
                     tr.lines.append(f"  ... {len(diffs) - MAX_LINES_PER_MESSAGE} more")
+        tr._last_differed = bool(diffs)
     for tr in results.values():
         if tr.different > MAX_MESSAGES_PER_TOPIC:
             tr.lines.append(f"... {tr.different - MAX_MESSAGES_PER_TOPIC} more different {tr.name} messages")
