@@ -55,6 +55,11 @@ def straight_line_collides(start_xy, goal_xy, obstacles, speed: float, t0: float
     return bool(obs.segment_clearance(np.array([a]), np.array([b]), t0, t0 + L / speed)[0] <= 0.0)
 
 
+def _short_end(planning_cfg) -> float:
+    """How near the goal a tree node may end a path (SHORT_END_SHARE of arrive_tolerance, within the goal region)."""
+    return min(planning_cfg.arrive_tolerance, planning_cfg.goal_tolerance) * SHORT_END_SHARE
+
+
 def polyline_times(poly: np.ndarray, speed: float, t0: float = 0.0) -> np.ndarray:
     return t0 + np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poly, axis=0).T))]) / speed
 
@@ -232,15 +237,14 @@ class PRRTStar:
             samples += more.tolist()
         z_goal = complex(goal[0], goal[1])
         goal_tol = cfg.goal_tolerance
-        arrive_tol = min(cfg.arrive_tolerance, goal_tol) * SHORT_END_SHARE
+        arrive_tol = _short_end(cfg)
         reached = False                                  # some node lies in the goal region
         static_list = list(zip(obs.static_z.tolist(), obs.static_r.tolist()))
         # moving obstacles: (bounding-circle centre, its radius + safety radius, (times, positions, radius))
         dynamic_list = [(complex(bz), float(br), (tt.tolist(), oz.tolist(), r.tolist()))
                         for bz, br, (tt, oz, r) in zip(obs.dynamic_z, obs.dynamic_reach, obs.dynamic)]
         zone = obs.zone if obs.zone is not None and len(obs.zone) else None     # the app's ultrasonic stop
-        goal_link = zone.near(z_goal, goal_tol) if zone is not None else None     # step 5b (objects by the goal)
-        goal_link = goal_link or None
+        goal_link = (zone.near(z_goal, goal_tol) or None) if zone is not None else None   # 5b: objects by the goal
         # the root's edges: the robot turns on the spot onto them first (or rounds the corner), sweeping the beam
         root_turn_free = zone.turn_check(start[0], start[1], start_heading) if zone is not None else None
         it, budget_cut = 0, False
@@ -350,16 +354,15 @@ class PRRTStar:
             if goal_link is not None and arrive_tol < abs(new - z_goal) <= GOAL_LINK_REACH:
                 dzg = z_goal - new
                 Lg = abs(dzg)
-                z_end = z_goal
                 cg = c_n + Lg * inv_speed
                 if (cg < goal_link_best - 1e-9 and (dzg * u_nc).real >= cos_psi * abs(dzg)
-                        and _segment_free(new, z_end, [(o, ro) for o, ro in static_list if abs(new - o) - ro <= Lg])
-                        and _moving_free(new, z_end, c_n, cg,
+                        and _segment_free(new, z_goal, [(o, ro) for o, ro in static_list if abs(new - o) - ro <= Lg])
+                        and _moving_free(new, z_goal, c_n, cg,
                                          [traj for bz, br, traj in dynamic_list if abs(new - bz) - br <= Lg])
-                        and zone.edge_free(new, z_end, zone.near(new, Lg), u_n)):
+                        and zone.edge_free(new, z_goal, zone.near(new, Lg), u_n)):
                     goal_link_best = cg
-                    Z[n] = z_end
-                    Zl.append(z_end)
+                    Z[n] = z_goal
+                    Zl.append(z_goal)
                     C.append(cg)
                     Uc.append((dzg / Lg).conjugate())
                     parent.append(k_new)
@@ -460,7 +463,7 @@ class PRRTStar:
         # last edge to the goal itself was never checked
         # (a node within arrive_tolerance may end the path where the last edge to the goal cannot be driven: the
         # robot counts as arrived there; near an object the app's ultrasonic stop leaves only some headings in)
-        arrive_tol = min(cfg.arrive_tolerance, cfg.goal_tolerance) * SHORT_END_SHARE
+        arrive_tol = _short_end(cfg)
         for i in in_goal[np.argsort(total)]:
             idx = self._branch(parent, int(i))
             polys = [xy[idx]]
