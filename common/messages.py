@@ -210,6 +210,11 @@ class Path(Message):
     kept: bool = False            # the rest of the previous plan (first point: the robot's position, the plan's heading)
     budget_cut: bool = False      # a search of this cycle was stopped by planning.time_budget (the plan depends on load)
     state_stamp: float = Field(-1.0, ge=-1.0)   # header.stamp of the x_v the plan started from; -1: none
+    # added later (replay pins each input exactly): header.stamp of the map_obj / t_obj / p_obj whose objects
+    # the plan avoided; -1: none of that key was used
+    map_stamp: float = Field(-1.0, ge=-1.0)
+    t_obj_stamp: float = Field(-1.0, ge=-1.0)
+    p_obj_stamp: float = Field(-1.0, ge=-1.0)
 
 
 # ---- 9. control_cmds ---------------------------------------------------------------------------------------

@@ -45,11 +45,17 @@ class PoseHistory:
         with self._lock:
             return self._t[-1] if self._t else None
 
-    def at(self, t: float) -> tuple[float, float, float] | None:
+    def at(self, t: float, snap: float = 0.0) -> tuple[float, float, float] | None:
+        """The pose at t; with `snap`, the pose of a stamp within snap of t if there is one (the nearest)."""
         with self._lock:
             if not self._t:
                 return None
             ts = list(self._t)
+            if snap > 0.0:
+                i = bisect.bisect_left(ts, t)
+                near = [k for k in (i - 1, i) if 0 <= k < len(ts) and abs(ts[k] - t) <= snap]
+                if near:
+                    return self._p[min(near, key=lambda k: abs(ts[k] - t))]
             if t <= ts[0]:
                 return self._p[0] if ts[0] - t <= self.tolerance else None
             if t >= ts[-1]:

@@ -6,7 +6,8 @@ p_obj + x_v history -> map_obj (every estimation.mapping.dt).
   the x_imu it comes from.  Nothing is published before the first x_imu.  An estimate older than
   estimation.state_timeout goes out with header.valid False (and a warning): consumers must stop.
 * Mapping: p_obj messages are queued; each is placed on the map with the robot pose interpolated at its
-  stamp, once the pose history covers that stamp (or POSE_WAIT after it, holding the newest pose).
+  stamp, once the pose history covers that stamp (or POSE_WAIT after it, holding the newest pose); within
+  POSE_SNAP of an x_imu, with that x_imu's pose.
   map_obj carries the confirmed objects only (estimation.mapping.min_obs detections within confirm_window).
   With mapping off this part is not started at all.
 * The world frame survives a restart of this process: with $PILLARS_STATE_DIR set (`pillars run` and `up` set it),
@@ -28,7 +29,14 @@ from common.runtime import ServiceContext, service_main
 
 from .algorithms import MAPPING_ALGOS, ROBOT_STATE_ALGOS
 
-POSE_WAIT = 0.2           # how long a p_obj may wait for the x_imu that covers its stamp [s]
+# how long a p_obj may wait for the x_imu that covers its stamp [s]: over two x_imu periods of the lock-step
+# robot (0.2 s); at 0.2 s a p_obj whose x_imu came a few ms late was placed with the held pose, or, had that
+# x_imu been taken in first, interpolated (a race seen in a reference recording: the map 1e-5 m apart)
+POSE_WAIT = 0.5
+# a p_obj stamped within this of an x_imu is placed with that x_imu's pose, at once (the robot moves under a
+# centimetre in it, below the depth noise): the lock-step robot stamps its image 1-2 ms after its x_imu, and
+# waiting for the next x_imu to interpolate made the map depend on which of the two came first
+POSE_SNAP = 0.02
 SAVE_EVERY = 0.5          # [s] pipeline time between two saves of the world frame
 RESTORE_MAX_AGE = 60.0    # [s] a saved world frame older than this belongs to another session
 
@@ -50,12 +58,12 @@ def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
             msg = queue[0]
             t = msg.header.stamp
             newest = history.newest_stamp()
-            if (newest is None or t > newest) and now - t < POSE_WAIT:
+            if (newest is None or t > newest + POSE_SNAP) and now - t < POSE_WAIT:
                 break                       # the x_imu for this time may still be on its way
             queue.popleft()
             if not msg.header.valid:
                 continue
-            pose = history.at(t)
+            pose = history.at(t, snap=POSE_SNAP)
             if pose is None:
                 if warn("pose"):
                     ctx.log.warning("mapping: no robot pose near p_obj time %.3f (newest x_imu %s); "

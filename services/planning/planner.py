@@ -57,6 +57,7 @@ ESCAPE_ALIGN = math.radians(0.5)  # [rad] escaping a circle: the heading error l
 FALLBACK_TRACKING_SLACK = 0.06   # [m] the MPC's tracking error on a fallback plan, beyond the supervisor's margin
 MOVED_ARRIVE_MIN = 0.08         # [m] see update(): above the controller's PATH_END_TOLERANCE
 ARRIVAL_ZONE_SHARE = 0.5        # share of planning.arrive_tolerance around the goal exempt from the ultrasonic zone
+KEPT_HEADING_MAX = 0.35         # [rad] a kept plan's heading this far off the robot's: replanned from the robot's
 EVADE_RINGS = (0.3, 0.5, 0.8)   # [m] evasion targets around the robot (5c)
 EVADE_ANGLES = 16
 EVADE_GAIN = 0.05               # [m] an evasion must keep this much more clearance than standing still
@@ -190,6 +191,13 @@ class Planner:
         rest = np.vstack([start, P[j:]])
         rest[:, T] = np.arange(len(rest)) * self.dt_c
         if len(rest) < 2 or self.points_collide(rest, obs):
+            return None
+        # the plan was made for the heading it has here; the robot may face elsewhere (the supervisor's look
+        # round, or a refused turn): judged with the plan's headings alone, a kept plan turned the beam onto a
+        # marker in the ultrasonic zone while the robot faced it, the app held the robot, and the plan was held
+        # until stuck recovery dropped it (static_objects in CI, ended blocked).  Within KEPT_HEADING_MAX the
+        # turn onto the plan sweeps the ±15° beam over nothing that the plan's first pose does not see
+        if abs(wrap(pose[2] - start[THETA])) > KEPT_HEADING_MAX:
             return None
         return rest
 

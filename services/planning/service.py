@@ -31,6 +31,7 @@ class ObstacleInputs:
         self.p_obj_stamp = None
         self.prediction_stale = False       # Prediction is on, but its t_obj stopped (logged once per change)
         self._started = None
+        self.used = {"map_stamp": -1.0, "t_obj_stamp": -1.0, "p_obj_stamp": -1.0}   # of the last obstacles()
 
     def on_map_obj(self, msg) -> None:
         with self._lock:
@@ -51,11 +52,16 @@ class ObstacleInputs:
     def obstacles(self, now: float) -> list:
         pc = self.cfg.planning
         with self._lock:
-            map_obj, t_obj, p_obs = self.map_obj, self.t_obj, list(self.p_obj_obstacles)
+            map_obj, t_obj, p_obs, p_stamp = self.map_obj, self.t_obj, list(self.p_obj_obstacles), self.p_obj_stamp
+        used = {"map_stamp": -1.0, "t_obj_stamp": -1.0, "p_obj_stamp": -1.0}
         fp = self.cfg.robot.footprint_radius
         static = obstacles_from_map_obj(map_obj, pc, fp) if map_obj is not None else []
+        if map_obj is not None and self.cfg.estimation.mapping.active:
+            used["map_stamp"] = float(map_obj.header.stamp)
         if not self.cfg.estimation.mapping.active:
             static = p_obs
+            if p_stamp is not None:
+                used["p_obj_stamp"] = float(p_stamp)
         moving = []
         if self.cfg.prediction.active:
             self._started = now if self._started is None else self._started
@@ -72,8 +78,11 @@ class ObstacleInputs:
         # predictions older than the horizon say nothing about now: fall back to the static estimates
         if t_obj is not None and now - t_obj.header.stamp <= pc.horizon + pc.dt:
             moving = obstacles_from_t_obj(t_obj, pc, now, fp)
+            used["t_obj_stamp"] = float(t_obj.header.stamp)
             if not self.cfg.estimation.mapping.active and moving:
                 static = []                # the same detections, predicted (ids are not comparable)
+                used["p_obj_stamp"] = -1.0
+        self.used = used
         return merge_obstacles(static, moving)
 
 
@@ -105,7 +114,7 @@ def run(ctx: ServiceContext) -> None:
             try:
                 out = planner.update(x_v, inputs.obstacles(now), now)
                 status = out.status
-                pub.publish(stamp=now, state_stamp=x_v.header.stamp, **out.path_fields())
+                pub.publish(stamp=now, state_stamp=x_v.header.stamp, **inputs.used, **out.path_fields())
             except Exception:     # never leave control with an old path silently
                 ctx.log.exception("planning: update failed; publishing no_path")
                 status = "no_path"

@@ -519,6 +519,19 @@ def test_pose_history_interpolates_and_refuses_far_times():
     assert h.at(10.5) is None and h.at(5.0) == (9.0, 9.0, 0.0)
 
 
+def test_pose_history_snaps_to_a_stamp_within_snap():
+    """Mapping places a p_obj stamped 1-2 ms after an x_imu with that x_imu's pose, whether the next x_imu has
+    come yet or not (interpolating once it had made the map depend on the order the two arrived in)."""
+    h = PoseHistory()
+    h.add(10.0, (0.0, 0.0, 0.0))
+    assert h.at(10.0015, snap=0.02) == (0.0, 0.0, 0.0)
+    h.add(10.2, (0.05, 0.0, 0.1))
+    assert h.at(10.0015, snap=0.02) == (0.0, 0.0, 0.0)            # the same pose with the next x_imu in
+    assert h.at(10.0015)[0] == pytest.approx(0.05 * 0.0015 / 0.2)  # without snap: interpolated
+    assert h.at(10.19, snap=0.02) == (0.05, 0.0, 0.1)              # the nearer of two stamps
+    assert h.at(10.1, snap=0.02)[0] == pytest.approx(0.025)        # none within snap: interpolated
+
+
 # ---- the service over Zenoh --------------------------------------------------------------------------------
 def test_service_publishes_x_v_and_map():
     from services.estimation.service import run

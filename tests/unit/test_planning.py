@@ -833,3 +833,23 @@ def test_planning_says_when_predictions_stop_and_when_they_come_back(caplog):
         assert not inputs.prediction_stale and "t_obj from Prediction again" in caplog.text
         inputs.obstacles(2 * h + 1.0)
         assert inputs.prediction_stale and caplog.text.count("stale or dead") == 2
+
+
+def test_a_kept_plan_is_dropped_when_the_robot_faces_away_from_it():
+    """Seen in CI (static_objects, ended blocked): the supervisor's look round turned the robot 0.85 rad off its
+    plan, towards a marker in the ultrasonic zone; the plan, judged with its own headings, was kept and held,
+    the app held the robot, and stuck recovery came too late.  A plan is kept only while the robot faces it."""
+    from services.planning.obstacles import ObstacleSet
+    from services.planning.planner import KEPT_HEADING_MAX
+    pl = Planner(CFG)
+    xs = np.linspace(0.0, 2.0, 41)
+    P = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs), np.full(len(xs), PC.speed),
+                         np.arange(len(xs)) * CFG.control.dt])
+    pl._prev, pl._prev_stamp = P, 10.0
+    free = ObstacleSet([])
+    for off, kept in ((0.0, True), (0.9 * KEPT_HEADING_MAX, True), (-0.9 * KEPT_HEADING_MAX, True),
+                      (1.1 * KEPT_HEADING_MAX, False), (0.85, False), (-math.pi, False)):
+        rest = pl._remaining_previous((0.3, 0.01, off), 10.5, free)
+        assert (rest is not None) == kept, off
+        if kept:
+            assert rest[0, 0] == 0.3 and rest[1, 0] > 0.3

@@ -157,3 +157,57 @@ def test_a_plan_is_pinned_to_the_x_v_it_names():
     ticks, _inputs, _start = schedule(rec, entry("planning"), cfg)
     (tk,) = ticks
     assert tk.pinned == ["x_v"] and 1.95 < tk.order <= 2.00
+
+
+def test_a_plan_is_pinned_to_the_map_it_names():
+    """Two maps whose objects all sit among a plan's obstacles cannot be told apart by their objects (seen in
+    CI: a plan pinned to the map before its own, 3 obstacles recorded, 2 replayed); path.map_stamp names the
+    one used.  A plan from before the field is still pinned by its objects."""
+    cfg = config_from_dict({})
+    ob = {"id": 1, "x": 2.0, "y": 0.0, "radius": 0.3}
+    m1 = {"header": {"stamp": 1.90}, "objects": [{"id": 1, "x": 2.0, "y": 0.0}]}
+    m2 = {"header": {"stamp": 1.98}, "objects": [{"id": 1, "x": 2.0, "y": 0.0}, {"id": 2, "x": 3.0, "y": 1.0}]}
+    both = [ob, {"id": 2, "x": 3.0, "y": 1.0, "radius": 0.3}]
+    path = {"header": {"stamp": 1.97, "seq": 0, "source": "planning"}, "status": "rrt", "obstacles": both,
+            "points": [{"x": 0.0, "y": 0.0, "theta": 0.0, "v": 0.0, "t": 0.0}]}
+    for stamp, lo, hi in ((1.98, 1.98, 10.0), (1.90, 1.90, 1.98)):
+        named = dict(path, map_stamp=stamp)
+        (tk,), _inputs, _start = schedule(_rec(("map_obj", 1.90, m1), ("map_obj", 1.98, m2),
+                                               ("path", 1.97, named)), entry("planning"), cfg)
+        assert tk.pinned == ["map_obj"] and lo <= tk.order < hi
+    # without the field: m1's objects are among the obstacles too, so the nearest interval (m1's) wins
+    (tk,), _inputs, _start = schedule(_rec(("map_obj", 1.90, m1), ("map_obj", 1.98, m2), ("path", 1.97, path)),
+                                      entry("planning"), cfg)
+    assert tk.pinned == ["map_obj"] and 1.90 <= tk.order < 1.98
+    # -1: no map yet; the tick that raced just past the first map is kept before it
+    (tk,), _inputs, _start = schedule(_rec(("map_obj", 1.95, m1), ("path", 1.97, dict(path, map_stamp=-1.0))),
+                                      entry("planning"), cfg)
+    assert tk.pinned == ["map_obj"] and tk.order < 1.95
+
+
+def test_two_pins_that_disagree_move_the_inputs_not_the_tick():
+    """Seen in a reference recording: the plan at 21.552 started from the x_v that reached the recorder at
+    21.5514 but avoided the map before the one that reached it at 21.549 (the planner had not taken that one
+    in yet).  No tick time satisfies both pins; the newer map is fed just after the tick instead."""
+    from pillars.tools.replay.schedule import reorder
+    cfg = config_from_dict({})
+    m1 = {"header": {"stamp": 21.4978}, "objects": [{"id": 1, "x": 2.0, "y": 0.0}]}
+    m2 = {"header": {"stamp": 21.5480}, "objects": [{"id": 1, "x": 2.0, "y": 0.0}]}
+    x1 = {"header": {"stamp": 21.3117}, "x": 0.298, "y": -0.151, "theta": -0.4, "v": 0.25, "w": 0.0}
+    x2 = {"header": {"stamp": 21.5116}, "x": 0.339, "y": -0.181, "theta": -0.39, "v": 0.25, "w": 0.0}
+    path = {"header": {"stamp": 21.5522, "seq": 0, "source": "planning"}, "status": "rrt", "state_stamp": 21.5116,
+            "map_stamp": 21.4978, "obstacles": [{"id": 1, "x": 2.0, "y": 0.0, "radius": 0.3}],
+            "points": [{"x": 0.339, "y": -0.181, "theta": -0.39, "v": 0.25, "t": 0.0}]}
+    rec = _rec(("x_v", 21.3494, x1), ("map_obj", 21.4990, m1), ("map_obj", 21.5490, m2), ("x_v", 21.5514, x2),
+               ("path", 21.6816, path), ("x_v", 21.5998, x2))
+    (tk,), inputs, _start = schedule(rec, entry("planning"), cfg)
+    assert tk.pinned == ["x_v", "map_obj"]
+    before = [r for r in inputs if r.log_time < tk.order]
+    after = [r for r in inputs if r.log_time > tk.order]
+    assert [r.msg["header"]["stamp"] for r in before if r.name == "x_v"][-1] == 21.5116
+    assert [r.msg["header"]["stamp"] for r in before if r.name == "map_obj"][-1] == 21.4978
+    assert [r.msg["header"]["stamp"] for r in after if r.name == "map_obj"] == [21.5480]
+    assert all(abs(r.log_time - o.log_time) <= 0.1 for r, o in zip(
+        sorted(inputs, key=lambda r: r.msg["header"]["stamp"]), sorted(
+            [x for x in rec.messages if x.name != "path"], key=lambda r: r.msg["header"]["stamp"])))
+    assert reorder([]) == {}

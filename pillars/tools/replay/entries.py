@@ -6,8 +6,9 @@ only what the general machinery (schedule.py, service.py) cannot know:
 * references: the recorded input each output names, and the rule that tells (schedule.pin places the tick
   between that input and the next one on the same key):
   x_v <- x_imu (stamp), bboxes <- camera (image_stamp), control_cmds <- path (path_seq) and x_v
-  (predicted[0] is the state the MPC started from, heading included), path <- x_v (points[0] is the robot
-  position) and map_obj (its obstacles are the map's objects), map_obj <- p_obj (the newest last_seen).
+  (predicted[0] is the state the MPC started from, heading included), path <- x_v (state_stamp), map_obj
+  (map_stamp), t_obj (t_obj_stamp) and p_obj (p_obj_stamp), map_obj <- p_obj (the newest last_seen) and
+  x_imu (the first covering it, unless it was snapped to one).
 * not_a_tick: recorded outputs that no loop tick published (control's shutdown command).
 * stamped_by_input: outputs whose header.stamp is that of their input, not the tick's time (x_v: the
   x_imu's), so the tick time is estimated from the loop's grid.
@@ -29,6 +30,7 @@ from pillars.system.processes import ProcessSpec, process
 from pillars.system.record import Recording
 from pillars.tools.replay.compare import ENVELOPE_FIELDS
 from pillars.tools.replay.schedule import NONE_YET, Rule
+from services.estimation.service import POSE_SNAP
 
 
 class Reference(NamedTuple):
@@ -107,6 +109,38 @@ def _map_used(path: dict, map_obj: dict) -> bool | None:
     return True
 
 
+def _newest_seen(map_obj: dict) -> float:
+    return max(ob["last_seen"] for ob in map_obj["objects"])
+
+
+def _covers_newest_seen(map_obj: dict, x_imu: dict) -> bool | None:
+    """The x_imu covered the map's newest detection: the mapping took that p_obj in once one had come.  None
+    (does not apply) for the x_imu it was snapped to (estimation's POSE_SNAP: taken in at its own arrival).
+    The schedule asks the older inputs first, so a snapped detection never gets to the covering ones."""
+    if not map_obj.get("objects"):
+        return None
+    t, newest = x_imu["header"]["stamp"], _newest_seen(map_obj)
+    if abs(t - newest) <= POSE_SNAP:
+        return None
+    return t >= newest
+
+
+def _stamp_rule(key: str, before_the_field: Rule) -> Rule:
+    """The plan names the input it used by header.stamp (path.map_stamp, t_obj_stamp, p_obj_stamp): an exact
+    pin.  -1: it used none of that key yet (a no_state plan used no input at all).  Recordings from before the
+    field fall back to `before_the_field`: map_obj by its objects, which cannot tell two maps with the same
+    objects apart (seen in CI: a plan pinned to the map before its own, 3 obstacles recorded, 2 replayed)."""
+    def rule(o: dict, i: dict):
+        if key not in o:
+            return before_the_field(o, i)
+        if o.get("status") == "no_state":
+            return None
+        if o[key] < 0.0:
+            return NONE_YET
+        return i["header"]["stamp"] == o[key]
+    return rule
+
+
 def _planning_budget(rec: Recording, cfg: PillarsConfig, keep_budget: bool) -> tuple[dict, list[str]]:
     """Lift PRRT*'s wall-time budget when no recorded plan was cut by it: path.budget_cut says so; a recording
     from before that field is judged by the iteration count (blind to cuts past max_iter)."""
@@ -131,21 +165,25 @@ ENTRIES: tuple[ReplayEntry, ...] = (
         "bboxes": (Reference("camera", lambda o, i: i["header"]["stamp"] == o["image_stamp"]),)}),
     ReplayEntry("estimation", stamped_by_input=("x_v",), references={
         "x_v": (Reference("x_imu", lambda o, i: i["header"]["stamp"] == o["header"]["stamp"]),),
-        # the newest detection on the map is the newest p_obj the mapping had taken in
-        "map_obj": (Reference("p_obj", lambda o, i: i["header"]["stamp"] == max(ob["last_seen"] for ob in o["objects"])
-                              if o.get("objects") else None),)}),
+        # the newest detection on the map is the newest p_obj the mapping had taken in, and it was taken in once
+        # an x_imu covered its stamp (the pose is interpolated there): the tick comes after both arrived
+        "map_obj": (Reference("p_obj", lambda o, i: i["header"]["stamp"] == _newest_seen(o) if o.get("objects") else None),
+                    Reference("x_imu", _covers_newest_seen))}),
     ReplayEntry("prediction"),
     ReplayEntry("planning", ignored_fields=("plan_time", "budget_cut"), prepare=_planning_budget, references={
         # the plan names its x_v (state_stamp).  Recordings from before that field: a new plan starts at the
         # robot's pose, heading included (turning in place, successive x_v share x and y), a held plan's first
         # point has the robot's position and the plan's heading; so had a kept rrt plan, which made these rules
         # pin 15 of 39 plans of a CI-loaded run to no x_v at all (and position alone is ambiguous in a turn)
-        "path": (Reference("x_v", lambda o, i: (i["header"]["stamp"] == o["state_stamp"]
-                                                if o.get("state_stamp", -1.0) >= 0.0 else
-                                                _pos_matches(o["points"][0], i) if o.get("status") == "hold"
-                                                else _pose_matches(o["points"][0], i))
-                           if o.get("status") in ("straight", "rrt", "hold") and o.get("points") else None),
-                 Reference("map_obj", _map_used))}),
+        # (any status: a goal_reached plan carries the robot's heading too)
+        "path": (Reference("x_v", lambda o, i: i["header"]["stamp"] == o["state_stamp"]
+                           if o.get("state_stamp", -1.0) >= 0.0 else
+                           ((_pos_matches(o["points"][0], i) if o.get("status") == "hold"
+                             else _pose_matches(o["points"][0], i))
+                            if o.get("status") in ("straight", "rrt", "hold") and o.get("points") else None)),
+                 Reference("map_obj", _stamp_rule("map_stamp", _map_used)),
+                 Reference("t_obj", _stamp_rule("t_obj_stamp", lambda o, i: None)),
+                 Reference("p_obj", _stamp_rule("p_obj_stamp", lambda o, i: None)))}),
     ReplayEntry("control", ignored_fields=("solve_time",), references={
         "control_cmds": (
             # path_seq -1: the tick came before any path arrived

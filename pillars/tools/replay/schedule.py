@@ -10,14 +10,15 @@ the outputs an entry says are not a tick (`not_a_tick`: control's shutdown comma
   the same key (`pin`, with the entry's `references` rules: pillars/tools/replay/entries.py).  So races
   between an input's arrival and a tick in the original run are replayed as they happened.  A named input
   further than PIN_MAX_SHIFT from the tick is not a race: the tick is left where it is.  A tick whose named
-  input is not in the recording is marked `unresolved` (the replay notes it).
+  input is not in the recording is marked `unresolved` (the replay notes it).  Where two pins of one tick
+  disagree, the inputs are moved rather than the tick (`reorder`).
 Ticks are ordered among the inputs by `order` (the inputs by their arrival times at the recorder).  Inputs
 are those recorded from when the service started (its first tick minus one period) on.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Callable
 
 from common.topics import sample_time
@@ -44,6 +45,9 @@ class Tick:
     order: float = -1.0          # where it goes among the inputs (by their arrival times); default t
     pinned: list[str] = field(default_factory=list)     # inputs the tick was pinned to
     unresolved: list[str] = field(default_factory=list)  # references that could not be honoured
+    # per pinned key: its recorded inputs and the index of the one named; the tick belongs after that one's
+    # arrival and before the next one's (reorder() enforces it where two pins disagree)
+    bounds: list[tuple[list[Recorded], int]] = field(default_factory=list)
 
 
 def dt_of(cfg, topic_name: str) -> float:
@@ -74,7 +78,7 @@ def pin(tick: Tick, inputs: list[Recorded], rule: Rule, name: str) -> None:
     first input when it raced just past it."""
     o = tick.output.msg
     window = [k for k, r in enumerate(inputs) if PIN_WINDOW[0] <= r.log_time - tick.order <= PIN_WINDOW[1]]
-    best, best_cost = None, math.inf
+    best, best_cost, best_k = None, math.inf, -1
     applies = False
     for k in window:
         verdict = rule(o, inputs[k].msg)
@@ -94,7 +98,7 @@ def pin(tick: Tick, inputs: list[Recorded], rule: Rule, name: str) -> None:
         hi = inputs[k + 1].log_time if k + 1 < len(inputs) else math.inf
         cost = 0.0 if lo <= tick.order < hi else min(abs(tick.order - lo), abs(tick.order - hi))
         if cost < best_cost:
-            best, best_cost = (lo, hi), cost
+            best, best_cost, best_k = (lo, hi), cost, k
     if not applies:
         return
     if best is None:
@@ -102,12 +106,33 @@ def pin(tick: Tick, inputs: list[Recorded], rule: Rule, name: str) -> None:
         return
     if best_cost > PIN_MAX_SHIFT:
         return
+    tick.bounds.append((inputs, best_k))
     lo, hi = best
     if tick.order < lo:
         tick.order = lo
     elif tick.order >= hi:
         tick.order = max(lo, hi - PIN_EPS)
     tick.pinned.append(name)
+
+
+def reorder(ticks: list[Tick]) -> dict[int, float]:
+    """Where two pins of a tick disagree (the service took in one key's input, but not yet another's that the
+    recorder saw first: seen, a plan with the newest x_v and the map before the newest), the tick stays where
+    its last pin put it and the inputs are moved instead, by at most PIN_MAX_SHIFT: the one named to just
+    before the tick, the ones after it on that key that arrived by the tick to just after it.  Returns
+    id(recorded input) -> the arrival time it is fed at."""
+    moved: dict[int, float] = {}
+    for tk in ticks:
+        for inputs, k in tk.bounds:
+            named = inputs[k]
+            if named.log_time > tk.order and named.log_time - tk.order <= PIN_MAX_SHIFT:
+                moved[id(named)] = tk.order - PIN_EPS
+            for later in inputs[k + 1:]:
+                if later.log_time > tk.order:
+                    break
+                if tk.order - later.log_time <= PIN_MAX_SHIFT:
+                    moved[id(later)] = tk.order + PIN_EPS
+    return moved
 
 
 def schedule(rec: Recording, entry: ReplayEntry, cfg) -> tuple[list[Tick], list[Recorded], float]:
@@ -136,6 +161,9 @@ def schedule(rec: Recording, entry: ReplayEntry, cfg) -> tuple[list[Tick], list[
         raise ValueError(f"the recording has no output of {spec.name} ({', '.join(outputs)})")
     start = min(starts)
     ticks.sort(key=lambda tk: tk.order)
-    inputs = [r for r in rec.messages if r.name in input_names and start <= r.log_time <= ticks[-1].order]
+    moved = reorder(ticks)
+    inputs = [replace(r, log_time=moved[id(r)]) if id(r) in moved else r
+              for r in rec.messages if r.name in input_names]
+    inputs = [r for r in inputs if start <= r.log_time <= ticks[-1].order + PIN_MAX_SHIFT]
     inputs.sort(key=lambda r: r.log_time)        # stable: file order among equal times
     return ticks, inputs, start
