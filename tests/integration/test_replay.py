@@ -75,10 +75,10 @@ def test_recorded_run_replays_planning_and_control(tmp_path):
     assert r.complete and r.counts()["path"] > 10 and "planning:" in r.config_yaml
     for service in ("planning", "control"):
         out = replay_service(rec, service, work_dir=tmp_path / service)
-        # A fresh recording can hold an input that raced its tick by a few ms (seen: a map_obj arriving just
-        # before a planning tick, 1 path of 21; lockstep pins only the races listed in pillars/tools/replay/entries.py).
-        # The exact zero-difference replays are the reference recordings above; here at most one message (and
-        # the kept plans that carry its difference on: seen in CI, a plan and its kept rest, 2 of 33).
+        # A fresh recording can hold an input that raced its tick by a few ms; the plan names every input it used
+        # and the replay pins them (pillars/tools/replay/entries.py): 0 differences in 8 fresh recordings since
+        # (before: a plan with the map before its own, 2 races in a CI run of 33 plans).  At most one message
+        # differs here (and the kept plans that carry its difference on), as a margin for a race not yet seen.
         different = sum(t.different - t.carried for t in out.topics.values())
         assert out.error == "" and different <= 1, out.report()
         assert all(t.replayed == t.recorded for t in out.topics.values()), out.report()
