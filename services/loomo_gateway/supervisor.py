@@ -909,18 +909,30 @@ class SafetySupervisor:
                                                  circles)))
             zone = p.ultrasonic_stop + p.ultrasonic_margin
             now_range = front_range(pose, p.footprint, p.ultrasonic_half_angle, p.ultrasonic_range, circles)
-            at_stop = stop_range(traj)
+            w_now = float(state[4])
+
+            def swept(cv, cw):
+                # the base's yaw rate lags the command: over the latency the robot may go on turning at the rate
+                # it has (large_objects: turning at 0.63 rad/s, commanded 0.3, the heading swung 0.4 rad past its
+                # plan, onto an object beside the way, and the app froze the robot there for good); judged both
+                # ways, the worse counts
+                tr = stopping_trajectory(pose, cv, cw, v_now, latency, p.decel, p.look_ahead)
+                if abs(w_now) <= abs(cw) and w_now * cw >= 0.0:
+                    return tr, stop_range(tr)
+                lag = stopping_trajectory(pose, cv, w_now, v_now, latency, p.decel, p.look_ahead)
+                return tr, min(stop_range(tr), stop_range(lag))
+            _, at_stop = swept(v, w)
             # (only what brings something nearer into the beam: turning away from what is in it is the way out)
             # (the robot's momentum it cannot help: a turn is refused only if it ends nearer than standing would)
-            stand = stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, p.look_ahead)
+            stand, stand_range = swept(0.0, 0.0)
             # (nor where the robot stops within arrive_tolerance of the goal: the app holding it there holds it
             # where it has arrived; the planner lets a path into the zone only that near the goal, where no
             # heading that arrives keeps it clear, services/planning/ultrasonic.py)
             arriving = p.goal is not None and math.hypot(traj[1][-1] - p.goal[0],
                                                          traj[2][-1] - p.goal[1]) <= p.arrive_tolerance
             if now_range >= p.ultrasonic_stop and at_stop < min(zone, now_range - 1e-3) and not arriving:
-                turn = stopping_trajectory(pose, 0.0, w, v_now, latency, p.decel, p.look_ahead)
-                new_w = w if w != 0.0 and stop_range(turn) >= min(zone, stop_range(stand) - 1e-3) else 0.0
+                turn, turn_range = swept(0.0, w)
+                new_w = w if w != 0.0 and turn_range >= min(zone, stand_range - 1e-3) else 0.0
                 if (0.0, new_w) != (v, w):
                     v, w, traj = 0.0, new_w, (turn if new_w != 0.0 else stand)
                     clearance = self._min_clearance(traj, objects)[0]

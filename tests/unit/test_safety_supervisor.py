@@ -615,6 +615,19 @@ def test_a_turn_that_sweeps_the_ultrasonic_beam_onto_a_near_object_is_refused():
     assert d.action == "pass" and d.w == -1.0
 
 
+def test_the_ultrasonic_zone_is_judged_with_the_yaw_rate_the_robot_has():
+    """The base's yaw rate lags the command (large_objects: turning at 0.63 rad/s, commanded 0.3, the heading swung
+    0.4 rad past its plan onto an object beside the way, and the app froze the robot there).  Driving straight
+    past a marker 1 m off at 30° to the left passes; the same command while the robot still turns left at
+    0.8 rad/s would sweep the beam onto it: refused.  Turning right, away from it, passes."""
+    marker = [static(1, 0.866, 0.5)]
+    for w_now, action in ((0.0, "pass"), (0.8, "ultrasonic"), (-0.8, "pass")):
+        sup, now = warmed(v=0.2)
+        d = sup.update(0.2, 0.0, state(v=0.2, w=w_now), marker, now, 0.05)
+        assert d.action == action, (w_now, d)
+        assert (d.v > 0.0) == (action == "pass")
+
+
 def walker_at(id_, x0, y0, vx, vy, horizon=None):
     """A seen person walking at (vx, vy) from (x0, y0), over the map's prediction horizon (look_ahead)."""
     t = np.array([0.0, P.look_ahead if horizon is None else horizon])
