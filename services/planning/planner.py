@@ -20,6 +20,10 @@
    robot turning in place first (a dead end: the robot went round a marker on the side where the corridor
    to the next one turns out closed, and every direction within ψ_max of its heading is blocked; seen in
    1 static_objects run in 20, parked for good before this); not with persons about, who move on;
+5b'. still nothing, the robot standing without a path since the last cycle, among static objects only: the
+   free-root attempts again with the lattice search (lattice.py) instead of PRRT*: resolution-complete, it finds
+   a narrow way that sampling finds by chance only (mixed_sizes_clear: a gap that the ultrasonic zone lets the
+   robot through on a few headings only);
 5c. still nothing, and a person (a moving obstacle) would reach the robot where it stands within the horizon:
    evade.  Standing still is what `no_path` does, and a walker who comes at the robot walks into it; so the
    planner tries short moves at robot.v_max (EVADE_RINGS around the robot, inside the work area, turning in
@@ -44,6 +48,7 @@ import numpy as np
 from common import messages as m
 from common.geometry import wrap
 from services.planning.obstacles import Obstacle, ObstacleSet, path_collides
+from services.planning.lattice import lattice_path
 from services.planning.prrt_star import PRRTStar, straight_line_collides
 from services.planning.resample import T, THETA, V, X, Y, resample_cornered, resample_path
 from services.planning.ultrasonic import UltrasonicZone, ZoneSpec
@@ -345,6 +350,21 @@ class Planner:
             return "hold", prev, iters, False, False
         return None, None, iters, False, False
 
+    def _lattice_attempt(self, pose, goal, obs: ObstacleSet, obs_search: ObstacleSet):
+        """The lattice search (lattice.py) on the search set, driven with its corners turned on the spot, checked
+        on the exact set: ("rrt", points, 0, False, True) or (None, ...)."""
+        if any(ob.label == "person" or not ob.is_static for ob in obs_search.obstacles):
+            return None, None, 0, False, False            # static scenes only: the timed checks are PRRT*'s
+        poly = lattice_path(pose, goal, ARRIVAL_ZONE_SHARE * self.pcfg.arrive_tolerance, obs_search,
+                            self.pcfg.work_area)
+        if poly is None or len(poly) < 2:
+            return None, None, 0, False, False
+        pts = self.resample(poly, pose[2], cornered=True)
+        if self.points_collide(pts, obs):
+            log.info("planning: lattice path fails the check after resampling; not used")
+            return None, None, 0, False, False
+        return "rrt", pts, 0, False, True
+
     def update(self, x_v, obstacles: list[Obstacle], now: float) -> PlanOutput:
         t0 = time.perf_counter()
         self.used_fallback = False
@@ -369,7 +389,8 @@ class Planner:
         self._arrived, self._arrived_at = False, None
 
         scale = self.pcfg.fallback_radius_scale
-        attempts = [(obstacles, self.search_margin, False, False)]
+        # (obstacles, search margin, fallback radii, free root, lattice search instead of PRRT*)
+        attempts = [(obstacles, self.search_margin, False, False, False)]
         if self._stuck(pos, now):
             # recovery (as navigation stacks rotate in place): forget the held plan and let the new one start
             # with a turn in place, whatever is about (the turn sweeps nothing of a round footprint)
@@ -378,21 +399,21 @@ class Planner:
                         "with a turn in place allowed (recovery %d)", STUCK_AFTER, self.recoveries)
             self._prev, self._still_since = None, (now, pos.copy())
             if self.pcfg.algo == "prrt_star":
-                attempts.insert(0, (obstacles, self.search_margin, False, True))
+                attempts.insert(0, (obstacles, self.search_margin, False, True, False))
         fallback_obs = None
         if scale < 1.0:
             # never closer than the safety supervisor lets the robot come (it would stop the robot on such a
             # plan, and the plan, still free, would be held for good), plus the controller's tracking error
             floor = self.cfg.safety.margin + FALLBACK_TRACKING_SLACK
             fallback_obs = [ob.scaled(scale, floor) for ob in obstacles]
-            attempts.append((fallback_obs, 0.0, True, False))
+            attempts.append((fallback_obs, 0.0, True, False, False))
         if self.pcfg.algo == "prrt_star" and not any(ob.label == "person" for ob in obstacles):
             # only among static objects: a person blocking the way moves on, so waiting is better there; and
             # with the fallback radii too (a robot that drove a narrow passage on a fallback plan and now
             # stands inside a circle, facing it, has its way out only behind it)
-            attempts.append((obstacles, self.search_margin, False, True))
+            attempts.append((obstacles, self.search_margin, False, True, False))
             if fallback_obs is not None:
-                attempts.append((fallback_obs, 0.0, True, True))
+                attempts.append((fallback_obs, 0.0, True, True, False))
         iters_all, blocked = 0, False
         budget = self.pcfg.time_budget
         # standing without a path among static objects (last cycle no_path): the cycle's worst-case search time
@@ -405,7 +426,11 @@ class Planner:
                 and len(attempts) > 1)
         if even:
             budget = self.pcfg.time_budget * (1.0 + LATER_BUDGET * (len(attempts) - 1)) / len(attempts)
-        for obs_list, margin, fallback, free_root in attempts:
+            # and, last, the lattice search (lattice.py): resolution-complete where sampling finds a narrow way by
+            # chance only; about 0.5 s each, so only while the robot stands without a path
+            attempts += [(obs_list, margin, fb, True, True) for obs_list, margin, fb, _fr, _l in attempts
+                         if _fr and not _l]
+        for obs_list, margin, fallback, free_root, lattice in attempts:
             zone = zone_search = None
             if self.zone_spec is not None:
                 zone = UltrasonicZone(obs_list, self.zone_spec, pose)
@@ -433,8 +458,11 @@ class Planner:
                 # budget for each of three later attempts a blocked cycle could take 1.25 s, over planning.dt)
                 budget = max(LATER_BUDGET * self.pcfg.time_budget,
                              self.pcfg.time_budget - (time.perf_counter() - t0))
-            status, pts, iters, smoothed, fresh = self._attempt(pose, target, obs, obs_search, now, budget,
-                                                                free_root)
+            if lattice:
+                status, pts, iters, smoothed, fresh = self._lattice_attempt(pose, target, obs, obs_search)
+            else:
+                status, pts, iters, smoothed, fresh = self._attempt(pose, target, obs, obs_search, now, budget,
+                                                                    free_root)
             iters_all += iters
             if status is None:
                 continue
@@ -442,7 +470,9 @@ class Planner:
                 self.used_fallback = True
                 log.warning("planning: no path with the safety radii; %s plan with reduced clearance "
                             "(radii × %.2f, no search margin)", status, scale)
-            if free_root:
+            if lattice:
+                log.warning("planning: no PRRT* path; lattice plan (%d points)", len(pts))
+            elif free_root:
                 log.warning("planning: no path ahead of the robot; %s plan that turns it round first", status)
             if target != goal:
                 log.debug("planning: goal (%.2f, %.2f) inside a safety circle; planning to (%.2f, %.2f)",
