@@ -57,6 +57,7 @@ log = logging.getLogger("planning")
 
 STUCK_AFTER = 3.0               # [s] standing this long on a plan that moves it: recovery (step 0)
 STUCK_RADIUS = 0.03             # [m] ... within this distance
+STUCK_TURN = 0.1                # [rad] ... and within this heading
 LATER_BUDGET = 0.2               # share of planning.time_budget an attempt after the first gets at least
 ESCAPE_ALIGN = math.radians(0.5)  # [rad] escaping a circle: the heading error left by the turn in place first
 FALLBACK_TRACKING_SLACK = 0.06   # [m] the MPC's tracking error on a fallback plan, beyond the supervisor's margin
@@ -130,7 +131,7 @@ class Planner:
         self._blocked_logged = -math.inf           # pipeline time of the last "goal blocked" log line
         self.last_prrt = None                      # the last PRRTResult (tree, raw and smoothed path)
         self.used_fallback = False                 # the last plan was made with the reduced radii
-        self._still_since: tuple[float, np.ndarray] | None = None   # (time, position) the robot last moved from
+        self._still_since: tuple[float, np.ndarray] | None = None   # (time, pose) the robot last moved from
         self.recoveries = 0                        # stuck recoveries (step 0) so far
         self._budget_cut = False                   # this cycle: a PRRT* search ended on its time budget
         self._last_status = ""                     # the status of the last plan published
@@ -139,14 +140,19 @@ class Planner:
         self._prev, self._arrived, self._arrived_at = None, False, None
         self._still_since = None
 
-    def _stuck(self, pos: np.ndarray, now: float) -> bool:
-        """Step 0: the robot has stood within STUCK_RADIUS for STUCK_AFTER seconds although the last plan asked
-        it to move (the safety supervisor refuses what the controller makes of it, or the controller cannot
-        follow it).  Holding that plan would hold the robot for good."""
-        if self._still_since is None or np.hypot(*(pos - self._still_since[1])) > STUCK_RADIUS:
-            self._still_since = (now, pos.copy())
+    def _stuck(self, pose, now: float) -> bool:
+        """Step 0: the robot has stood within STUCK_RADIUS, its heading within STUCK_TURN, for STUCK_AFTER seconds
+        on a plan that asks it to move (the safety supervisor refuses what the controller makes of it, or the
+        controller cannot follow it).  Holding that plan would hold the robot for good.  The clock runs only while
+        there is a plan (a robot that stood without one, then got a plan starting with a turn in place, was found
+        stuck at once and the plan dropped, cycle after cycle: mixed_sizes_clear), and a turn counts as moving."""
+        pos = np.array(pose[:2], dtype=float)
+        s = self._still_since
+        if (self._prev is None or s is None or np.hypot(*(pos - s[1][:2])) > STUCK_RADIUS
+                or abs(wrap(pose[2] - s[1][2])) > STUCK_TURN):
+            self._still_since = (now, np.array(pose[:3], dtype=float))
             return False
-        return self._prev is not None and now - self._still_since[0] >= STUCK_AFTER
+        return now - s[0] >= STUCK_AFTER
 
     # ------------------------------------------------------------------------------------------------------
     def resample(self, poly, heading: float, cornered: bool = False, **kw) -> np.ndarray:
@@ -391,13 +397,13 @@ class Planner:
         scale = self.pcfg.fallback_radius_scale
         # (obstacles, search margin, fallback radii, free root, lattice search instead of PRRT*)
         attempts = [(obstacles, self.search_margin, False, False, False)]
-        if self._stuck(pos, now):
+        if self._stuck(pose, now):
             # recovery (as navigation stacks rotate in place): forget the held plan and let the new one start
             # with a turn in place, whatever is about (the turn sweeps nothing of a round footprint)
             self.recoveries += 1
             log.warning("planning: the robot has not moved for %.1f s on its plan: dropping the plan, replanning "
                         "with a turn in place allowed (recovery %d)", STUCK_AFTER, self.recoveries)
-            self._prev, self._still_since = None, (now, pos.copy())
+            self._prev, self._still_since = None, (now, np.array(pose[:3], dtype=float))
             if self.pcfg.algo == "prrt_star":
                 attempts.insert(0, (obstacles, self.search_margin, False, True, False))
         fallback_obs = None

@@ -813,6 +813,31 @@ def test_a_robot_standing_on_a_plan_that_moves_it_drops_the_plan_and_may_turn_in
     assert pl.recoveries == 1
 
 
+def test_the_stuck_watch_runs_only_on_a_plan_and_a_turn_in_place_is_moving():
+    """A robot that stood without a plan, then got one that starts with a turn in place, was found stuck at
+    once and the plan dropped, cycle after cycle (mixed_sizes_clear); a long turn on the spot is moving too."""
+    from services.planning.planner import STUCK_AFTER
+    pl = Planner(CFG)
+    pose = np.array([0.0, 0.0, 0.0])
+    t = 0.0
+    while t < STUCK_AFTER + 1.0:                  # standing, no plan
+        assert not pl._stuck(pose, t)
+        t += CFG.planning.dt
+    pl._prev = np.zeros((3, 5))                    # now a plan
+    assert not pl._stuck(pose, t)
+    for _ in range(10):                           # turning on the spot at 0.3 rad per cycle: never stuck
+        t += CFG.planning.dt
+        pose = pose + np.array([0.0, 0.0, 0.3])
+        assert not pl._stuck(pose, t)
+    t0 = t
+    while t - t0 < STUCK_AFTER - 1e-9:            # then standing on it: stuck after STUCK_AFTER
+        t += CFG.planning.dt
+        stuck = pl._stuck(pose, t)
+        assert stuck == (t - t0 >= STUCK_AFTER)
+    t += CFG.planning.dt
+    assert pl._stuck(pose, t)
+
+
 def test_planning_says_when_predictions_stop_and_when_they_come_back(caplog):
     import logging
 
