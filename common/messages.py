@@ -155,6 +155,9 @@ class MappedObject(_Model):
 
 class MapObj(Message):
     objects: list[MappedObject] = Field(max_length=MAX_MAP_OBJECTS)
+    # added later (replay pins the mapping's input exactly): header.stamp of the newest p_obj the map has taken
+    # in (placed, or dropped as invalid or without a pose); -1: none yet
+    p_obj_stamp: float = Field(-1.0, ge=-1.0)
 
 
 # ---- 7. t_obj ----------------------------------------------------------------------------------------------

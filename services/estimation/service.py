@@ -52,6 +52,7 @@ def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
     ctx.log.info("mapping: algo %s, range_max %.1f m, motion_max %.2f m, forget_after %.0f s (persons %.1f s), "
                  "confirmed after %d detections within %.1f s", mcfg.algo, mcfg.range_max, mcfg.motion_max,
                  mcfg.forget_after, mcfg.forget_after_person, mcfg.min_obs, mcfg.confirm_window)
+    taken = -1.0                            # header.stamp of the newest p_obj taken in (map_obj.p_obj_stamp)
     while rate.sleep(ctx.stop):
         now = ctx.clock.now()
         while queue:
@@ -61,6 +62,7 @@ def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
             if (newest is None or t > newest + POSE_SNAP) and now - t < POSE_WAIT:
                 break                       # the x_imu for this time may still be on its way
             queue.popleft()
+            taken = max(taken, float(t))
             if not msg.header.valid:
                 continue
             pose = history.at(t, snap=POSE_SNAP)
@@ -77,7 +79,7 @@ def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
                                 len(objects), MAX_MAP_OBJECTS)
             objects = sorted(objects, key=lambda o: o.last_seen, reverse=True)[:MAX_MAP_OBJECTS]
             objects.sort(key=lambda o: o.id)
-        pub.publish(objects=objects)
+        pub.publish(objects=objects, p_obj_stamp=taken)
 
 
 def restore_world_frame(estimator, path, now: float, log) -> bool:

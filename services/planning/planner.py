@@ -63,7 +63,7 @@ ESCAPE_ALIGN = math.radians(0.5)  # [rad] escaping a circle: the heading error l
 FALLBACK_TRACKING_SLACK = 0.06   # [m] the MPC's tracking error on a fallback plan, beyond the supervisor's margin
 MOVED_ARRIVE_MIN = 0.08         # [m] see update(): above the controller's PATH_END_TOLERANCE
 ARRIVAL_ZONE_SHARE = 0.5        # share of planning.arrive_tolerance around the goal exempt from the ultrasonic zone
-KEPT_HEADING_MAX = 0.35         # [rad] a kept plan's heading this far off the robot's: replanned from the robot's
+KEPT_HEADING_MAX = 0.35         # [rad] a kept plan's heading this far off the robot's: it turns back onto it first
 EVADE_RINGS = (0.3, 0.5, 0.8)   # [m] evasion targets around the robot (5c)
 EVADE_ANGLES = 16
 EVADE_GAIN = 0.05               # [m] an evasion must keep this much more clearance than standing still
@@ -204,12 +204,23 @@ class Planner:
         if len(rest) < 2 or self.points_collide(rest, obs):
             return None
         # the plan was made for the heading it has here; the robot may face elsewhere (the supervisor's look
-        # round, or a refused turn): judged with the plan's headings alone, a kept plan turned the beam onto a
-        # marker in the ultrasonic zone while the robot faced it, the app held the robot, and the plan was held
-        # until stuck recovery dropped it (static_objects in CI, ended blocked).  Within KEPT_HEADING_MAX the
-        # turn onto the plan sweeps the ±15° beam over nothing that the plan's first pose does not see
-        if abs(wrap(pose[2] - start[THETA])) > KEPT_HEADING_MAX:
-            return None
+        # round, or a refused turn).  Judged with the plan's headings alone, a kept plan had the controller turn
+        # and drive at once while the robot faced a marker in the ultrasonic zone: the supervisor refused the
+        # drive and the plan was held until stuck recovery dropped it (static_objects in CI, ended blocked);
+        # dropped instead, the next plan started wherever the look round had left the robot facing, up a dead
+        # end (CI, 6.6 m).  So beyond KEPT_HEADING_MAX the robot turns back onto the plan on the spot first, and
+        # that turn is checked like the rest (within it, the ±15° beam sweeps nothing the plan's first pose
+        # does not see)
+        off = float(wrap(start[THETA] - pose[2]))
+        if abs(off) > KEPT_HEADING_MAX:
+            step = 0.5 * self.w_max * self.dt_c               # resample_path's turn on the spot
+            hs = pose[2] + np.sign(off) * np.arange(0.0, abs(off), step)
+            turn = np.tile(start, (len(hs), 1))
+            turn[:, THETA], turn[:, V] = wrap(hs), 0.0
+            rest = np.vstack([turn, rest])
+            rest[:, T] = np.arange(len(rest)) * self.dt_c
+            if self.points_collide(rest, obs):
+                return None
         return rest
 
     def _commit(self, status, pts, goal, now, obstacles, iters, t0, smoothed=False, fresh=True,

@@ -742,10 +742,12 @@ def test_a_kept_plan_never_sends_the_robot_back_to_a_point_it_has_passed():
         if rest is None:
             break                                  # off the plan: a new one is made, also fine
         # the first leg is at most a step plus the allowed offset, and the plan is used up as the robot goes
-        # (the bug kept all of it: the head moved with the robot, the tail stayed)
-        assert float(np.hypot(*(rest[1, :2] - np.asarray(pose[:2])))) <= step + PC.max_offset
-        assert len(rest) < n_left
-        n_left = len(rest)
+        # (the bug kept all of it: the head moved with the robot, the tail stayed); a turn on the spot back onto
+        # the plan (the robot faces over KEPT_HEADING_MAX off it) comes first where needed
+        ahead = rest[np.hypot(rest[:, 0] - pose[0], rest[:, 1] - pose[1]) > 1e-12]
+        assert float(np.hypot(*(ahead[0, :2] - np.asarray(pose[:2])))) <= step + PC.max_offset
+        assert len(ahead) < n_left
+        n_left = len(ahead)
         # what the planner keeps to cut the next cycle's remaining path from is the plan made, not this copy
         pl._commit("hold", rest, (3.0, 1.0), now, [], 0, 0.0, fresh=False)
         assert pl._prev is P
@@ -860,21 +862,38 @@ def test_planning_says_when_predictions_stop_and_when_they_come_back(caplog):
         assert inputs.prediction_stale and caplog.text.count("stale or dead") == 2
 
 
-def test_a_kept_plan_is_dropped_when_the_robot_faces_away_from_it():
+def test_a_kept_plan_turns_the_robot_back_onto_it_when_it_faces_away():
     """Seen in CI (static_objects, ended blocked): the supervisor's look round turned the robot 0.85 rad off its
-    plan, towards a marker in the ultrasonic zone; the plan, judged with its own headings, was kept and held,
-    the app held the robot, and stuck recovery came too late.  A plan is kept only while the robot faces it."""
+    plan, towards a marker in the ultrasonic zone; kept with its own headings, the controller turned and drove
+    at once and the supervisor refused the drive.  Dropped instead, the next plan started up a dead end.  Beyond
+    KEPT_HEADING_MAX the kept plan starts with a turn on the spot from the robot's heading, checked with the
+    zone: a turn that sweeps the beam onto a near marker drops the plan."""
     from services.planning.obstacles import ObstacleSet
     from services.planning.planner import KEPT_HEADING_MAX
+    from services.planning.resample import THETA, V
+    from services.planning.ultrasonic import UltrasonicZone, ZoneSpec
     pl = Planner(CFG)
     xs = np.linspace(0.0, 2.0, 41)
     P = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs), np.full(len(xs), PC.speed),
                          np.arange(len(xs)) * CFG.control.dt])
     pl._prev, pl._prev_stamp = P, 10.0
     free = ObstacleSet([])
-    for off, kept in ((0.0, True), (0.9 * KEPT_HEADING_MAX, True), (-0.9 * KEPT_HEADING_MAX, True),
-                      (1.1 * KEPT_HEADING_MAX, False), (0.85, False), (-math.pi, False)):
+    for off in (0.0, 0.9 * KEPT_HEADING_MAX, -0.9 * KEPT_HEADING_MAX, 1.1 * KEPT_HEADING_MAX, 0.85, -math.pi + 0.1):
         rest = pl._remaining_previous((0.3, 0.01, off), 10.5, free)
-        assert (rest is not None) == kept, off
-        if kept:
-            assert rest[0, 0] == 0.3 and rest[1, 0] > 0.3
+        assert rest is not None and rest[0, 0] == 0.3
+        if abs(off) <= KEPT_HEADING_MAX:
+            assert rest[1, 0] > 0.3 and rest[0, THETA] == 0.0
+        else:                                   # turns on the spot from the robot's heading, the short way
+            turn = rest[rest[:, V] == 0.0]
+            assert turn[0, THETA] == pytest.approx(off) and np.all(turn[:, 0] == 0.3)
+            assert np.all(np.abs(np.diff(turn[:, THETA])) <= 0.5 * CFG.robot.w_max * CFG.control.dt + 1e-9)
+            assert np.all(np.abs(turn[:, THETA]) <= abs(off) + 1e-9)
+            assert np.all(np.diff(rest[:, 4]) > 0)
+    # a marker 0.75 m off at -0.55 rad (to the right): turning from 1.2 rad back to 0 is free (away from
+    # it), turning from -1.2 rad back to 0 sweeps the beam over it: the plan is dropped
+    ob = Obstacle.static(1, 0.3 + 0.75 * math.cos(-0.55), 0.01 + 0.75 * math.sin(-0.55), 0.34, "object", 0.37)
+    for heading, kept in ((1.2, True), (-1.2, False)):
+        pose = (0.3, 0.01, heading)
+        zone = UltrasonicZone([ob], ZoneSpec.from_config(CFG), pose)
+        rest = pl._remaining_previous(pose, 10.5, ObstacleSet([], zone=zone))
+        assert (rest is not None) == kept, heading

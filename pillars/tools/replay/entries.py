@@ -117,16 +117,19 @@ def _covers_newest_seen(map_obj: dict, x_imu: dict) -> bool | None:
     """The x_imu covered the map's newest detection: the mapping took that p_obj in once one had come.  None
     (does not apply) for the x_imu it was snapped to (estimation's POSE_SNAP: taken in at its own arrival).
     The schedule asks the older inputs first, so a snapped detection never gets to the covering ones."""
-    if not map_obj.get("objects"):
-        return None
-    t, newest = x_imu["header"]["stamp"], _newest_seen(map_obj)
+    newest = map_obj.get("p_obj_stamp", -1.0)
+    if newest < 0.0:
+        if "p_obj_stamp" in map_obj or not map_obj.get("objects"):
+            return None
+        newest = _newest_seen(map_obj)
+    t = x_imu["header"]["stamp"]
     if abs(t - newest) <= POSE_SNAP:
         return None
     return t >= newest
 
 
 def _stamp_rule(key: str, before_the_field: Rule) -> Rule:
-    """The plan names the input it used by header.stamp (path.map_stamp, t_obj_stamp, p_obj_stamp): an exact
+    """The output names the input it used by header.stamp (path.map_stamp, t_obj_stamp, p_obj_stamp; map_obj.p_obj_stamp): an exact
     pin.  -1: it used none of that key yet (a no_state plan used no input at all).  Recordings from before the
     field fall back to `before_the_field`: map_obj by its objects, which cannot tell two maps with the same
     objects apart (seen in CI: a plan pinned to the map before its own, 3 obstacles recorded, 2 replayed)."""
@@ -167,7 +170,9 @@ ENTRIES: tuple[ReplayEntry, ...] = (
         "x_v": (Reference("x_imu", lambda o, i: i["header"]["stamp"] == o["header"]["stamp"]),),
         # the newest detection on the map is the newest p_obj the mapping had taken in, and it was taken in once
         # an x_imu covered its stamp (the pose is interpolated there): the tick comes after both arrived
-        "map_obj": (Reference("p_obj", lambda o, i: i["header"]["stamp"] == _newest_seen(o) if o.get("objects") else None),
+        # (map_obj.p_obj_stamp names it; recordings from before that field: the newest last_seen)
+        "map_obj": (Reference("p_obj", _stamp_rule("p_obj_stamp", lambda o, i: i["header"]["stamp"] == _newest_seen(o)
+                                                   if o.get("objects") else None)),
                     Reference("x_imu", _covers_newest_seen))}),
     ReplayEntry("prediction"),
     ReplayEntry("planning", ignored_fields=("plan_time", "budget_cut"), prepare=_planning_budget, references={
