@@ -114,6 +114,78 @@ class TrajectoryLSTM(nn.Module):
         return world, sigma
 
 
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))          # overflow-free
+
+
+class NumpyTrajectoryLSTM:
+    """TrajectoryLSTM's forward pass in numpy (float64), for inference in the loop: the same arithmetic without
+    torch's per-operation dispatch, which for a batch of 5 walkers cost more than the arithmetic itself
+    (predict() p99 7-8.6 ms with torch against the 5 ms target; `pillars eval prediction --bench` compares
+    both).  Built from a trained network; equal to it within float32 rounding (tests/unit/test_prediction_lstm.py)."""
+
+    def __init__(self, net: TrajectoryLSTM):
+        sd = {k: v.detach().double().numpy() for k, v in net.state_dict().items()}
+        self.hidden, self.social_size = net.sizes["hidden"], net.sizes["social"]
+        self.e_w, self.e_b = sd["embed.0.weight"].T.copy(), sd["embed.0.bias"]
+        self.w_ih, self.w_hh = sd["lstm.weight_ih_l0"].T.copy(), sd["lstm.weight_hh_l0"].T.copy()
+        self.b = sd["lstm.bias_ih_l0"] + sd["lstm.bias_hh_l0"]
+        self.social = None
+        if net.social is not None:
+            self.social = (sd["social.0.weight"].T.copy(), sd["social.0.bias"],
+                           sd["social.2.weight"].T.copy(), sd["social.2.bias"])
+        self.h1_w, self.h1_b = sd["head.0.weight"].T.copy(), sd["head.0.bias"]
+        self.h2_w, self.h2_b = sd["head.2.weight"].T.copy(), sd["head.2.bias"]
+        self.steps = np.arange(1, PRED_LEN + 1, dtype=float)
+
+    @staticmethod
+    def local_frames(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """As local_frames (torch), in numpy."""
+        origin = obs[:, -1]
+        d = obs[:, -1] - obs[:, -2]
+        mean_d = (obs[:, -1] - obs[:, 0]) / (obs.shape[1] - 1)
+        n = np.linalg.norm(d, axis=-1, keepdims=True)
+        d = np.where(n > STILL, d, mean_d)
+        n = np.linalg.norm(d, axis=-1, keepdims=True)
+        u = np.where(n > 1e-6, d / np.maximum(n, 1e-9), np.array([1.0, 0.0]))
+        R = np.stack([u, np.stack([-u[:, 1], u[:, 0]], axis=-1)], axis=1)
+        return origin, R
+
+    def __call__(self, obs, nb_pos=None, nb_vel=None, nb_mask=None) -> tuple[np.ndarray, np.ndarray]:
+        obs = np.asarray(obs, dtype=float)
+        origin, R = self.local_frames(obs)
+        Rt = R.transpose(0, 2, 1)
+        loc = (obs - origin[:, None]) @ Rt
+        disp = loc[:, 1:] - loc[:, :-1]
+        x = np.maximum(disp @ self.e_w + self.e_b, 0.0)                     # (B, 7, embed)
+        B, H = obs.shape[0], self.hidden
+        h, c = np.zeros((B, H)), np.zeros((B, H))
+        xi = x @ self.w_ih + self.b                                          # the input's part, all steps at once
+        for k in range(x.shape[1]):
+            g = xi[:, k] + h @ self.w_hh
+            i, f, gg, o = _sigmoid(g[:, :H]), _sigmoid(g[:, H:2 * H]), np.tanh(g[:, 2 * H:3 * H]), _sigmoid(g[:, 3 * H:])
+            c = f * c + i * gg
+            h = o * np.tanh(c)
+        feats = [h]
+        if self.social is not None:
+            if nb_pos is None or np.asarray(nb_pos).shape[1] == 0:
+                feats.append(np.zeros((B, self.social_size)))
+            else:
+                w1, b1, w2, b2 = self.social
+                rp = (np.asarray(nb_pos, dtype=float) - origin[:, None]) @ Rt
+                rv = (np.asarray(nb_vel, dtype=float) @ Rt) * DT
+                z = np.concatenate([rp, rv, np.linalg.norm(rp, axis=-1, keepdims=True)], axis=-1)
+                e = np.maximum(np.maximum(z @ w1 + b1, 0.0) @ w2 + b2, 0.0)
+                e = np.where(np.asarray(nb_mask, dtype=bool)[..., None], e, 0.0)
+                feats.append(e.max(axis=1))
+        hid = np.maximum(np.concatenate(feats, axis=-1) @ self.h1_w + self.h1_b, 0.0)
+        out = (hid @ self.h2_w + self.h2_b).reshape(B, PRED_LEN, 3)
+        cv = disp[:, -1:, :] * self.steps[None, :, None]
+        world = (cv + out[..., :2]) @ R + origin[:, None]
+        sigma = np.logaddexp(0.0, out[..., 2]) + 1e-3                        # softplus
+        return world, sigma
+
+
 def load_weights(path: Path | str | None = None) -> tuple[TrajectoryLSTM, dict]:
     """(network in eval mode, the file's metadata: sigma_scale among it); WeightsError naming the file."""
     path = Path(path) if path else WEIGHTS
@@ -163,6 +235,7 @@ class LstmPredictor:
         self.horizon, self.n_pred, self.sigma_p = horizon, n_pred, float(sigma_p)
         torch.set_num_threads(int(threads))       # per process: the pipeline runs one process per pillar
         self.net, self.meta = load_weights(weights)
+        self.forward = NumpyTrajectoryLSTM(self.net)     # inference in numpy (NumpyTrajectoryLSTM: why)
         self.sigma_scale = np.asarray(self.meta["sigma_scale"], dtype=float)
         self._hist: dict[int, deque] = {}
         self.last_sources: dict[int, str] = {}    # id -> "lstm" or "linear": who made its last trajectory
@@ -247,10 +320,8 @@ class LstmPredictor:
             V.append(nb[1])
             M.append(nb[2])
             t_ks.append(h[-1, 0])
-        with torch.inference_mode():
-            pred, sig = self.net(*(torch.from_numpy(np.array(x, dtype=np.float32)) for x in (obs, P, V)),
-                                 torch.from_numpy(np.array(M)))
-        pred, sig = pred.numpy().astype(float), sig.numpy().astype(float) * self.sigma_scale
+        pred, sig = self.forward(np.array(obs), np.array(P), np.array(V), np.array(M))
+        sig = sig * self.sigma_scale
         taus = np.linspace(0.0, self.horizon, self.n_pred + 1)
         grid = DT * np.arange(PRED_LEN + 1)
         replaced = {}

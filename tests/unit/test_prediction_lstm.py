@@ -123,6 +123,38 @@ def test_weights_that_do_not_fit_are_named(tmp_path, cv_weights):
         lstm.load_weights(tmp_path / "w.pt")
 
 
+@pytest.mark.parametrize("weights", ["shipped", "random"])
+def test_the_numpy_forward_pass_is_the_networks(weights):
+    """The loop runs the network in numpy (NumpyTrajectoryLSTM); it must compute what torch computes: walkers
+    at random, standing ones included (the mean-step frame), with and without neighbours."""
+    if weights == "shipped":
+        net, _ = lstm.load_weights()
+    else:
+        torch.manual_seed(3)
+        net = lstm.TrajectoryLSTM().eval()
+    fwd = lstm.NumpyTrajectoryLSTM(net)
+    rng = np.random.default_rng(1)
+    B = 7
+    start = rng.uniform(-5, 5, (B, 1, 2))
+    step = rng.normal(0, 0.4, (B, 1, 2))
+    step[0] = 0.0                                         # a standing walker
+    obs = start + step * np.arange(lstm.OBS_LEN)[None, :, None] + rng.normal(0, 0.03, (B, lstm.OBS_LEN, 2))
+    P = rng.uniform(-6, 6, (B, MAX_NEIGHBOURS, 2))
+    V = rng.normal(0, 1.0, (B, MAX_NEIGHBOURS, 2))
+    M = rng.random((B, MAX_NEIGHBOURS)) < 0.5
+    M[1] = False                                          # no neighbour at all
+    with torch.inference_mode():
+        tp, ts = net(*(torch.from_numpy(x.astype(np.float32)) for x in (obs, P, V)), torch.from_numpy(M))
+    npp, nps = fwd(obs, P, V, M)
+    assert np.allclose(npp, tp.numpy(), atol=2e-4) and np.allclose(nps, ts.numpy(), atol=2e-4, rtol=1e-4)
+    # no neighbours passed at all: the social part is zeros
+    with torch.inference_mode():
+        tp0, _ = net(torch.from_numpy(obs.astype(np.float32)), torch.zeros(B, 0, 2), torch.zeros(B, 0, 2),
+                     torch.zeros(B, 0, dtype=torch.bool))
+    assert np.allclose(fwd(obs, np.zeros((B, 0, 2)), np.zeros((B, 0, 2)), np.zeros((B, 0), bool))[0],
+                       tp0.numpy(), atol=2e-4)
+
+
 def test_calibration_finds_the_scale_of_gaussian_errors():
     rng = np.random.default_rng(1)
     raw = np.full((20000, 12), 0.5)

@@ -157,7 +157,20 @@ def bench(weights: Path | None = None, n_persons: int = 5, cycles: int = 400, ra
     track, the linear fallback) are not timed."""
     cfg = PredictionConfig().model_copy(update={"lstm_weights": str(weights) if weights else ""})
     lines = []
+    def torch_forward():
+        # the baseline: the network run by torch, as predict() did before NumpyTrajectoryLSTM
+        pr = model.LstmPredictor.from_config(cfg)
+
+        def fwd(obs, P, V, M):
+            with torch.inference_mode():
+                p, s = pr.net(*(torch.from_numpy(np.asarray(x, dtype=np.float32)) for x in (obs, P, V)),
+                              torch.from_numpy(np.asarray(M)))
+            return p.numpy().astype(float), s.numpy().astype(float)
+        pr.forward = fwd
+        return pr
+
     for name, make in (("linear", lambda: ConstantVelocityPredictor.from_config(cfg)),
+                       ("lstm (torch forward)", torch_forward),
                        ("lstm", lambda: model.LstmPredictor.from_config(cfg))):
         pr = make()
         rng = np.random.default_rng(0)
