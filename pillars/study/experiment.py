@@ -62,6 +62,12 @@ PERSON_VARIANTS = (Variant("prrt", "PRRT* (Prediction on)", {"prediction": {"act
 DETECTOR_VARIANTS = (Variant("hog", "colour markers + HOG persons", {"perception": {"algo": "marker+hog"}}),
                      Variant("cnn", "CNN (markers and persons)", {"perception": {"algo": "cnn"}}))
 
+# Issue 14's closed loop: the same person worlds with Prediction on, constant velocity against the learned model.
+PREDICTOR_VARIANTS = (Variant("linear", "PRRT*, constant-velocity prediction", {"prediction": {"active": True,
+                                                                                              "algo": "linear"}}),
+                      Variant("lstm", "PRRT*, LSTM prediction (ETH/UCY)", {"prediction": {"active": True,
+                                                                                         "algo": "lstm"}}))
+
 # Issue 11's scenario suite: worlds only (no `config:`), each with the outcome it must end with: "reached" (the
 # goal, no collision) or "blocked" (no way to the goal exists inside the work area, or the robot may not move at all:
 # the lock-step app holds it inside its ultrasonic stop; the robot stops, no collision).
@@ -118,6 +124,12 @@ def suite_expected(layouts: list[str] | None = None) -> dict[str, Expectation]:
     return {n: SUITE_EXPECTED[n] for n in files if not layouts or n in layouts}
 
 
+EXP_TEXT = {
+    "person": "Paper §4.2.3, Tables 20-25: one person from (1.0, 0.2) towards (5.0, 1.0) at 0.25 m/s.",
+    "person_crossing": "Crossing person (2.8, -0.2) -> (0.2, 1.3) at 0.25 m/s, diagonally across the path from the "
+                       "front right.",
+    "person_head_on": "Head-on person (3.63, 1.21) -> (0, 0) through the goal at 0.25 m/s (the original code's notes).",
+}
 EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     Experiment("no_detections", "no_detections",
                (Variant("v025", "v = 0.25 m/s", {"planning": {"speed": 0.25}}),
@@ -127,17 +139,19 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
                (Variant("rrt", "RRT* (Object)", {"prediction": {"active": False}}),), rate=2.0,     # as the paper
                description="Paper §4.2.2, Tables 17-19: three markers on the straight path (Figure 8)."),
     Experiment("person", "person", PERSON_VARIANTS, rate=1.5,
-               description="Paper §4.2.3, Tables 20-25: one person from (1.0, 0.2) towards (5.0, 1.0) at 0.25 m/s."),
+               description=EXP_TEXT["person"]),
     Experiment("person_crossing", "person_crossing", PERSON_VARIANTS, rate=1.0,
-               description="Crossing person (2.8, -0.2) -> (0.2, 1.3) at 0.25 m/s, diagonally across the path from the front right."),
+               description=EXP_TEXT["person_crossing"]),
     Experiment("person_head_on", "person_head_on", PERSON_VARIANTS, rate=1.0,
-               description="Head-on person (3.63, 1.21) -> (0, 0) through the goal at 0.25 m/s (the original code's notes)."),
+               description=EXP_TEXT["person_head_on"]),
     *(Experiment(f"detectors_{name}", name, DETECTOR_VARIANTS, rate=1.0, description=text) for name, text in (
         ("static_objects", "Paper 4.2.2's markers, colour detector vs CNN."),
         ("person_cross_left", "A person crossing at right angles from the left (enters the view at its edge)."),
         ("person_cross_right", "A person crossing at right angles from the right (enters the view at its edge)."),
         ("person_ahead", "A person walking ahead of the robot, slower than it (near, cut by the image edges)."),
         ("person_at_edge", "A person standing at the edge of the camera's view beside the path."))),
+    *(Experiment(f"predictors_{name}", name, PREDICTOR_VARIANTS, rate=rate, description=EXP_TEXT[name])
+      for name, rate in (("person", 1.5), ("person_crossing", 1.0), ("person_head_on", 1.0))),
     Experiment("suite", "", tuple(Variant(p.stem, p.stem, scenario=str(p)) for p in SUITE_LAYOUTS), rate=1.0,
                description="Issue 11's scenario suite (scenarios/suite/): sized objects, clusters, walls with and "
                            "without a gap, a narrow passage, goals behind the robot and beside an obstacle, persons "

@@ -337,6 +337,11 @@ def build_report(root: Path) -> str:
         L += [f"## Detectors in the closed loop: `{exp}`", "", exps_desc(meta.get(exp, {})), ""]
         L += table_variants(exps[exp])
 
+    for exp in [e for e in exps if e.startswith("predictors_")]:
+        L += [f"## Predictors in the closed loop: `{exp}`", "", exps_desc(meta.get(exp, {})), "",
+              "Prediction on in both; `linear` is constant velocity, `lstm` the model trained on ETH/UCY.", ""]
+        L += table_variants(exps[exp])
+
     if "person" in exps or "static_objects" in exps:
         L += t26(rows_of("static_objects", "rrt"), rows_of("person", "prrt"), rows_of("person", "rrt"), True,
                  "person")
@@ -347,7 +352,8 @@ def table_variants(rows: list[dict]) -> list[str]:
     """Per variant: runs, reached the goal, runs with a collision (per body kind), path length, clearance."""
     out = ["| variant | runs | reached the goal | runs with a collision | path length [m] | closest clearance [m] |",
            "|---|---|---|---|---|---|"]
-    for v in dict.fromkeys(r["variant"] for r in rows):
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    for v in variants:
         vr = [r for r in rows if r["variant"] == v]
         hit = sum(1 for r in vr if r["collisions"] > 0)
         kinds = sorted({k.rstrip("0123456789") for r in vr for k in r["hits"]})
@@ -355,6 +361,16 @@ def table_variants(rows: list[dict]) -> list[str]:
         out.append(f"| {v} | {len(vr)} | {sum(r['goal_reached'] for r in vr)} | {hit}"
                    + (f" ({', '.join(kinds)})" if kinds else "") + f" | {_ms([r['path_length'] for r in completed(vr)], 2)}"
                    f" | {_ms(clear, 2)} |")
+    out.append("")
+    for what, of in (("path lengths (runs that reached the goal)",
+                      lambda vr: [r["path_length"] for r in completed(vr)]),
+                     ("closest clearances", lambda vr: [min(r["min_clearance"].values()) for r in vr
+                                                        if r["min_clearance"]])):
+        a = anova({v: of([r for r in rows if r["variant"] == v]) for v in variants})
+        if len(variants) > 1:
+            out.append(f"- One-way ANOVA of the {what} (scipy.stats.f_oneway): " + (
+                f"F = {a[0]:.2f}, p = {a[1]:.3g} -> means {'differ' if a[1] < 0.05 else 'not distinguishable'} "
+                "at 5 %" if a else "not enough runs"))
     return out + [""]
 
 

@@ -127,6 +127,30 @@ def test_detector_experiments_get_a_table_per_variant(tmp_path):
     assert "## Detectors in the closed loop: `detectors_person_ahead`" in text
     assert "| hog | 3 | 3 | 2 (person) | 3.13 ± 0.06 | 0.03 ± 0.23 |" in text
     assert "| cnn | 3 | 3 | 0 | 3.50 ± 0.10 | 0.30 ± 0.00 |" in text
+    from scipy.stats import f_oneway
+    F = f_oneway([3.1, 3.1, 3.2], [3.4, 3.6, 3.5]).statistic
+    assert f"- One-way ANOVA of the path lengths (runs that reached the goal) (scipy.stats.f_oneway): F = {F:.2f}" in text
+
+
+def test_predictor_experiments_compare_linear_and_lstm_in_one_batch(tmp_path):
+    from pillars.study.experiment import EXPERIMENTS
+    for name in ("person", "person_crossing", "person_head_on"):
+        exp = EXPERIMENTS[f"predictors_{name}"]
+        assert exp.scenario == name and exp.rate == EXPERIMENTS[name].rate
+        assert [(v.key, v.overrides["prediction"]) for v in exp.variants] == [
+            ("linear", {"active": True, "algo": "linear"}), ("lstm", {"active": True, "algo": "lstm"})]
+    rows = _rows("linear", [3.4, 3.5, 3.6], 1, "person1") + _rows("lstm", [3.3, 3.4, 3.5], 0, "person1")
+    for r in rows:
+        r["min_clearance"] = {"person1": -0.05 if r["collisions"] else 0.2}
+    d = tmp_path / "predictors_person"
+    d.mkdir()
+    er.write_csv(d / "runs.csv", [{**r, "hits": json.dumps(r["hits"]), "min_clearance": json.dumps(r["min_clearance"])}
+                                  for r in rows])
+    (d / "experiment.json").write_text(json.dumps({"rate": 1.5, "jobs": 2, "wall_s": 10, "description": "p"}))
+    text = er.build_report(tmp_path)
+    assert "## Predictors in the closed loop: `predictors_person`" in text
+    assert "| linear | 3 | 3 | 1 (person) |" in text and "| lstm | 3 | 3 | 0 |" in text
+    assert "- One-way ANOVA of the closest clearances (scipy.stats.f_oneway): F = " in text
 
 
 def test_overruns_come_from_the_loop_counters_of_summary_json():
