@@ -5,6 +5,7 @@ killed with -9; on a normal stop the launcher sends SIGTERM, waits, then SIGKILL
 """
 from __future__ import annotations
 
+import collections
 import ctypes
 import os
 import signal
@@ -42,28 +43,41 @@ def free_port() -> int:
     return free_port_block(1)
 
 
+# Ports handed out by this process, most recent last: runs started at once from threads of one process (an
+# experiment batch) each check their ports free, then listen a second later; without this two of them were handed
+# overlapping ports (a batch run failed with "Address already in use": its robot block held the other's router).
+_HANDED_OUT: collections.deque[int] = collections.deque(maxlen=4096)
+_HANDED_OUT_LOCK = threading.Lock()
+
+
 def free_port_block(n: int, start: int = 10000, stop: int | None = None) -> int:
     """A port p such that p .. p+n-1 are all free on 127.0.0.1 (the robot needs 6 in a row), below the kernel's
-    ephemeral range: a port picked inside it, free when checked, was taken by some outgoing connection (a Zenoh
-    session's, of a run in parallel) before the simulated Loomo listened on it ("Address already in use")."""
+    ephemeral range, and none handed out by this process recently: a port picked inside the ephemeral range, free
+    when checked, was taken by some outgoing connection (a Zenoh session's, of a run in parallel) before the
+    simulated Loomo listened on it ("Address already in use")."""
     import random
     if stop is None:
         lo, hi = _ephemeral_ports()
         stop = lo if lo - start > 1000 else 65536        # an ephemeral range reaching down to `start`: all ports
-    for _ in range(200):
-        base = random.randrange(start, stop - n)
-        socks = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + i))
+    with _HANDED_OUT_LOCK:
+        recent = set(_HANDED_OUT)
+        for _ in range(200):
+            base = random.randrange(start, stop - n)
+            if any(base + i in recent for i in range(n)):
+                continue
+            socks = []
+            try:
+                for i in range(n):
+                    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                    socks.append(s)
+                    s.bind(("127.0.0.1", base + i))
+            except OSError:
+                continue
+            finally:
+                for s in socks:
+                    s.close()
+            _HANDED_OUT.extend(range(base, base + n))
             return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
     raise RuntimeError("no free block of ports")
 
 

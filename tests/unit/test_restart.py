@@ -73,3 +73,26 @@ def test_roles_that_end_a_run_are_never_restarted(tmp_path):
 def test_an_unknown_policy_is_refused(tmp_path):
     with pytest.raises(ValueError, match="restart policy"):
         RestartSupervisor(Launcher(None, echo=False), "always")
+
+
+def test_ports_handed_out_at_once_from_threads_never_overlap():
+    """An experiment batch starts its runs from threads, each asking for a router port and a block of 6: the
+    ports are free when checked and listened on a second later, so one process must not hand one out twice.
+    A narrow range makes an overlap certain without the bookkeeping (40 blocks of 7 in 400 ports)."""
+    import threading
+
+    from pillars.system.launcher import free_port_block
+    got, lock = [], threading.Lock()
+
+    def ask():
+        base = free_port_block(7, start=20000, stop=20400)
+        with lock:
+            got.append(base)
+
+    threads = [threading.Thread(target=ask) for _ in range(40)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    ports = [b + i for b in got for i in range(7)]
+    assert len(got) == 40 and len(set(ports)) == len(ports)
