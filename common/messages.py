@@ -100,18 +100,20 @@ class ObjectPosition(_Model):
     x: Finite                     # base_link frame [m]: x forward, y left (Eq. 1)
     y: Finite
     label: str = Field("object", max_length=MAX_LABEL_LEN)
-    # Estimated radius [m]: half the object's width seen by the camera (box width x depth / focal length / 2);
-    # (x, y) stays the robot's depth-lookup point.  0: not estimated.
+    # Estimated radius [m]: of the upright cylinder at (x, y) that the box's two sides are tangent to (box width,
+    # focal length, the point's distance and bearing: loomo_gateway.object_extent); (x, y) stays the robot's
+    # depth-lookup point.  0: not estimated.
     radius: NonNeg = 0.0
     # The detection's box touches the image's left or right side: the object is partly outside the image, and the
     # box's bearing (so (x, y)) is that of the visible part, off towards the image centre; radius is 0 then.
     cut: bool = False
 
 
-# A person's `radius` (his box's half width) exceeds his body's: arms and shoulders.  Measured through the
-# simulated camera and the robot's depth lookup, box radius / body radius 1.28-1.38 for a 0.25 m person at
-# 1.6-5 m (tests/unit/test_extent.py); consumers sizing a person's circle divide by this.
-PERSON_WIDTH_RATIO = 1.3
+# A person's `radius` (his box's width, as a cylinder's) exceeds his body's: arms and shoulders.  Measured through
+# the simulated camera and the robot's depth lookup, radius / body radius 1.23-1.33 (mean 1.28) for a 0.25 m person
+# at 1.6-5 m and bearings -0.3..0.3 rad (object_extent's tangent form; 1.28-1.38 with the small-angle form before);
+# consumers sizing a person's circle divide by this, taken at the low end so that the body is not underestimated.
+PERSON_WIDTH_RATIO = 1.25
 
 
 class PObj(Message):

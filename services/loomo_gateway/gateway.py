@@ -68,17 +68,27 @@ MAX_EXTENT_RADIUS = 3.0     # [m] a wider estimate is a box/depth mismatch (a bo
 def object_extent(x: float, y: float, box_w_px: float, fx_px: float) -> tuple[float, float, float]:
     """One answered slot -> (x, y, radius): the position as the robot gave it and the object's radius.
 
-    An upright object of radius r at z-depth z spans 2 r fx / z pixels, so r = box_w z / (2 fx), with z = x
-    (the robot's depth lookup puts the point at z on the box's bearing).  The position is not moved: the
+    An upright cylinder of radius r whose axis is at distance D and bearing b from the camera is seen between the
+    two bearings tangent to it, b ± a with sin a = r / D; on the image plane those are fx·tan(b ± a), so the box
+    is w = fx (tan(b + a) − tan(b − a)) = 2 fx sin 2a / (cos 2b + cos 2a) wide.  Solved for a (k = w / fx):
+    2a = atan2(k, 2) + asin(k cos 2b / √(4 + k²)), and r = D sin a, with D and b those of (x, y) (the robot's
+    depth lookup puts the point at the body's axis, on the box's bearing).  Before, r = w·x / (2 fx), the
+    small-angle form, which is too large by 1/cos a near the object and 1/cos b off the image centre: +6 % for a
+    0.4 m object at 1.2 m, +11 % at 0.45 rad bearing; with the map keeping the larger estimates, a 0.83 m gap
+    between two objects was mapped 0.73 m wide and closed (mixed_sizes_clear).  The position is not moved: the
     lookup's depth is the median inside the box, which the simulated depth camera gives at the body's axis
     (measured: within 0.16 r of it for markers of radius 0.08-0.4 m and persons at 0.8-5 m) and a real one
-    somewhere on the face turned to the camera, up to r nearer; a circle of r around that point covers the
-    face the robot approaches.  The simulated widths give r to +2..10 % for markers and +30 % for persons
-    (arms and shoulders are wider than their collision circle).  A box cut by the image border gives too
-    small a radius (extent_width: unknown instead)."""
+    somewhere on the face turned to the camera, up to r nearer (r is then low by up to sin a / (1 − sin a) of
+    itself; the planner's margin covers that near by, where it matters); a circle of r around that point covers
+    the face the robot approaches.  The simulated widths give r to within a pixel of the body for markers and
+    +30 % for persons (arms and shoulders are wider than their collision circle).  A box cut by the image border
+    gives too small a radius (extent_width: unknown instead)."""
     if not (box_w_px > 0 and fx_px > 0 and x > 0):
         return x, y, 0.0
-    return x, y, min(MAX_EXTENT_RADIUS, 0.5 * box_w_px * x / fx_px)
+    k = box_w_px / fx_px
+    b = math.atan2(y, x)
+    two_a = math.atan2(k, 2.0) + math.asin(max(-1.0, min(1.0, k * math.cos(2.0 * b) / math.sqrt(4.0 + k * k))))
+    return x, y, min(MAX_EXTENT_RADIUS, math.hypot(x, y) * math.sin(0.5 * two_a))
 
 
 BORDER_PX = 8.0    # a box this close to the image's left or right edge is cut by it: its width says nothing

@@ -26,7 +26,10 @@ CELL = 0.025          # [m] lattice spacing
 RING = 4              # headings: integer vectors of Chebyshev length RING (8 * RING of them)
 MAX_STEPS = 600       # wavefront iterations at most (a move or a turn each)
 CUT_STEP = 0.025      # [m] a shortcut is checked this densely
-SLACK = 0.005         # [m] clearance the checked poses keep, so the exact segment check between them passes
+SLACK = 0.02          # [m] clearance the checked poses keep: so the exact segment check between them passes, and so
+#                       the plan outlives the next map (its estimates move 0.3 mm p99, 7 mm at most, per update and
+#                       about 1 cm a second nearing an object: at 5 mm a lattice plan was dropped a cycle after it
+#                       was made, and plan and no_path alternated); less where the robot starts nearer than that
 
 
 def directions(ring: int = RING) -> np.ndarray:
@@ -40,13 +43,13 @@ DIRS = directions()
 HEADINGS = np.arctan2(DIRS[:, 1], DIRS[:, 0])
 
 
-def _pose_free(obs, x, y, th, work_area) -> np.ndarray:
-    """Per pose: SLACK outside every circle of obs (at t = 0: static scenes), inside the work area, zone clear."""
+def _pose_free(obs, x, y, th, work_area, slack: float = SLACK) -> np.ndarray:
+    """Per pose: slack outside every circle of obs (at t = 0: static scenes), inside the work area, zone clear."""
     x, y, th = (np.asarray(a, dtype=float).ravel() for a in np.broadcast_arrays(x, y, th))
     x0, x1, y0, y1 = work_area
     ok = (x >= x0 - 1e-9) & (x <= x1 + 1e-9) & (y >= y0 - 1e-9) & (y <= y1 + 1e-9)
     if len(obs.obstacles) and np.any(ok):
-        ok[ok] = obs.clearance(x[ok], y[ok], np.zeros(int(ok.sum()))) > SLACK
+        ok[ok] = obs.clearance(x[ok], y[ok], np.zeros(int(ok.sum()))) > slack
     if obs.zone is not None and len(obs.zone) and np.any(ok):
         ok[ok] = ~obs.zone.blocked(x[ok], y[ok], th[ok])
     return ok
@@ -74,15 +77,18 @@ def lattice_path(pose, goal, goal_radius: float, obs, work_area) -> np.ndarray |
     i0, j0 = int(-ii[0]), int(-jj[0])
     X, Y = np.meshgrid(px + ii * CELL, py + jj * CELL, indexing="ij")
     K, shape = len(DIRS), X.shape
+    slack = SLACK
+    if len(obs.obstacles):
+        slack = max(0.0, min(SLACK, 0.5 * float(obs.clearance(np.array([px]), np.array([py]), np.zeros(1))[0])))
     free = np.empty((K,) + shape, dtype=bool)        # the state (cell, heading k)
     move = np.empty((K,) + shape, dtype=bool)        # the straight move from the cell along DIRS[k]
     for k, (dx, dy) in enumerate(DIRS):
-        free[k] = _pose_free(obs, X, Y, HEADINGS[k], work_area).reshape(shape)
+        free[k] = _pose_free(obs, X, Y, HEADINGS[k], work_area, slack).reshape(shape)
     for k, (dx, dy) in enumerate(DIRS):
         ok = free[k] & _shift(free[k], -dx, -dy)     # both ends (the end shifted back onto the start cell)
         for m in range(1, RING):
             f = m / RING
-            ok &= _pose_free(obs, X + f * dx * CELL, Y + f * dy * CELL, HEADINGS[k], work_area).reshape(shape)
+            ok &= _pose_free(obs, X + f * dx * CELL, Y + f * dy * CELL, HEADINGS[k], work_area, slack).reshape(shape)
         move[k] = ok
     goal_cells = np.hypot(X - goal[0], Y - goal[1]) <= goal_radius
     if not np.any(goal_cells):
@@ -126,10 +132,10 @@ def lattice_path(pose, goal, goal_radius: float, obs, work_area) -> np.ndarray |
     cells.reverse()
     poly = np.array([[X[c], Y[c]] for c in cells])
     poly[0] = (px, py)
-    return shortcut(poly, pth, obs, work_area)
+    return shortcut(poly, pth, obs, work_area, slack)
 
 
-def _segment_free(a, b, heading_in: float | None, obs, work_area) -> bool:
+def _segment_free(a, b, heading_in: float | None, obs, work_area, slack: float = SLACK) -> bool:
     """Straight from a to b (poses every CUT_STEP, heading along it) and the turn on the spot onto it at a."""
     L = float(np.hypot(*(b - a)))
     if L < 1e-9:
@@ -139,10 +145,10 @@ def _segment_free(a, b, heading_in: float | None, obs, work_area) -> bool:
         if not obs.zone.turn_check(float(a[0]), float(a[1]), heading_in)(h):
             return False
     f = np.linspace(0.0, 1.0, max(2, int(math.ceil(L / CUT_STEP)) + 1))
-    return bool(np.all(_pose_free(obs, a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), h, work_area)))
+    return bool(np.all(_pose_free(obs, a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), h, work_area, slack)))
 
 
-def shortcut(poly: np.ndarray, heading: float, obs, work_area) -> np.ndarray:
+def shortcut(poly: np.ndarray, heading: float, obs, work_area, slack: float = SLACK) -> np.ndarray:
     """Greedy: from each kept point, the furthest later point that a free straight segment (and the turn onto it,
     and the turn from it onto the next) reaches."""
     # the corners of the lattice path only (a run of moves along one direction is one segment)
@@ -159,8 +165,8 @@ def shortcut(poly: np.ndarray, heading: float, obs, work_area) -> np.ndarray:
         while b > a + 1:
             nxt = pts[b + 1] if b + 1 < len(pts) else None
             h = math.atan2(pts[b][1] - pts[a][1], pts[b][0] - pts[a][0])
-            if _segment_free(pts[a], pts[b], h_in, obs, work_area) and (
-                    nxt is None or _segment_free(pts[b], nxt, h, obs, work_area)):
+            if _segment_free(pts[a], pts[b], h_in, obs, work_area, slack) and (
+                    nxt is None or _segment_free(pts[b], nxt, h, obs, work_area, slack)):
                 break
             b -= 1
         if np.hypot(*(pts[b] - pts[a])) > 1e-9:

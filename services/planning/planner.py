@@ -199,6 +199,20 @@ class Planner:
         j = k + 1 if (u[k] < 1.0 - 1e-9 or k + 2 >= len(P)) else k + 2     # the first point ahead of the robot
         start = P[j - 1].copy()
         start[X], start[Y] = pose[0], pose[1]                # it starts where the robot is
+        target = start[THETA]                                # the heading the rest drives off with
+        in_turn = bool(dd[k] <= 1e-12)
+        if in_turn:
+            # the robot is within a turn on the spot of the plan: it starts from the heading it has, past the
+            # points of the turn it has already turned through (the point before the nearest heading, kept as
+            # the start, had the zone judge a heading the robot had left: a lattice plan, found at the start of
+            # mixed_sizes_clear facing an object 0.05 m outside the ultrasonic stop, was dropped for it a cycle
+            # later, and plan and no_path alternated for 10 s)
+            turn_dir = np.sign(wrap(P[k + 1, THETA] - P[k, THETA]))
+            while (j < len(P) - 1 and np.hypot(*(P[j, :2] - P[j - 1, :2])) < 1e-9
+                   and turn_dir * wrap(P[j, THETA] - pose[2]) <= 0.0):
+                j += 1
+            start[THETA], start[V] = pose[2], 0.0
+            target = P[j, THETA]
         rest = np.vstack([start, P[j:]])
         rest[:, T] = np.arange(len(rest)) * self.dt_c
         if len(rest) < 2 or self.points_collide(rest, obs):
@@ -211,13 +225,13 @@ class Planner:
         # end (CI, 6.6 m).  So beyond KEPT_HEADING_MAX the robot turns back onto the plan on the spot first, and
         # that turn is checked like the rest (within it, the ±15° beam sweeps nothing the plan's first pose
         # does not see)
-        off = float(wrap(start[THETA] - pose[2]))
+        off = float(wrap(target - pose[2]))
         if abs(off) > KEPT_HEADING_MAX:
             step = 0.5 * self.w_max * self.dt_c               # resample_path's turn on the spot
             hs = pose[2] + np.sign(off) * np.arange(0.0, abs(off), step)
             turn = np.tile(start, (len(hs), 1))
             turn[:, THETA], turn[:, V] = wrap(hs), 0.0
-            rest = np.vstack([turn, rest])
+            rest = np.vstack([turn, rest[1:] if in_turn else rest])   # in a turn: its start is turn[0]
             rest[:, T] = np.arange(len(rest)) * self.dt_c
             if self.points_collide(rest, obs):
                 return None

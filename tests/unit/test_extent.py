@@ -24,7 +24,7 @@ FP = CFG.robot.footprint_radius
                                                       ("person", 0.25, 2.5, 0.1)])
 def test_extent_through_the_simulated_camera_and_the_robot_depth_lookup(kind, radius, rng, bearing):
     """A body rendered by the simulator, its visible box, the robot-side depth lookup, then object_extent: the
-    radius within the drawn body's width (markers +0..12 %, persons up to +40 %: arms and shoulders) and the
+    radius within a pixel of the drawn body's for markers (persons up to +40 %: arms and shoulders) and the
     point on the body (the simulated depth is the body's axis)."""
     from common.loomo import Box
     from services.loomo_sim.camera import RenderBody, SceneRenderer
@@ -39,8 +39,20 @@ def test_extent_through_the_simulated_camera_and_the_robot_depth_lookup(kind, ra
     cx, cy, r = object_extent(px, py, box.w, focal_length_px(2))
     assert (cx, cy) == (px, py)
     one_px = rng / focal_length_px(2)                      # the box's pixel quantisation, in metres at that range
-    assert radius <= r <= radius * (1.4 if kind == "person" else 1.12) + 0.5 * one_px
+    assert radius - one_px <= r <= radius * (1.4 if kind == "person" else 1.0) + one_px
     assert math.hypot(cx - x, cy - y) < 0.16 * radius + 0.02
+
+
+@pytest.mark.parametrize("radius, dist, bearing", [(0.4, 1.2, 0.0), (0.4, 1.2, 0.45), (0.25, 1.6, -0.45),
+                                                   (0.08, 3.0, 0.3), (0.4, 0.6, -0.3), (0.3, 6.0, 0.4)])
+def test_extent_inverts_the_tangent_bearings_of_a_cylinder(radius, dist, bearing):
+    """The box of a cylinder spans fx·tan(b ± a), sin a = r / D: object_extent gives r back exactly, where the
+    small-angle form (w·x / 2 fx) was 6 % high at 1.2 m and 11-21 % high off the image centre."""
+    fx = focal_length_px(2)
+    a = math.asin(radius / dist)
+    w = fx * (math.tan(bearing + a) - math.tan(bearing - a))
+    x, y = dist * math.cos(bearing), dist * math.sin(bearing)
+    assert object_extent(x, y, w, fx)[2] == pytest.approx(radius, rel=1e-9)
 
 
 def test_extent_unknown_without_a_box_or_behind_the_camera():
@@ -54,8 +66,10 @@ def test_positions_to_objects_carries_the_radius_of_each_slot():
     objs = positions_to_objects([(2.0, 0.0), None, (1.0, 0.5)], ["object", "object", "person"],
                                 [36.0, 10.0, 90.0], 180.0)
     assert [o.label for o in objs] == ["object", "person"]
-    assert objs[0].radius == pytest.approx(0.5 * 36.0 * 2.0 / 180.0)
-    assert objs[1].radius == pytest.approx(0.5 * 90.0 * 1.0 / 180.0)
+    # centred: the sides' bearings are ±atan(w / 2 fx), tangent to the circle at the point's distance
+    assert objs[0].radius == pytest.approx(2.0 * math.sin(math.atan(0.5 * 36.0 / 180.0)))
+    assert objs[1].radius == pytest.approx(math.hypot(1.0, 0.5) * math.sin(0.5 * (
+        math.atan(0.5 + 45.0 / 180.0) - math.atan(0.5 - 45.0 / 180.0))), rel=0.02)
     assert all(isinstance(o, m.ObjectPosition) for o in objs)
     # without widths the radius is unknown (0) and the positions are the robot's
     assert [(o.x, o.y, o.radius) for o in positions_to_objects([(2.0, 0.0)], ["object"])] == [(2.0, 0.0, 0.0)]
@@ -83,9 +97,9 @@ def test_safety_radius_follows_the_extent_of_objects_and_never_shrinks_a_person(
     assert safety_radius(PC, "person", 0.1, FP)[0] == PC.safety_radius_person       # a person's box is his own
     r, contact = safety_radius(PC, "object", 0.4, FP)
     assert r == pytest.approx(0.4 + FP + PC.margin_object) and contact == pytest.approx(0.4 + FP)
-    r, contact = safety_radius(PC, "person", 0.32, FP)               # a 0.32 m box: a 0.25 m body
+    r, contact = safety_radius(PC, "person", 0.3125, FP)             # a 0.3125 m box: a 0.25 m body
     assert r == pytest.approx(PC.safety_radius_person)
-    r, contact = safety_radius(PC, "person", 0.52, FP)               # a 0.52 m box: a 0.40 m body
+    r, contact = safety_radius(PC, "person", 0.5, FP)                # a 0.5 m box: a 0.40 m body
     assert r == pytest.approx(0.4 + FP + PC.margin_person) and contact == pytest.approx(0.4 + FP)
 
 

@@ -897,3 +897,37 @@ def test_a_kept_plan_turns_the_robot_back_onto_it_when_it_faces_away():
         zone = UltrasonicZone([ob], ZoneSpec.from_config(CFG), pose)
         rest = pl._remaining_previous(pose, 10.5, ObstacleSet([], zone=zone))
         assert (rest is not None) == kept, heading
+
+
+def test_a_kept_plan_in_a_turn_on_the_spot_starts_from_the_heading_the_robot_has():
+    """Seen in mixed_sizes_clear: a plan that starts with a turn on the spot (0.075 -> -0.785 rad), the robot
+    turned to -0.109 by the next cycle; the rest kept the turn's point before the nearest heading (0.075, a
+    heading the robot had left, facing an object just outside the ultrasonic stop) as its start, the zone blocked
+    it and the plan was dropped.  The rest starts from the robot's heading and goes on with the turn beyond it."""
+    from services.planning.obstacles import ObstacleSet
+    from services.planning.resample import THETA, V
+    pl = Planner(CFG)
+    hs = np.arange(0.075, -0.785, -0.125)
+    turn = np.column_stack([np.zeros((len(hs), 2)), hs, np.zeros(len(hs)), np.zeros(len(hs))])
+    xs = np.linspace(0.0, 1.0, 21)[1:]
+    drive = np.column_stack([xs * math.cos(-0.785), xs * math.sin(-0.785), np.full(len(xs), -0.785),
+                             np.full(len(xs), PC.speed), np.zeros(len(xs))])
+    P = np.vstack([turn, drive])
+    P[:, 4] = np.arange(len(P)) * CFG.control.dt
+    pl._prev, pl._prev_stamp = P, 10.0
+    for heading in (-0.109, -0.05, 0.075, -0.4):
+        rest = pl._remaining_previous((0.0, 0.0, heading), 10.9, ObstacleSet([]))
+        assert rest is not None and rest[0, THETA] == heading and rest[0, V] == 0.0
+        in_turn = rest[(rest[:, 0] == 0.0) & (rest[:, 1] == 0.0)]
+        assert np.all(in_turn[1:, THETA] < heading) and np.all(np.diff(in_turn[:, THETA]) < 0)   # on, never back
+        assert rest[-1, 0] == pytest.approx(P[-1, 0]) and np.all(np.diff(rest[:, 4]) > 0)
+    # the turn's first heading has an object in the zone (to the left, near), the robot's heading has not: kept
+    from services.planning.ultrasonic import UltrasonicZone, ZoneSpec
+    spec = ZoneSpec.from_config(CFG)
+    d = CFG.robot.footprint_radius + spec.reach + 0.08 - 0.05
+    ob = Obstacle.static(1, d * math.cos(0.35), d * math.sin(0.35), 0.34, "object", CFG.robot.footprint_radius + 0.08)
+    pose = (0.0, 0.0, -0.109)
+    zone = UltrasonicZone([ob], spec, pose)
+    blocked = zone.blocked(np.zeros(2), np.zeros(2), np.array([0.075, -0.109]))
+    assert bool(blocked[0]) and not bool(blocked[1])
+    assert pl._remaining_previous(pose, 10.9, ObstacleSet([], zone=zone)) is not None

@@ -437,7 +437,7 @@ def test_map_persons_take_their_velocity_from_their_predicted_trajectory():
     (q,) = persons_from_map_obj(mo, to, P)
     assert (q.id, q.t_seen, q.x, q.y) == (2, 9.5, 2.0, 1.0)
     assert (q.vx, q.vy) == pytest.approx((0.0, 0.5))
-    assert q.radius == pytest.approx(max(0.25, 0.33 / 1.3))
+    assert q.radius == pytest.approx(max(0.25, 0.33 / m.PERSON_WIDTH_RATIO))
     (q,) = persons_from_map_obj(mo, None, P)
     assert (q.vx, q.vy) == (0.0, 0.0)
 
