@@ -373,6 +373,38 @@ DEFAULTS_HEADER = ("# Pillars configuration: every parameter of the paper's Tabl
                    "naming the field.\n# Regenerate after adding a field: python -m common.config --write-defaults\n")
 
 
+def _line_comments(text: str) -> dict[tuple[str, ...], str]:
+    """Key path -> the comment after that key's value on its line, for the keys of a YAML mapping file."""
+    import re
+    out, stack = {}, []
+    for line in text.splitlines():
+        mk = re.match(r"^(\s*)([A-Za-z_]\w*):(.*?)(\s+#.*)?$", line)
+        if not mk:
+            continue
+        depth = len(mk.group(1)) // 2
+        stack = stack[:depth] + [mk.group(2)]
+        if mk.group(4):
+            out[tuple(stack)] = mk.group(4)
+    return out
+
+
+def keep_comments(old: str, new: str) -> str:
+    """`new` with the end-of-line comments `old` had on the same keys (a rewrite of the defaults file from the
+    models must not drop the comments written into it by hand)."""
+    import re
+    comments, stack, lines = _line_comments(old), [], []
+    for line in new.splitlines():
+        mk = re.match(r"^(\s*)([A-Za-z_]\w*):(.*)$", line)
+        if mk:
+            depth = len(mk.group(1)) // 2
+            stack = stack[:depth] + [mk.group(2)]
+            c = comments.get(tuple(stack))
+            if c and "#" not in mk.group(3):
+                line = line + c
+        lines.append(line)
+    return "\n".join(lines) + ("\n" if new.endswith("\n") else "")
+
+
 def main(argv: list[str] | None = None) -> int:
     import argparse
     p = argparse.ArgumentParser(prog="python -m common.config")
@@ -380,7 +412,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--check", metavar="FILE", help="validate FILE and print it resolved")
     a = p.parse_args(argv)
     if a.write_defaults:
-        DEFAULT_CONFIG_PATH.write_text(DEFAULTS_HEADER + dump_config(PillarsConfig()))
+        old = DEFAULT_CONFIG_PATH.read_text() if DEFAULT_CONFIG_PATH.exists() else ""
+        DEFAULT_CONFIG_PATH.write_text(keep_comments(old, DEFAULTS_HEADER + dump_config(PillarsConfig())))
         print(DEFAULT_CONFIG_PATH)
     if a.check:
         try:

@@ -73,3 +73,14 @@ def test_service_exits_with_message_on_bad_config(tmp_path):
                        text=True, timeout=30)
     assert r.returncode == 2
     assert "control.dt" in r.stderr
+
+
+def test_rewriting_the_defaults_keeps_the_comments_written_into_them():
+    """`python -m common.config --write-defaults` rewrites common/pillars.yaml from the models; the comments added
+    by hand after values (robot.app_loop, planning.max_iter_unfound, ...) were lost by it once."""
+    from common.config import DEFAULT_CONFIG_PATH, DEFAULTS_HEADER, PillarsConfig, dump_config, keep_comments
+    text = DEFAULT_CONFIG_PATH.read_text()
+    assert keep_comments(text, DEFAULTS_HEADER + dump_config(PillarsConfig())) == text
+    old = "a:\n  b: 1   # why b\n  c:\n    b: 2  # another b\nd: 3 # d\n"
+    new = "a:\n  b: 5\n  c:\n    b: 2\n    e: 7\nd: 4\n"
+    assert keep_comments(old, new) == "a:\n  b: 5   # why b\n  c:\n    b: 2  # another b\n    e: 7\nd: 4 # d\n"
