@@ -14,7 +14,11 @@ For each p_obj message (every slot is read, unlike the original's 4 of 5, bug §
    position and the predictor reading the map would see him static.  With α = 0.5 the depth noise
    variance falls to α/(2−α) = 1/3 of one detection's, and a walker seen every Δt lags by
    v·Δt·(1−α)/α (5 cm at the paper's 0.25 m/s and 5 Hz), a constant lag that leaves his velocity unbiased.
-   Unmatched detections become new *tentative* entries.
+   Unmatched detections become new *tentative* entries.  A static object of known extent gates its detections
+   tighter: within its radius plus STATIC_GATE_NOISE, as two solid bodies cannot overlap (the sliver of a
+   body half hidden behind another, 0.49 m from the front one's centre, was taken for it within motion_max:
+   the front one shrank from 0.20 to 0.15 m and moved towards the hidden one, which was never mapped and was
+   hit; suite cluster_pair).
 3a. Extent: a detection's radius (p_obj's, from the box width and depth) is folded into the entry's the same
    way (running mean, then EMA); detections without one (radius 0) leave it as it is, and do not move a static
    object whose extent is known (the gateway gives none for a box cut by the image's side, whose bearing is
@@ -68,6 +72,8 @@ RADIUS_SHRINK = 4.0    # an object's radius estimate shrinks this many times slo
 STATIC_ALPHA_MIN = 0.05   # "tracking": a static object's position is a running mean down to this gain
 CLEAR_RANGE_MIN = 0.8     # [m] nearer, a body's box is cut by the image's bottom edge (4a's clear view)
 UNKNOWN_RADIUS = 0.12     # [m] extent of an entry that has none yet (4a's occlusion check)
+STATIC_GATE_NOISE = 0.2   # [m] a detection of a static object of known extent lies within its radius plus this of
+#                           its centre (detections' position error: 5-10 cm mean, 16 cm for a part cut by the image)
 
 
 @dataclass
@@ -279,6 +285,8 @@ class SimpleMapping:
     # -- the parts a tracking map replaces ----------------------------------------------------------------
     def _expected(self, e: _Entry, stamp: float) -> tuple[float, float, float]:
         """Where a detection of `e` is expected at `stamp`, and the association radius: (x, y, gate)."""
+        if e.label != "person" and e.n_radius > 0 and e.radius > 0.0:
+            return e.x, e.y, min(self.motion_max, e.radius + STATIC_GATE_NOISE)
         return e.x, e.y, self.motion_max
 
     def _absorb(self, e: _Entry, wx: float, wy: float, stamp: float, cut: bool = False, pose=None) -> None:

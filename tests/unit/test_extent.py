@@ -139,3 +139,27 @@ def test_a_detection_without_extent_does_not_drag_a_known_object():
     mp.update([m.ObjectPosition(x=2.2, y=0.0, radius=0.0, label="person")], pose, 0.6)
     person = [o for o in mp.objects if o.label == "person"][0]
     assert person.x > 2.0
+
+
+@pytest.mark.parametrize("algo", ["simple", "tracking"])
+def test_the_sliver_of_a_body_half_hidden_behind_another_is_not_taken_for_the_front_one(algo):
+    """Suite cluster_pair: two touching 0.2 m bodies one behind the other; the visible sliver of the back one (r
+    0.05, 0.49 m from the front one's centre) was associated within motion_max 0.5 m with the front one, which
+    shrank to 0.15 m and moved towards it, and the back one was never mapped (and was hit).  A static object of
+    known extent takes detections within its radius + STATIC_GATE_NOISE only: the sliver is an object of its own,
+    and the front one keeps its size and place.  Near its centre it still gets its own detections."""
+    from services.estimation.mapping import STATIC_GATE_NOISE, TrackingMapping
+    cfg = PillarsConfig().estimation.mapping.model_copy(update={"min_obs": 1})
+    mp = (TrackingMapping if algo == "tracking" else SimpleMapping).from_config(cfg)
+    pose = (0.0, 0.0, 0.0)
+    for k in range(5):
+        mp.update([m.ObjectPosition(x=1.2, y=0.4, radius=0.2)], pose, 0.1 * k)
+    mp.update([m.ObjectPosition(x=1.2 + 0.15, y=0.4, radius=0.2)], pose, 0.5)     # 0.15 m off: its own
+    assert len(mp.objects) == 1 and STATIC_GATE_NOISE > 0.15                  # within the gate: the same body
+    front = (mp.objects[0].x, mp.objects[0].y, mp.objects[0].radius)
+    for k in range(3):
+        mp.update([m.ObjectPosition(x=1.70, y=0.40, radius=0.05)], pose, 0.6 + 0.1 * k)
+    objs = sorted(mp.objects, key=lambda o: o.x)
+    assert len(objs) == 2
+    assert (objs[0].x, objs[0].y, objs[0].radius) == front
+    assert (objs[1].x, objs[1].y) == pytest.approx((1.70, 0.40)) and objs[1].radius == pytest.approx(0.05)
