@@ -832,3 +832,16 @@ def test_the_way_out_of_a_crossers_lane_does_not_cross_in_front_of_him():
     if d.action == "give_way" and "forwards" in d.reason:
         heading = math.radians(float(d.reason.rsplit("facing ", 1)[1].rstrip("°")))
         assert math.cos(heading) < 0.5, d           # not towards +x, across his line ahead of him
+
+
+def test_a_turn_towards_a_near_object_is_refused_while_the_robot_still_turns_that_way():
+    """Suite large_objects / mixed_sizes_clear: refused drives ("ultrasonic"), the turn kept at 0.75 -> 0.25 rad/s
+    towards a near object while the base still turned that way at 0.7 rad/s: judged only against standing with
+    that yaw rate, both swept alike and the turn went on until the beam met the object and the app froze the
+    robot for good.  The turn commanded towards it is refused; the same turn away from it is kept."""
+    d_obj = P.footprint + P.ultrasonic_stop + P.ultrasonic_margin + 0.3      # its surface at the zone's reach
+    marker = [static(1, d_obj * math.cos(0.6), d_obj * math.sin(0.6), r=0.3)]
+    for w, kept in ((0.6, False), (-0.6, True)):
+        sup, now = warmed(v=0.2)
+        d = sup.update(0.2, w, state(v=0.2, w=0.7), marker, now, 0.05)
+        assert d.action == "ultrasonic" and d.v == 0.0 and d.w == (w if kept else 0.0), (w, d)
