@@ -22,11 +22,20 @@ from pillars.system.processes import ProcessSpec
 _PR_SET_PDEATHSIG = 1
 
 
+# prctl is looked up here, in the parent, once: the child runs _die_with_parent between fork and exec, where only
+# what is async-signal-safe is safe while other threads run (an experiment batch starts its runs from threads).
+# Loading libc there (dlopen) deadlocked a forked child once in about 1000 starts: it never reached exec, and the
+# batch waited on it for 36 minutes (suite goal_behind, run 2).
+try:
+    _PRCTL = ctypes.CDLL("libc.so.6", use_errno=True).prctl
+except OSError:                   # not glibc: no parent-death signal
+    _PRCTL = None
+_SIGTERM = int(signal.SIGTERM)
+
+
 def _die_with_parent() -> None:  # runs in the child between fork and exec
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass
+    if _PRCTL is not None:
+        _PRCTL(_PR_SET_PDEATHSIG, _SIGTERM)
 
 
 def _ephemeral_ports() -> tuple[int, int]:
