@@ -370,7 +370,7 @@ def table_variants(rows: list[dict]) -> list[str]:
         if len(variants) > 1:
             out.append(f"- One-way ANOVA of the {what} (scipy.stats.f_oneway): " + (
                 f"F = {a[0]:.2f}, p = {a[1]:.3g} -> means {'differ' if a[1] < 0.05 else 'not distinguishable'} "
-                "at 5 %" if a else "not enough runs"))
+                "at 5 %" if a else "not testable (under 2 runs per variant, or the same value in every run)"))
     return out + [""]
 
 
