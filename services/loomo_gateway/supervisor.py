@@ -936,10 +936,9 @@ class SafetySupervisor:
                 # both ways sweep the beam alike over the latency, so "no worse than standing" let a turn
                 # towards a near object go on (0.75 -> 0.25 rad/s, refused drives) until the beam met it and the
                 # app froze the robot for good (suite large_objects, mixed_sizes_clear: blocked)
-                turn_cmd = stop_range(stopping_trajectory(pose, 0.0, w, v_now, latency, p.decel, p.look_ahead))
-                stand_cmd = stop_range(stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, p.look_ahead))
+                # (swept's first result is the trajectory as commanded)
                 new_w = w if (w != 0.0 and turn_range >= min(zone, stand_range - 1e-3)
-                              and turn_cmd >= min(zone, stand_cmd - 1e-3)) else 0.0
+                              and stop_range(turn) >= min(zone, stop_range(stand) - 1e-3)) else 0.0
                 if (0.0, new_w) != (v, w):
                     v, w, traj = 0.0, new_w, (turn if new_w != 0.0 else stand)
                     clearance = self._min_clearance(traj, objects)[0]
