@@ -166,6 +166,9 @@ class PredictionConfig(_Section):
     track_memory: float = Field(1.0, gt=0)                         # id memory when Mapping is off [s]
     lstm_weights: str = ""                                         # lstm weights ("" = services/prediction/weights/lstm.pt)
     lstm_threads: int = Field(1, ge=1)                             # torch CPU threads of the prediction process
+    # lstm: each point's σ also covers the constant-velocity point (σ = hypot(σ_model, distance)): where the
+    # learned model and physics disagree, the truth is uncertain (head-on, the model had a 0.25 m/s walker stop)
+    lstm_cover_linear: bool = True
 
 
 class PlanningConfig(_Section):

@@ -90,6 +90,7 @@ prediction:
   track_memory: 1.0
   lstm_weights: ''
   lstm_threads: 1
+  lstm_cover_linear: true
 planning:
   dt: 0.9
   algo: prrt_star

@@ -143,12 +143,15 @@ class SupervisedObject:
     predicted: bool = False          # the trajectory is a tracker's (t_obj, or the tracking map's filter's
     #                                  velocity), not the supervisor's own fit
     track_age: float = math.inf      # [s] since the map first saw it (map_obj first_seen; inf: not known)
+    spread: np.ndarray | None = None  # [m] per t: the circle grows by this (objects_from_t_obj: a forecast that
+    #                                   leaves the person's constant-velocity track)
 
     def radius_at(self, t: np.ndarray):
+        r = self.radius if self.spread is None else self.radius + np.interp(t, self.t, self.spread)
         if self.reach is None:
-            return self.radius
+            return r
         age, accel, speed = self.reach
-        return self.radius + reach_distance(age + t, accel, speed)
+        return r + reach_distance(age + t, accel, speed)
 
     def position(self, t: np.ndarray, extrapolate: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Held after the last point, or with `extrapolate`, walking on at the last segment's velocity."""
@@ -1142,17 +1145,44 @@ def objects_from_map_obj(msg, params: SupervisorParams, now: float | None = None
     return out
 
 
+FORECAST_SPREAD_MIN = 1e-3          # [m] points this near a person's constant-velocity track are on it
+
+
+def tracked_velocity(tr) -> tuple[float, float]:
+    """A trajectory's tracked velocity: its (vx, vy); where both are 0 (a predictor that does not fill them in)
+    the velocity of its first segment."""
+    if tr.vx != 0.0 or tr.vy != 0.0:
+        return float(tr.vx), float(tr.vy)
+    pts = sorted(tr.points, key=lambda q: q.t)
+    if len(pts) >= 2 and pts[1].t > pts[0].t:
+        dt = pts[1].t - pts[0].t
+        return (pts[1].x - pts[0].x) / dt, (pts[1].y - pts[0].y) / dt
+    return 0.0, 0.0
+
+
 def objects_from_t_obj(msg, params: SupervisorParams, now: float) -> list[SupervisedObject]:
-    """Predicted trajectories, point times shifted to "seconds from now" (held outside their span)."""
+    """Predicted trajectories, point times shifted to "seconds from now" (held outside their span).  A person
+    follows his constant-velocity track from the first point at the trajectory's tracked (vx, vy); where the
+    predictor's points leave it (a learned forecast: prediction.algo lstm), his circle grows by the distance to
+    them, so it holds both.  The safety layer keeps to physics and does not inherit a learned model's errors
+    (head-on, the LSTM had a slow walker stop where he walked on); with the linear predictor the points are that
+    track and nothing changes."""
     age = max(0.0, now - msg.header.stamp)
     out = []
     for tr in msg.trajectories:
         pts = sorted(tr.points, key=lambda q: q.t)
         t = np.array([q.t for q in pts]) - age
         keep = np.concatenate([[True], np.diff(t) > 1e-9])
-        out.append(SupervisedObject(tr.id, tr.label, _radius(params, tr.label, tr.radius), t[keep],
-                                    np.array([q.x for q in pts])[keep], np.array([q.y for q in pts])[keep],
-                                    predicted=True))
+        t, x, y = t[keep], np.array([q.x for q in pts])[keep], np.array([q.y for q in pts])[keep]
+        spread = None
+        if tr.label == "person" and len(t) > 1:
+            vx, vy = tracked_velocity(tr)
+            cx, cy = x[0] + vx * (t - t[0]), y[0] + vy * (t - t[0])
+            d = np.hypot(x - cx, y - cy)
+            if float(d.max()) > FORECAST_SPREAD_MIN:
+                x, y, spread = cx, cy, d
+        out.append(SupervisedObject(tr.id, tr.label, _radius(params, tr.label, tr.radius), t, x, y,
+                                    predicted=True, spread=spread))
     return out
 
 
@@ -1166,14 +1196,13 @@ def objects_from_p_obj(msg, pose, params: SupervisorParams) -> list[SupervisedOb
 
 def persons_from_map_obj(msg, t_obj, params: SupervisorParams,
                          velocity: MapPersonVelocity | None = None) -> list[UnseenPerson]:
-    """Step 4's input: map_obj's persons at their last detection, with the velocity of the same id's t_obj
-    trajectory (its first two points), else the map's own (`velocity`), else 0."""
+    """Step 4's input: map_obj's persons at their last detection, with the tracked velocity of the same id's
+    t_obj trajectory (tracked_velocity: its constant-velocity track, as objects_from_t_obj), else the map's own
+    (`velocity`), else 0."""
     vel: dict[int, tuple[float, float]] = {}
     for tr in (t_obj.trajectories if t_obj is not None else ()):
-        pts = sorted(tr.points, key=lambda q: q.t)
-        if len(pts) >= 2 and pts[1].t > pts[0].t:
-            dt = pts[1].t - pts[0].t
-            vel[tr.id] = ((pts[1].x - pts[0].x) / dt, (pts[1].y - pts[0].y) / dt)
+        if len(tr.points) >= 2:
+            vel[tr.id] = tracked_velocity(tr)
     own = velocity.velocity if velocity is not None else (lambda _id: (0.0, 0.0))
     tracked = velocity.tracked if velocity is not None else (lambda _id: False)
     return [UnseenPerson(o.id, float(o.last_seen), float(o.x), float(o.y), *vel.get(o.id, own(o.id)),

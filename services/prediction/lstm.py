@@ -29,6 +29,12 @@ The network (`TrajectoryLSTM`), in the protocol's 0.4 s steps (8 observed positi
 - the model's points (t_k + 0.4 j) are interpolated to the configured point times (now + linspace(0, horizon,
   n_pred + 1)), carried from t_k as the linear predictor does; beyond 4.8 s the last step's velocity
   continues and σ grows at its last rate.  The point at t_k carries sigma_p;
+- each point's σ also covers the linear predictor's point at the same time (`cover_linear`, config
+  prediction.lstm_cover_linear, default on): σ = hypot(σ_model, distance between the two), so a planner circle
+  of body + σ around the learned point holds the body on its constant-velocity track too.  Where the model and
+  physics disagree the truth is uncertain, and the robot is not a neighbour the model knows: head-on, it had a
+  walker at 0.25 m/s (slow for ETH/UCY, where such tracks mostly stop) 0.44 m short of his constant-velocity
+  place after 4 s, and in 5 of 10 closed-loop runs the robot met him (docs/prediction.md);
 - vx, vy stay the tracked velocity (the map's, or the fit's: what the inner predictor reports), the current
   velocity; the learned forecast is in the points.
 The weights file (services/prediction/weights/lstm.pt; provenance in lstm.json) holds a format tag, the
@@ -227,12 +233,13 @@ class LstmPredictor:
 
     def __init__(self, horizon: float = 2.0, n_pred: int = 2, n_past: int = 2, stale_after: float = 1.0,
                  sigma_p: float = 0.05, sigma_v_min: float = 0.1, weights: Path | str | None = None,
-                 threads: int = 1):
+                 threads: int = 1, cover_linear: bool = True):
         if threads < 1:
             raise ValueError("threads must be >= 1")
         self._cv_args = (horizon, n_pred, n_past, stale_after, sigma_p, sigma_v_min)
         self.cv = ConstantVelocityPredictor(*self._cv_args)
         self.horizon, self.n_pred, self.sigma_p = horizon, n_pred, float(sigma_p)
+        self.cover_linear = bool(cover_linear)
         torch.set_num_threads(int(threads))       # per process: the pipeline runs one process per pillar
         self.net, self.meta = load_weights(weights)
         self.forward = NumpyTrajectoryLSTM(self.net)     # inference in numpy (NumpyTrajectoryLSTM: why)
@@ -244,7 +251,8 @@ class LstmPredictor:
     def from_config(cls, prediction_cfg) -> "LstmPredictor":
         c = prediction_cfg
         return cls(c.horizon, c.n_pred, c.n_past, stale_after=c.stale_after, sigma_p=c.sigma_p,
-                   sigma_v_min=c.sigma_v_min, weights=c.lstm_weights or None, threads=c.lstm_threads)
+                   sigma_v_min=c.sigma_v_min, weights=c.lstm_weights or None, threads=c.lstm_threads,
+                   cover_linear=c.lstm_cover_linear)
 
     @property
     def tracked_ids(self) -> list[int]:
@@ -337,6 +345,9 @@ class LstmPredictor:
                 x[over] = px[-1] + (px[-1] - px[-2]) * extra
                 y[over] = py[-1] + (py[-1] - py[-2]) * extra
                 s[over] = ps[-1] + max(ps[-1] - ps[-2], 0.0) * extra
+            if self.cover_linear:               # the same times as the linear trajectory's points (taus)
+                lin = np.array([(q.x, q.y) for q in t.points])
+                s = np.hypot(s, np.hypot(x - lin[:, 0], y - lin[:, 1]))
             pts = [TrajPoint(x=float(a), y=float(b), t=float(tau), sigma=float(c))
                    for a, b, c, tau in zip(x, y, s, taus)]
             replaced[t.id] = t.model_copy(update={"points": pts})

@@ -188,3 +188,28 @@ def test_the_cli_has_train_and_eval_prediction():
     assert a.splits == ["zara1"] and a.epochs == 2 and a.threads == 1
     a = build_parser().parse_args(["eval", "prediction", "--out", "x.md"])
     assert a.out == "x.md" and a.loop
+
+
+def test_each_learned_point_s_sigma_covers_the_linear_point(cv_weights, tmp_path):
+    """A model that has walkers slow down (offsets against the walking direction) disagrees with constant
+    velocity: with cover_linear each point's σ is hypot(σ_model, distance to the linear point), so a circle of
+    body + σ round the learned point holds the body on its constant-velocity track."""
+    net, meta = lstm.load_weights(cv_weights)
+    with torch.no_grad():
+        net.head[-1].bias.view(lstm.PRED_LEN, 3)[:, 0] = -0.05 * torch.arange(1.0, lstm.PRED_LEN + 1)  # falls behind
+    slow = lstm.save_weights(net, tmp_path / "slow.pt", meta["sigma_scale"])
+    kw = dict(horizon=4.0, n_pred=4, n_past=5, stale_after=3.0, weights=slow)
+    covered, bare = lstm.LstmPredictor(**kw), lstm.LstmPredictor(**kw, cover_linear=False)
+    obs = walker(1, 3.0, v=(0.25, 0.0))
+    for p in (covered, bare):
+        p.observe(obs)
+    (c,), (b,) = covered.predict(3.0), bare.predict(3.0)
+    (lin,) = covered.cv.predict(3.0)
+    assert covered.last_sources == bare.last_sources == {1: "lstm"}
+    d = [math.hypot(q.x - r.x, q.y - r.y) for q, r in zip(b.points, lin.points)]
+    assert d[-1] > 0.1                                          # the model does trail constant velocity
+    for qc, qb, dist in zip(c.points, b.points, d):
+        assert (qc.x, qc.y) == (qb.x, qb.y)                     # the learned points stay the model's
+        assert qc.sigma == pytest.approx(math.hypot(qb.sigma, dist), rel=1e-9)
+    assert lstm.LstmPredictor.from_config(PillarsConfig().prediction.model_copy(
+        update={"lstm_weights": str(slow)})).cover_linear is True      # on by default

@@ -172,6 +172,31 @@ def test_messages_become_objects_with_their_extent_and_predicted_times():
     assert p.radius == pytest.approx(0.25, abs=1e-9)
 
 
+def test_a_person_follows_his_tracked_velocity_and_his_circle_holds_the_forecast_too():
+    """The supervisor keeps to physics: a learned forecast that has a walker stop (prediction.algo lstm) does
+    not move him off his constant-velocity track; his circle grows to hold the forecast's body as well.  A
+    linear forecast is that track: nothing changes."""
+    hdr = m.Header(stamp=10.0, seq=0, source="t", frame="world")
+    ts = np.arange(5.0)
+    stopping = [m.TrajPoint(x=2.6 - 0.25 * t + 0.1 * t * t / 2, y=0.0, t=t) for t in ts]   # decelerating 0.1 m/s²
+    linear = [m.TrajPoint(x=2.6 - 0.25 * t, y=1.0, t=t) for t in ts]
+    to = m.TObj(header=hdr, trajectories=[m.Trajectory(id=4, label="person", vx=-0.25, points=stopping),
+                                          m.Trajectory(id=5, label="person", vx=-0.25, points=linear)])
+    a, b = objects_from_t_obj(to, P, now=10.0)
+    t = np.linspace(0.0, 4.0, 41)
+    x, y = a.position(t)
+    np.testing.assert_allclose(x, 2.6 - 0.25 * t, atol=1e-9)
+    forecast = 2.6 - 0.25 * t + 0.05 * t * t
+    assert np.all(np.abs(forecast - x) + a.radius <= a.radius_at(t) + 1e-9)       # its body inside the circle
+    assert float(a.radius_at(np.array([4.0]))[0]) == pytest.approx(a.radius + 0.8)
+    assert b.spread is None and b.radius_at(t) == b.radius
+    np.testing.assert_allclose(b.position(t)[0], 2.6 - 0.25 * t, atol=1e-9)
+    mo = m.MapObj(header=hdr, objects=[
+        m.MappedObject(id=4, x=2.6, y=0.0, label="person", first_seen=0, last_seen=10, n_obs=9, radius=0.3)])
+    (q,) = persons_from_map_obj(mo, to, P)                      # step 4's memory: the tracked velocity too
+    assert (q.vx, q.vy) == pytest.approx((-0.25, 0.0))
+
+
 def test_bad_parameters_are_refused():
     with pytest.raises(ValueError):
         SafetySupervisor(SupervisorParams(decel=0.0))
