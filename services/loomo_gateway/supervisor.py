@@ -25,7 +25,8 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
 3. Stopping check.  The robot keeps the command for `latency` (command period, actuation lag, x_v age), then
    brakes at `decel` along the same arc (v and w fall together) to a stop, and stands there until
    `look_ahead`.  Along that trajectory the footprint must keep `margin` from every object's extent
-   (map_obj's static objects; persons at their predicted positions from t_obj at each point's time), or at
+   (map_obj's static objects; persons walking on at t_obj's tracked velocity, their circle grown to hold the
+   predicted points where a forecast leaves that track: objects_from_t_obj), or at
    least not get closer than it already is (a robot already that close may back off or turn away, never
    approach).  If the command fails, v and w are scaled down together (same arc, shorter stop) to the
    largest of SCALES that passes, then the turn alone (0, w), then braking (0, 0); if none passes (a person walking at the
