@@ -60,7 +60,13 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    there for look_wait: turning off a walker's line turns him out of sight, and the plan of the moment drove
    the robot back into his way.  A map track younger than LANE_TRACK_MIN where a remembered walker would be is
    him, with his old velocity until it has settled; an estimate that jumps further than he can have walked off
-   his track keeps the old track as a second hypothesis (_GHOST), walked on, until the memory's rules drop it.
+   his track, or whose velocity jumps by more than he can have changed it (LANE_VEL_GATE: one detection of
+   someone else, 0.6 m short of him, doubled a head-on walker's speed, and his walked-on track passed the robot
+   while he was still 2 m out), keeps the old track as a second hypothesis (_GHOST), walked on, until the
+   memory's rules drop it.  "Someone where he would be" is only a person whose track began after his last
+   estimate (him under a new id) or, for a second hypothesis, him: a crosser the map had tracked beside him all
+   along, passing where the head-on walker would be, is not him, and taking him for the walker forgot the
+   walker (two_persons).
 4. Persons out of sight.  A person the map held and the camera no longer sees (not detected for seen_time: he
    walked out of the ±fov_half cone, or the robot turned away) is not gone: he is where his tracked velocity
    (t_obj) takes him, give or take what a change of velocity (at up to person_accel_unseen, by up to
@@ -120,6 +126,9 @@ LANE_TRACK_MIN = 1.5                 # [s] a map track younger than this near a 
 LANE_GATE = 0.5                      # [m] a person seen this near a remembered walker's walked-on track is him,
 LANE_GATE_GROWTH = 0.2               # [m/s] ... and this much further per second since his last estimate
 _GHOST = -1_000_000                  # step 3c: the memory keeps a walker's superseded track under _GHOST - id
+LANE_VEL_GATE = 0.4                  # [m/s] ... also where his velocity jumps by more than this (a walker's filter
+#                                      takes a few 0.2-s updates to change it by that much) plus
+LANE_VEL_GROWTH = 0.3                # [m/s²] this much per second since the last estimate
 LANE_MEMORY = 10.0                   # [s] a walker out of sight keeps his lane (his track walked on) at most this
 #                                      long after his last detection, and only until his track has passed the robot
 TRAVEL_WINDOW = 3.0                  # [s] the robot's way behind it (step 4's "behind") is its displacement over this
@@ -347,6 +356,8 @@ class UnseenPerson:
     in_view_since: float | None = None   # since when the centre of his disc has been in the camera's view
     predicted: bool = False              # the velocity is a tracker's (t_obj, or the tracking map's filter),
     #                                      not the supervisor's own fit
+    first_seen: float = math.inf         # pipeline time the map first saw him (map_obj first_seen; inf: unknown,
+    #                                      taken as a track begun just now)
 
     def centre(self, t: float) -> tuple[float, float]:
         dt = max(0.0, t - self.t_seen)
@@ -417,9 +428,12 @@ class SafetySupervisor:
                 continue
             cx, cy = h.centre(now)
             reach = h.radius + float(reach_distance(age, p.person_accel_unseen, p.person_speed_unseen))
-            # someone seen now where he could be: that is him (the map gave him a new id) or someone the map
-            # tracks in his place; either way the seen one is checked from his own track
-            if any(q.id != id_ and math.hypot(q.x - cx, q.y - cy) <= reach for q in fresh):
+            # someone seen now where he could be whose track began after his last detection: that is him (the
+            # map gave him a new id) or someone the map tracks in his place; either way the seen one is checked
+            # from his own track.  Not someone the map tracked beside him before: a crosser passing where a
+            # hidden head-on walker could be (his reach grows by 1 m/s) is not him (two_persons)
+            if any(q.id != id_ and q.first_seen > h.t_seen and math.hypot(q.x - cx, q.y - cy) <= reach
+                   for q in fresh):
                 del self.persons[id_]
                 continue
             if pose is not None and _in_view(pose, cx, cy, p.fov_half, p.see_range):
@@ -615,6 +629,7 @@ class SafetySupervisor:
         current: dict[int, Walker] = {}
         persons = [ob for ob in objects if ob.label == "person" and ob.reach is None]
         seen_ids = {ob.id for ob in persons}
+        seen_v: dict[int, tuple[float, float]] = {}       # each seen person's tracked velocity (0: not tracked)
         for ob in persons:
             (x0,), (y0,) = ob.position(np.array([0.0]), True)
             vx = vy = 0.0
@@ -622,6 +637,7 @@ class SafetySupervisor:
                 t1 = min(1.0, float(ob.t[-1])) if ob.t[-1] > 0 else 1.0
                 (x1,), (y1,) = ob.position(np.array([t1]), True)
                 vx, vy = float(x1 - x0) / t1, float(y1 - y0) / t1
+            seen_v[ob.id] = (vx, vy)
             if ob.track_age < LANE_TRACK_MIN:
                 # a young track where a walker of the memory would be is that walker seen again (the map lost
                 # him and started a new id): his velocity is the old track's until the new one has settled (a
@@ -653,7 +669,8 @@ class SafetySupervisor:
             if old is not None:
                 age = now - old[0]
                 ox, oy = old[1].x + old[1].vx * age, old[1].y + old[1].vy * age
-                if math.hypot(wk.x - ox, wk.y - oy) > _lane_gate(old[1], age):
+                if (math.hypot(wk.x - ox, wk.y - oy) > _lane_gate(old[1], age)
+                        or math.hypot(wk.vx - old[1].vx, wk.vy - old[1].vy) > LANE_VEL_GATE + LANE_VEL_GROWTH * age):
                     # his estimate jumped further than he can have walked off his track (the map matched another
                     # detection as he left the view: 1.3 m, and his speed doubled): the old track is kept as a
                     # second hypothesis, walked on, until the memory's rules forget it
@@ -668,9 +685,18 @@ class SafetySupervisor:
             r = wk.radius + p.footprint + LANE_MARGIN
             passed = (pose[0] - cx) * wk.vx + (pose[1] - cy) * wk.vy < -r * math.hypot(wk.vx, wk.vy)
             reach = _lane_gate(wk, age)
+            # someone seen where he would be: him under a new id (a track begun since his last estimate, settled
+            # or taken over as him), or, for a second hypothesis, him, walking as it does (his estimate back on
+            # it); not another person tracked beside him
+            def him(ob):
+                if id_ <= _GHOST and ob.id == _GHOST - id_:
+                    vx, vy = seen_v[ob.id]
+                    return math.hypot(vx - wk.vx, vy - wk.vy) <= LANE_VEL_GATE
+                return (ob.track_age == math.inf or LANE_TRACK_MIN <= ob.track_age <= age   # (inf: not known)
+                        or ob.id in self._lane_inherit)
             there = any(math.hypot(float(ob.position(np.array([0.0]))[0][0]) - cx,
                                    float(ob.position(np.array([0.0]))[1][0]) - cy) <= reach
-                        for ob in persons if ob.track_age >= LANE_TRACK_MIN or ob.id in self._lane_inherit)
+                        for ob in persons if him(ob))
             if _in_view(pose, cx, cy, p.fov_half, p.see_range):
                 in_view_since = now if in_view_since is None else in_view_since
             else:
@@ -1207,7 +1233,8 @@ def persons_from_map_obj(msg, t_obj, params: SupervisorParams,
     own = velocity.velocity if velocity is not None else (lambda _id: (0.0, 0.0))
     tracked = velocity.tracked if velocity is not None else (lambda _id: False)
     return [UnseenPerson(o.id, float(o.last_seen), float(o.x), float(o.y), *vel.get(o.id, own(o.id)),
-                         _radius(params, o.label, o.radius), predicted=o.id in vel or tracked(o.id))
+                         _radius(params, o.label, o.radius), predicted=o.id in vel or tracked(o.id),
+                         first_seen=float(o.first_seen))
             for o in msg.objects if o.label == "person"]
 
 

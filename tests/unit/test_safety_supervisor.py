@@ -452,6 +452,62 @@ def test_a_person_seen_again_under_a_new_id_replaces_his_memory():
     assert sup.persons[8].centre(later + 2.0) == pytest.approx((1.0, -1.0))
 
 
+def test_a_person_tracked_beside_a_hidden_one_is_not_taken_for_him():
+    """two_persons: the crosser, tracked by the map all along, passed where the hidden head-on walker could be
+    by then (his reach grows at 1 m/s); he was taken for the walker, whose memory was dropped, and the walker
+    walked into the robot.  Only a track begun after his last detection can be him under a new id."""
+    sup, now = warmed()
+    sup.observe_persons([person_seen(1, 2.5, 0.0, now, vx=-0.8)], now, (0.0, 0.0, 0.0))
+    later = now + 2.0
+    beside = UnseenPerson(2, later, 1.3, 0.9, 0.0, 0.3, 0.25, predicted=True, first_seen=now - 5.0)
+    sup.observe_persons([beside], later, (0.0, 0.0, 0.0))
+    assert set(sup.persons) == {1, 2}
+    # a track begun since then, in the same place, may be him: his memory restarts from it
+    new = UnseenPerson(3, later, 1.3, 0.9, 0.0, 0.3, 0.25, predicted=True, first_seen=now + 1.5)
+    sup.observe_persons([new], later, (0.0, 0.0, 0.0))
+    assert 1 not in sup.persons and 3 in sup.persons
+
+
+def test_a_crosser_tracked_beside_a_hidden_walker_does_not_end_his_lane():
+    """Step 3c's memory: a settled track that began before the walker's last estimate, passing near his
+    walked-on track, is someone else; his lane stays.  A track begun since then in the same place is him."""
+    sup, now = warmed()
+    b = walker_at(1, 3.0, 0.0, -0.8, 0.0)
+    assert sup.update(0.0, 0.0, state(), [b], now, 0.05).action == "give_way"
+    crosser = replace(static(5, 1.4, 0.5, r=0.25, label="person"), track_age=10.0)   # 0.5 m off his track
+    d = sup.update(0.0, 0.0, state(), [crosser], now + 2.0, 0.05)
+    assert d.action == "give_way" and d.object_id == 1, d
+    sup, now = warmed()
+    assert sup.update(0.0, 0.0, state(), [b], now, 0.05).action == "give_way"
+    new = replace(static(6, 1.4, 0.5, r=0.25, label="person"), track_age=1.6)
+    d = sup.update(0.0, 0.0, state(), [new], now + 2.0, 0.05)
+    assert d.action != "give_way", d
+
+
+def test_a_walkers_velocity_that_jumps_keeps_his_old_track_as_well():
+    """two_persons: one detection of the crosser, 0.6 m short of the hidden head-on walker, was matched to him:
+    his speed went from 0.75 to 1.59 m/s, his walked-on track passed the robot while he was still 2 m out, and
+    the robot stopped giving way.  A velocity jump he cannot have made keeps the old track too.  (The robot
+    faces away: he is out of the camera's view.)"""
+    side = (0.0, 0.0, math.pi / 2)
+    sup, now = warmed(pose=side)
+    b = walker_at(1, 3.5, 0.0, -0.75, 0.0)
+    assert sup.update(0.0, 0.0, state(pose=side), [b], now, 0.05).action == "give_way"
+    fast = walker_at(1, 3.2, 0.0, -1.6, 0.0)            # 0.15 m ahead of his walked-on track, twice as fast
+    sup.update(0.0, 0.0, state(pose=side), [fast], now + 0.2, 0.05)
+    late = now + 3.5                                    # the fast track has passed the robot, the old one not
+    d = sup.update(0.0, 0.0, state(pose=side), [], late, 0.05)
+    assert d.action == "give_way" and d.object_id == -1_000_001, d
+    # a smooth change (his filter's 0.2-s updates) keeps one track: by then it has passed the robot
+    sup, now = warmed(pose=side)
+    assert sup.update(0.0, 0.0, state(pose=side), [b], now, 0.05).action == "give_way"
+    for k in range(1, 12):
+        sup.update(0.0, 0.0, state(pose=side), [walker_at(1, 3.5 - 0.75 * 0.2 * k, 0.0, -0.75 - 0.08 * k, 0.0)],
+                   now + 0.2 * k, 0.05)
+    d = sup.update(0.0, 0.0, state(pose=side), [], now + 6.0, 0.05)
+    assert d.action != "give_way", d
+
+
 def test_map_persons_take_their_velocity_from_their_predicted_trajectory():
     hdr = m.Header(stamp=10.0, seq=0, source="t", frame="world")
     mo = m.MapObj(header=hdr, objects=[
