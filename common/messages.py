@@ -107,6 +107,9 @@ class ObjectPosition(_Model):
     # The detection's box touches the image's left or right side: the object is partly outside the image, and the
     # box's bearing (so (x, y)) is that of the visible part, off towards the image centre; radius is 0 then.
     cut: bool = False
+    # Added (issue 11, 2026-12-24): for a cut box, the base_link y [m], at the point's x, of the box's side inside
+    # the image (the edge of the body the camera sees); the body lies beyond it, away from (x, y).  None: not cut.
+    edge_y: Finite | None = None
 
 
 # A person's `radius` (his box's width, as a cylinder's) exceeds his body's: arms and shoulders.  Measured through

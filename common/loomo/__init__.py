@@ -7,7 +7,8 @@ from common.loomo.frames import (BOXES, CMD, DECODERS, N_SLOTS, PORT_BOXES, PORT
                                  PORT_POS_PRED, PORT_STATE, PORTS, POSITIONS, STATE, Box, FrameReader,
                                  FrameValidator, OdomState, PortSpec, ProtocolError, StatePlausibility, decode_boxes, decode_cmd,
                                  decode_image, decode_positions, decode_state, encode_boxes, encode_cmd,
-                                 encode_image, encode_positions, encode_state, focal_length_px, image_size)
+                                 encode_image, encode_positions, encode_state, focal_length_px, image_size,
+                                 principal_column_px)
 from common.loomo.link import ProtocolClient, ProtocolServer
 
 __all__ = ["BOXES", "CMD", "DECODERS", "N_SLOTS", "PORT_BOXES", "PORT_CMD", "PORT_IMAGE", "PORT_POS_MAP",

@@ -109,6 +109,12 @@ def focal_length_px(image_downscale: int) -> float:
     return LOOMO_FX / image_downscale
 
 
+def principal_column_px(image_downscale: int) -> float:
+    """Principal point column [px] of the streamed image for IMG_DOWNSCALE = ds."""
+    image_size(image_downscale)          # validates ds
+    return LOOMO_CX / image_downscale
+
+
 # ---- payload types -------------------------------------------------------------------------------------------
 class OdomState(NamedTuple):
     x: float        # odom frame [m]

@@ -70,6 +70,8 @@ LOOMO_FOV_HALF = math.atan(160.0 / 314.14313)
 MAX_UPDATE_GAP = 1.0   # [s] longest gap between two p_obj that still counts as unseen time
 RADIUS_SHRINK = 4.0    # an object's radius estimate shrinks this many times slower than it grows
 STATIC_ALPHA_MIN = 0.05   # "tracking": a static object's position is a running mean down to this gain
+CUT_LATERAL_STD = 0.3     # a cut person's centre, placed his radius beyond his box's inner side, is known across the
+#                           line of sight to this fraction of his radius (box edges, his width seen from another side)
 CLEAR_RANGE_MIN = 0.8     # [m] nearer, a body's box is cut by the image's bottom edge (4a's clear view)
 UNKNOWN_RADIUS = 0.12     # [m] extent of an entry that has none yet (4a's occlusion check)
 STATIC_GATE_NOISE = 0.2   # [m] a detection of a static object of known extent lies within its radius plus this of
@@ -198,7 +200,7 @@ class SimpleMapping:
         self._last_stamp = stamp if self._last_stamp is None else max(self._last_stamp, stamp)
 
         # 1-2: range gate, then world frame.
-        dets, radii, cuts = [], [], []
+        dets, radii, cuts, edges = [], [], [], []
         for d in detections:
             x, y = float(d.x), float(d.y)
             if x == 0.0 and y == 0.0:
@@ -210,6 +212,8 @@ class SimpleMapping:
             r = float(getattr(d, "radius", 0.0) or 0.0)
             radii.append(r if math.isfinite(r) and r > 0.0 else 0.0)
             cuts.append(bool(getattr(d, "cut", False)))
+            ey = getattr(d, "edge_y", None)
+            edges.append((x, y, float(ey)) if ey is not None and math.isfinite(ey) else None)
 
         # 4 (done first, so an object that expired by now is not revived by this detection): forget
         # objects that should have been seen in the time since the previous update but were not.
@@ -240,7 +244,7 @@ class SimpleMapping:
             e = entries[c]
             e.n_obs += 1
             if radii[r] > 0.0 or e.n_radius == 0 or e.label == "person":
-                self._absorb(e, dets[r][0], dets[r][1], stamp, cut=cuts[r], pose=pose)
+                self._absorb(e, dets[r][0], dets[r][1], stamp, cut=cuts[r], pose=pose, edge=edges[r])
             # else: a detection without an extent does not move a static object whose extent is known: its box
             # is cut by the image's side (loomo_gateway.extent_width), so its bearing is that of the visible
             # part (a large object near the robot was dragged 0.2 m towards the image centre this way)
@@ -289,9 +293,11 @@ class SimpleMapping:
             return e.x, e.y, min(self.motion_max, e.radius + STATIC_GATE_NOISE)
         return e.x, e.y, self.motion_max
 
-    def _absorb(self, e: _Entry, wx: float, wy: float, stamp: float, cut: bool = False, pose=None) -> None:
+    def _absorb(self, e: _Entry, wx: float, wy: float, stamp: float, cut: bool = False, pose=None,
+                edge=None) -> None:
         """Fold one associated detection (world frame) into the entry (n_obs already counts it); `cut`: it
-        is p_obj's `cut` (its box touches the image's side), seen from `pose`."""
+        is p_obj's `cut` (its box touches the image's side), seen from `pose`; `edge`: (x, y, edge_y) of a cut
+        detection in base_link (p_obj's edge_y), or None."""
         a = max(self.alpha, 1.0 / e.n_obs)
         e.x += a * (wx - e.x)
         e.y += a * (wy - e.y)
@@ -326,12 +332,18 @@ class PersonTrack:
         Q[np.ix_([1, 3], [1, 3])] = q
         return F @ self.s, F @ self.P @ F.T + Q
 
-    def update(self, x: float, y: float, t: float, along: tuple[float, float] | None = None) -> None:
-        """A detected position; with `along` (a unit vector), only its component along that direction."""
+    def update(self, x: float, y: float, t: float, along: tuple[float, float] | None = None,
+               lateral: tuple[tuple[float, float], float] | None = None) -> None:
+        """A detected position; with `along` (a unit vector), only its component along that direction; with
+        `lateral` ((unit vector n, std)), the position with that much more error along n."""
         s, P = self.predicted(t)
         H = np.eye(2, 4) if along is None else np.array([[along[0], along[1], 0.0, 0.0]])
         z = np.array([x, y]) if along is None else np.array([along[0] * x + along[1] * y])
-        S = H @ P @ H.T + self.r2 * np.eye(len(z))
+        Rm = self.r2 * np.eye(len(z))
+        if lateral is not None and along is None:
+            n = np.asarray(lateral[0], dtype=float)
+            Rm = Rm + lateral[1] ** 2 * np.outer(n, n)
+        S = H @ P @ H.T + Rm
         K = P @ H.T @ np.linalg.inv(S)
         s = s + K @ (z - H @ s)
         P = P - K @ H @ P
@@ -414,7 +426,8 @@ class TrackingMapping(SimpleMapping):
         reach = self.person_speed_max * max(0.0, stamp - e.last_seen)
         return float(s[0]), float(s[1]), self.motion_max + min(3.0 * sigma, reach)
 
-    def _absorb(self, e: _Entry, wx: float, wy: float, stamp: float, cut: bool = False, pose=None) -> None:
+    def _absorb(self, e: _Entry, wx: float, wy: float, stamp: float, cut: bool = False, pose=None,
+                edge=None) -> None:
         tr = self._tracks.get(e.key)
         if tr is None:
             # a static object does not move: the running mean is its least-squares position, and late, near
@@ -424,17 +437,29 @@ class TrackingMapping(SimpleMapping):
             e.x += a * (wx - e.x)
             e.y += a * (wy - e.y)
             return
-        along = None
+        along = lateral = None
         if cut and pose is not None:
             # a person whose box the image's side cuts is seen by the part inside the image: the box's bearing,
             # and so the point the depth lookup returns, is off towards the image centre by up to his half
             # width, always the same way (a walker at the edge seemed to walk into the robot's way, 0.3 m in
-            # 2 s): such a detection gives his range (the depth of the visible part), not his bearing
+            # 2 s): such a detection gives his range (the depth of the visible part), not his bearing.  But the
+            # box's side inside the image is his edge: with his half width known (his radius, from boxes the
+            # image did not cut), his centre is that far beyond it, known to CUT_LATERAL_STD of his radius
+            # across the line of sight.  Range only, a crosser at the image's edge kept the cross-range velocity
+            # of his first detections: mapped 20° off his heading and 0.3 m off his line, and the robot stepped
+            # out of his way onto his true line (person_crossing)
+            if edge is not None and e.n_radius > 0 and e.radius > 0.0:
+                bx, by, ey = edge
+                by = min(by, ey - e.radius) if ey > by else max(by, ey + e.radius)
+                wx, wy = body_to_world(pose, bx, by)
             ux, uy = wx - float(pose[0]), wy - float(pose[1])
             n = math.hypot(ux, uy)
             if n > 1e-6:
-                along = (ux / n, uy / n)
-        tr.update(wx, wy, stamp, along)
+                if edge is not None and e.n_radius > 0 and e.radius > 0.0:
+                    lateral = ((-uy / n, ux / n), CUT_LATERAL_STD * e.radius)
+                else:
+                    along = (ux / n, uy / n)
+        tr.update(wx, wy, stamp, along, lateral)
         e.x, e.y = float(tr.s[0]), float(tr.s[1])
 
     def _new_entry(self, wx: float, wy: float, label: str, stamp: float) -> _Entry:

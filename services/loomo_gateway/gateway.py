@@ -127,22 +127,55 @@ def depth_frame_mismatch(p: tuple[float, float], pose_image, pose_depth, box_w_p
     return fx_px * abs(p[1] / p[0] - y2 / x2) > DEPTH_SHIFT_MAX * box_w_px
 
 
+PERSON_HEIGHT_MAX = 2.1   # [m] no person is taller (person_depth_implausible)
+DEPTH_SLACK = 1.25        # ... and the box's height may be this much short of his (regressed box edges)
+
+
+def person_depth_implausible(p: tuple[float, float], box_h_px: float, fy_px: float) -> bool:
+    """True when a person's box is too tall for the depth the robot's lookup answered (body frame point p).
+
+    A person of height H at depth x is H·fy/x px tall in a level camera (pitch 0; fy = fx within 0.3 %,
+    original-system.md §e.8), and no less where the image's edges cut him, so his depth is at most
+    PERSON_HEIGHT_MAX·fy/h (times DEPTH_SLACK).  A lookup further than that missed him and measured what
+    lies behind: a crosser 1 m away, his box 217 px tall and cut by the image's side while the robot turned,
+    was answered at 2.5 m, beside a head-on walker 3.2 m out, was taken for the walker, and doubled his speed
+    (two_persons).  Only too far: a lookup that hits the floor in front of him cannot be told apart from a
+    smaller person that way."""
+    if box_h_px <= 0.0 or fy_px <= 0.0 or p[0] <= 0.0:
+        return False
+    return p[0] > DEPTH_SLACK * PERSON_HEIGHT_MAX * fy_px / box_h_px
+
+
+def inner_edge_px(box: lp.Box, image_w: float) -> float | None:
+    """The column [px] of a cut box's side inside the image (the edge of the body the camera sees), None for a
+    box the image's side does not cut (extent_width)."""
+    if box.cx - 0.5 * box.w <= BORDER_PX:
+        return box.cx + 0.5 * box.w
+    if box.cx + 0.5 * box.w >= image_w - BORDER_PX:
+        return box.cx - 0.5 * box.w
+    return None
+
+
 def positions_to_objects(slots: list[tuple[float, float] | None], labels: list[str] | None = None,
-                         widths_px: list[float] | None = None, fx_px: float = 0.0) -> list[m.ObjectPosition]:
+                         widths_px: list[float] | None = None, fx_px: float = 0.0,
+                         edges_px: list[float | None] | None = None, cx_px: float = 0.0) -> list[m.ObjectPosition]:
     """Answered slots -> p_obj objects.  The robot protocol has no class (only a 0/1 valid flag), so the label of
     slot i is that of box i of the box frame the positions answer (`labels`), "object" when unknown; with that
     box's width (`widths_px`, pixels of the robot's image, focal length fx_px) the object's extent is estimated
     (object_extent), else radius 0 (unknown) and the position as the robot gave it; `cut` says the box's width
-    was 0 because the image's side cuts it (extent_width)."""
-    labels, widths_px = labels or [], widths_px or []
+    was 0 because the image's side cuts it (extent_width), and `edge_y` where that box's side inside the image
+    lies, at the point's depth (its column `edges_px`, principal point cx_px: y = −x (u − cx) / fx)."""
+    labels, widths_px, edges_px = labels or [], widths_px or [], edges_px or []
     out = []
     for i, p in enumerate(slots):
         if p is None:
             continue
         x, y, r = object_extent(p[0], p[1], widths_px[i], fx_px) if i < len(widths_px) else (p[0], p[1], 0.0)
         cut = i < len(widths_px) and widths_px[i] == 0.0           # extent_width: the image's side cuts it
+        u = edges_px[i] if cut and i < len(edges_px) else None
+        edge_y = -x * (u - cx_px) / fx_px if u is not None and fx_px > 0.0 and x > 0.0 else None
         out.append(m.ObjectPosition(x=x, y=y, radius=r, label=labels[i] if i < len(labels) else "object",
-                                    cut=cut))
+                                    cut=cut, edge_y=edge_y))
     return out
 
 
@@ -153,6 +186,7 @@ class LoomoGateway:
         self.ds = cfg.robot.image_downscale
         self.width, self.height = lp.image_size(self.ds)
         self.fx = lp.focal_length_px(self.ds)
+        self.cx = lp.principal_column_px(self.ds)
         # the configured operational limits (control's MPC keeps within them; the supervisor only ever lowers a
         # command), and only control's messages (the topic table's publisher and frame)
         cmds = topic("control_cmds")
@@ -174,15 +208,17 @@ class LoomoGateway:
         self._positions = lp.FrameValidator("positions (+3)", lp.decode_positions, self.log)
         self._positions_pred = lp.FrameValidator("positions (+4)", lp.decode_positions, self.log)
         self.counts = {"camera": 0, "x_imu": 0, "p_obj": 0, "bboxes_sent": 0, "cmds_sent": 0, "bboxes_refused": 0}
-        # (image stamp, box labels, extent widths, box widths [robot px] by slot, stamp of the newest camera frame
-        # when sent) of box frames sent and not yet answered (FIFO; cleared when either port reconnects): the
-        # answer's positions get the stamp, the labels and the extents of the boxes they come from, and the
-        # last stamp tells which depth image the robot looked them up in (depth_frame_mismatch)
+        # (image stamp, box labels, extent widths, box widths, box heights, cut boxes' inner edge columns [robot px]
+        # by slot, stamp of the newest camera frame when sent) of box frames sent and not yet answered (FIFO; cleared when either port
+        # reconnects): the answer's positions get the stamp, the labels and the extents of the boxes they come
+        # from, and the last stamp tells which depth image the robot looked them up in (depth_frame_mismatch)
         # the last element: an empty frame sent for want of bboxes (its answer is not published)
-        self._box_stamps: deque[tuple[float, list[str], list[float], list[float], float | None, bool]] = deque(maxlen=8)
+        self._box_stamps: deque[tuple[float, list[str], list[float], list[float], list[float], list[float | None],
+                                      float | None, bool]] = deque(maxlen=8)
         self._newest_image: float | None = None
         self._odom = PoseHistory(horizon=3.0, tolerance=0.25)      # x_imu poses, for depth_frame_mismatch
         self._mismatch_logged = -1e9
+        self._implausible_logged = -1e9
         self._box_lock = threading.Lock()
         self._degraded = False          # Prediction on and its t_obj stale (logged on each change)
         # the robot's cycle (module docstring): the newest image and whether its box exchange is answered, the
@@ -381,7 +417,7 @@ class LoomoGateway:
                 return
             self._image_waiting = None
             if self.clients[lp.PORT_BOXES].send(lp.encode_boxes([])):
-                self._box_stamps.append((t_image, [], [], [], self._newest_image, True))
+                self._box_stamps.append((t_image, [], [], [], [], [], self._newest_image, True))
                 self.counts["bboxes_filler"] = self.counts.get("bboxes_filler", 0) + 1
         if now - self._filler_logged >= 5.0:
             self._filler_logged = now
@@ -431,6 +467,7 @@ class LoomoGateway:
                 self.counts["bboxes_sent"] += 1
                 self._box_stamps.append((msg.image_stamp, [b.label for b in msg.boxes[:lp.N_SLOTS]],
                                          [extent_width(b, self.width) for b in boxes], [b.w for b in boxes],
+                                         [b.h for b in boxes], [inner_edge_px(b, self.width) for b in boxes],
                                          self._newest_image, False))
 
     # -- robot -> pipeline ------------------------------------------------------------------------------------
@@ -470,6 +507,23 @@ class LoomoGateway:
                               math.degrees(abs(wrap(pose_depth[2] - pose_image[2]))), self.counts["p_obj_mismatched"])
         return out
 
+    def _drop_implausible(self, slots, labels: list[str], box_h: list[float]):
+        """Person slots whose depth is further than their box's height allows (person_depth_implausible) -> None,
+        counted in counts["p_obj_implausible"] and logged at most once per LOG_EVERY."""
+        out, dropped = list(slots), 0
+        for i, p in enumerate(slots):
+            if (p is not None and i < len(labels) and labels[i] == "person" and i < len(box_h)
+                    and person_depth_implausible(p, box_h[i], self.fx)):
+                out[i], dropped = None, dropped + 1
+        if dropped:
+            self.counts["p_obj_implausible"] = self.counts.get("p_obj_implausible", 0) + dropped
+            now = self.clock.now()
+            if now - self._implausible_logged >= LOG_EVERY:
+                self._implausible_logged = now
+                self.log.info("p_obj: %d person slot(s) dropped: the depth lookup answered further than the box's "
+                              "height allows (%d so far)", dropped, self.counts["p_obj_implausible"])
+        return out
+
     def _on_state(self, frame: bytes) -> None:
         s = self._state(frame)
         if s is None:
@@ -486,11 +540,13 @@ class LoomoGateway:
         if slots is None:
             return
         with self._box_lock:
-            stamp, labels, widths, box_w, depth_stamp, filler = (self._box_stamps.popleft() if self._box_stamps
-                                                                 else (self.clock.now(), [], [], [], None, False))
+            stamp, labels, widths, box_w, box_h, edges, depth_stamp, filler = (
+                self._box_stamps.popleft() if self._box_stamps
+                else (self.clock.now(), [], [], [], [], [], None, False))
         if not filler:
             slots = self._drop_mismatched(slots, stamp, depth_stamp, box_w)
-            objects = positions_to_objects(slots, labels, widths, self.fx)
+            slots = self._drop_implausible(slots, labels, box_h)
+            objects = positions_to_objects(slots, labels, widths, self.fx, edges, self.cx)
             self._pub_p_obj.publish(stamp=stamp, objects=objects)
             self._detections = (stamp, objects)
             self.counts["p_obj"] += 1

@@ -473,6 +473,42 @@ def test_a_walker_seen_by_boxes_cut_by_the_image_side_keeps_his_track_across_the
     assert o.y < 0.85
 
 
+def test_a_crosser_at_the_image_side_is_tracked_across_the_ray_from_his_visible_edge():
+    """person_crossing: a walker crossing at the edge of the view, his box cut by the image's side for 2 s while
+    he walks across the ray at 0.12 m/s.  Along the ray only, his track kept the cross-range velocity of his
+    first detections (here 0): 20° off his heading.  With p_obj's edge_y (the side of his box inside the image)
+    and his radius known from uncut boxes, his centre lies his radius beyond that edge: the track follows him
+    across the ray, within 0.1 m, and his cross-range velocity within 0.05 m/s (range only: 0.04 m/s off, here
+    0.017)."""
+    import numpy as np
+    rng = np.random.default_rng(5)
+    R = 0.33                                        # his radius as his uncut boxes give it
+
+    def run(with_edge):
+        mp = TrackingMapping(10.0, 0.5, 30.0, min_obs=3, forget_after_person=3.0)
+        for k in range(26):
+            t = 0.2 * k
+            x, y = 3.0 - 0.2 * t, -1.6 + 0.12 * max(0.0, t - 1.0)     # the ray's side is -y: the image's right
+            cut = t > 2.0
+            visible = 0.4 * R                       # the part inside the image, from his left edge
+            edge = y + R                            # his left edge (towards the image centre)
+            dy = 0.02 * rng.standard_normal()
+            d = m.ObjectPosition(x=x + 0.02 * rng.standard_normal(),
+                                 y=(edge - 0.5 * visible if cut else y) + dy, label="person",
+                                 radius=0.0 if cut else R, cut=cut,
+                                 edge_y=(edge + dy) if cut and with_edge else None)
+            objs = mp.update([d], (0.0, 0.0, 0.0), t)
+        (o,) = objs
+        return o, mp.velocity(o.id)
+
+    y_true = -1.6 + 0.12 * 4.0
+    o, (vx, vy) = run(True)
+    assert abs(o.y - y_true) < 0.1 and vy == pytest.approx(0.12, abs=0.05), (o, vx, vy)
+    err_edge = abs(vy - 0.12)
+    o, (vx, vy) = run(False)                         # the same boxes without their edge: range only
+    assert abs(vy - 0.12) > 0.03 and abs(vy - 0.12) > 2 * err_edge, (vy, err_edge)
+
+
 def test_person_track_is_exact_on_noise_free_constant_velocity():
     tr = PersonTrack(1.0, 2.0, 0.0, meas_std=0.05, accel_std=0.5, speed0_std=1.0)
     for k in range(1, 30):

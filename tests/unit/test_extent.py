@@ -126,6 +126,25 @@ def test_a_box_cut_by_the_image_side_gives_no_extent():
     assert extent_width(Box(310.0, 120.0, 20.0, 60.0, 1.0), 320) == 0.0       # touches x = 320
 
 
+def test_a_cut_box_gives_the_edge_of_the_body_it_shows():
+    """p_obj's edge_y: the base_link y, at the point's depth, of a cut box's side inside the image (the column
+    through the intrinsics, positive to the left); None for a box the image does not cut."""
+    from common.loomo import Box, principal_column_px
+    from services.loomo_gateway.gateway import inner_edge_px
+    fx, cx = focal_length_px(2), principal_column_px(2)
+    right = Box(300.0, 120.0, 40.0, 200.0, 1.0)       # touches x = 320: the body goes on to the right
+    left = Box(12.0, 120.0, 24.0, 200.0, 1.0)         # touches x = 0
+    assert inner_edge_px(right, 320) == 280.0 and inner_edge_px(left, 320) == 24.0
+    assert inner_edge_px(Box(100.0, 120.0, 30.0, 60.0, 1.0), 320) is None
+    x = 2.0
+    y_centre = -x * (300.0 - cx) / fx
+    objs = positions_to_objects([(x, y_centre), (x, 1.0)], ["person", "person"], [0.0, 30.0], fx,
+                                [inner_edge_px(right, 320), None], cx)
+    assert objs[0].cut and objs[0].edge_y == pytest.approx(-x * (280.0 - cx) / fx)
+    assert objs[0].edge_y > objs[0].y                 # the edge is towards the image centre of the visible part
+    assert not objs[1].cut and objs[1].edge_y is None
+
+
 def test_a_detection_without_extent_does_not_drag_a_known_object():
     """A box cut by the image side gives radius 0 and the bearing of the visible part only: it confirms the
     object but does not move it (a person, who walks, is still moved)."""

@@ -6,7 +6,8 @@ import pytest
 from common import loomo as lp
 from common import messages as m
 from services.loomo_gateway.command_gate import CommandGate
-from services.loomo_gateway.gateway import bboxes_to_boxes, depth_frame_mismatch, positions_to_objects
+from services.loomo_gateway.gateway import (bboxes_to_boxes, depth_frame_mismatch, person_depth_implausible,
+                                            positions_to_objects)
 
 
 def hdr(valid=True, stamp=1.0):
@@ -85,6 +86,24 @@ def test_bboxes_rescaled_to_robot_image_and_capped():
 def test_positions_to_objects_keeps_non_empty_slots():
     objs = positions_to_objects([(1.0, 0.0), None, (0.0, 0.5), None, None])
     assert [(o.x, o.y, o.label) for o in objs] == [(1.0, 0.0, "object"), (0.0, 0.5, "object")]
+
+
+def test_a_person_answered_further_than_his_box_height_allows_is_dropped():
+    """two_persons: a crosser 1 m away, his box 217 px tall in the 320 x 240 image, was answered at 2.5 m (the
+    lookup missed him while the robot turned) and taken for a walker further out.  No person is over 2.1 m:
+    a box h px tall is at most 2.1 fy / h away (times the slack for regressed box edges)."""
+    fy = lp.focal_length_px(2)                       # the 320 x 240 image: about 180 px
+    h_1m = 1.7 * fy / 1.0                            # a 1.7-m person at 1 m, cut by the image (240 px): still tall
+    assert person_depth_implausible((2.5, -1.7), 217.0, fy)
+    assert not person_depth_implausible((1.0, -0.3), 217.0, fy)
+    # a whole person at 1-6 m, 1.5-2.0 m tall, answered at his depth +10 %: kept
+    for x in (1.0, 2.0, 4.0, 6.0):
+        for height in (1.5, 1.7, 2.0):
+            assert not person_depth_implausible((1.1 * x, 0.0), height * fy / x, fy), (x, height)
+    # where the image cuts his box (only its visible part), the bound holds all the more
+    assert not person_depth_implausible((1.0, 0.0), min(h_1m, 240.0), fy)
+    # no height: no evidence, kept
+    assert not person_depth_implausible((9.0, 0.0), 0.0, fy)
 
 
 def test_depth_frame_mismatch_drops_a_slot_the_turn_moved_off_its_box():
