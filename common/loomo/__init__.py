@@ -15,4 +15,4 @@ __all__ = ["BOXES", "CMD", "DECODERS", "N_SLOTS", "PORT_BOXES", "PORT_CMD", "POR
            "PORT_POS_PRED", "PORT_STATE", "PORTS", "POSITIONS", "STATE", "Box", "FrameReader", "FrameValidator",
            "OdomState", "PortSpec", "ProtocolError", "decode_boxes", "decode_cmd", "decode_image",
            "decode_positions", "decode_state", "encode_boxes", "encode_cmd", "encode_image", "encode_positions",
-           "encode_state", "focal_length_px", "image_size", "ProtocolClient", "ProtocolServer", "StatePlausibility"]
+           "encode_state", "focal_length_px", "image_size", "principal_column_px", "ProtocolClient", "ProtocolServer", "StatePlausibility"]
