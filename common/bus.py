@@ -130,9 +130,10 @@ class TypedPublisher(Generic[M]):
         tool waits on it rather than for a fixed time, which a loaded machine outlasts."""
         return bool(self._pub.matching_status.matching)
 
-    def header(self, stamp: float | None = None, valid: bool = True) -> m.Header:
+    def header(self, stamp: float | None = None, valid: bool = True,
+               inputs: dict[str, float] | None = None) -> m.Header:
         return m.Header(stamp=self._bus.clock.now() if stamp is None else stamp, seq=self.seq,
-                        source=self._bus.source, frame=self.topic.frame, valid=valid)
+                        source=self._bus.source, frame=self.topic.frame, valid=valid, inputs=inputs or {})
 
     def put(self, msg: M) -> None:
         if not isinstance(msg, self.topic.model):
@@ -140,9 +141,10 @@ class TypedPublisher(Generic[M]):
         self._pub.put(m.encode(msg))
         self.seq += 1
 
-    def publish(self, stamp: float | None = None, valid: bool = True, **fields) -> M:
-        """Build the message with a fresh header and put it."""
-        msg = self.topic.model(header=self.header(stamp, valid), **fields)
+    def publish(self, stamp: float | None = None, valid: bool = True, inputs: dict[str, float] | None = None,
+                **fields) -> M:
+        """Build the message with a fresh header and put it; `inputs`: its provenance (header.inputs)."""
+        msg = self.topic.model(header=self.header(stamp, valid, inputs), **fields)
         self.put(msg)
         return msg
 

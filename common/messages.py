@@ -2,7 +2,8 @@
 
 Schema rules (see docs/wire-format.md):
 * SI units: metres, seconds, radians, m/s, rad/s.  Angles are wrapped to (-pi, pi].
-* Every message carries one envelope, `header`: stamp (s, pipeline clock), seq, source, frame, valid.
+* Every message carries one envelope, `header`: stamp (s, pipeline clock), seq, source, frame, valid, and
+  inputs (Table 1 name -> header.stamp of each input the message was computed from: provenance).
 * Evolve by adding optional fields with defaults; never reuse, rename or retype a field.
   Decoders ignore fields they do not know, so an old consumer keeps working with a newer producer.
 * Wire format: a msgpack map of the model's fields (nested maps / arrays), image pixels as msgpack bin.
@@ -40,6 +41,8 @@ MAX_REASON_LEN = 160              # a safety decision's reason, one log line
 MAX_LABEL_LEN = 32               # class names ("object", "person") are short
 MAX_SOURCE_LEN = 64              # a publisher's name (a service name, with a host or an instance suffix)
 MAX_SOLVER_STATUS_LEN = 64       # a solver's return status, or a short error text
+MAX_INPUTS = 8                   # header.inputs: a message is computed from at most a handful of keys
+MAX_KEY_NAME_LEN = 32            # a Table 1 name ("control_cmds")
 
 
 class DecodeError(ValueError):
@@ -58,6 +61,12 @@ class Header(_Model):
     source: str = Field(max_length=MAX_SOURCE_LEN)
     frame: Frame
     valid: bool = True            # False: the producer knows this content is unusable (e.g. stale input)
+    # Added by issue 15 (provenance): Table 1 name -> header.stamp of the message of that key this one was
+    # computed from (the newest the producer used); empty for messages from the robot (camera, x_imu) and for
+    # producers that have not filled it in.  `pillars trace` follows these links from control_cmds back to
+    # the camera frame and the x_imu sample they answer.
+    inputs: dict[Annotated[str, Field(max_length=MAX_KEY_NAME_LEN)], NonNeg] = Field(default_factory=dict,
+                                                                                    max_length=MAX_INPUTS)
 
 
 class Message(_Model):

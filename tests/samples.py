@@ -4,7 +4,7 @@ from common.topics import TOPICS
 
 
 def header(frame: str, stamp: float = 100.0, seq: int = 3) -> m.Header:
-    return m.Header(stamp=stamp, seq=seq, source="test", frame=frame)
+    return m.Header(stamp=stamp, seq=seq, source="test", frame=frame, inputs={"x_v": stamp - 0.05})
 
 
 def sample(name: str) -> m.Message:
@@ -16,7 +16,8 @@ def sample(name: str) -> m.Message:
         return m.BBoxes(header=h, image_width=320, image_height=240, image_stamp=99.9,
                         boxes=[m.BBox(cx=100, cy=120, w=20, h=40, score=0.9)])
     if name == "p_obj":
-        return m.PObj(header=h, objects=[m.ObjectPosition(x=1.5, y=-0.2), m.ObjectPosition(x=2.0, y=0.0)])
+        return m.PObj(header=h, objects=[m.ObjectPosition(x=1.5, y=-0.2),
+                                         m.ObjectPosition(x=2.0, y=-1.7, label="person", cut=True, edge_y=-1.5)])
     if name == "x_imu":
         return m.XImu(header=h, x=2.0, y=-1.5, theta=0.6, v=0.25, w=0.01)
     if name == "x_v":

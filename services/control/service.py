@@ -38,7 +38,9 @@ def run(ctx: ServiceContext) -> None:
         if out.status != last_status:
             ctx.log.info("control: %s (path age %.2fs, x_v age %.2fs)", out.status, path_age, x_v_age)
             last_status = out.status
-        pub.publish(stamp=now, **out.fields())
+        # provenance (header.inputs): the path and the x_v this command was computed from
+        used = {k: float(msg.header.stamp) for k, msg in (("path", path), ("x_v", x_v)) if msg is not None}
+        pub.publish(stamp=now, inputs=used, **out.fields())
     # leaving: one explicit stop
     try:
         pub.publish(**ControlOutput(0.0, 0.0, "stop_no_path", "shutdown").fields())

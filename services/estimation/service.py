@@ -79,7 +79,7 @@ def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
                                 len(objects), MAX_MAP_OBJECTS)
             objects = sorted(objects, key=lambda o: o.last_seen, reverse=True)[:MAX_MAP_OBJECTS]
             objects.sort(key=lambda o: o.id)
-        pub.publish(objects=objects, p_obj_stamp=taken)
+        pub.publish(objects=objects, p_obj_stamp=taken, inputs={"p_obj": taken} if taken >= 0.0 else None)
 
 
 def restore_world_frame(estimator, path, now: float, log) -> bool:
@@ -169,7 +169,8 @@ def run(ctx: ServiceContext) -> None:
             if not valid and warn("stale"):
                 ctx.log.warning("estimation: newest x_imu is %.2fs old (> state_timeout %.2fs): x_v invalid",
                                 age, cfg.state_timeout)
-            pub.publish(stamp=s.stamp, valid=valid, x=s.x, y=s.y, theta=s.theta, v=s.v, w=s.w)
+            pub.publish(stamp=s.stamp, valid=valid, inputs={"x_imu": s.stamp}, x=s.x, y=s.y, theta=s.theta, v=s.v,
+                        w=s.w)
     finally:
         ctx.stop.set()
         if mapper is not None:

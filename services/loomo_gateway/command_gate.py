@@ -86,6 +86,11 @@ class CommandGate:
         if self._hold_before == math.inf:
             self._hold_before = now
 
+    @property
+    def stamp(self) -> float | None:
+        """header.stamp of the newest accepted command (None: none yet)."""
+        return None if self._received is None else self._stamp
+
     def fresh(self, now: float) -> bool:
         return (self._received is not None and now - self._received <= self.deadline
                 and self._stamp >= self._hold_before)

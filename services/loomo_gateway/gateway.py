@@ -35,6 +35,7 @@ import logging
 import math
 import threading
 from collections import deque
+from dataclasses import dataclass, field
 from types import SimpleNamespace
 
 from common import loomo as lp
@@ -179,6 +180,22 @@ def positions_to_objects(slots: list[tuple[float, float] | None], labels: list[s
     return out
 
 
+@dataclass
+class SentBoxes:
+    """A box frame sent to the robot and not yet answered: its positions get the image's stamp (the boxes'
+    camera frame), the boxes' labels and extent widths, and depth_stamp (the newest camera frame when sent)
+    tells which depth image the robot looked them up in (depth_frame_mismatch).  Lists by slot, robot px."""
+    image_stamp: float
+    labels: list[str] = field(default_factory=list)
+    widths: list[float] = field(default_factory=list)            # extent widths (0: cut by the image's side)
+    box_w: list[float] = field(default_factory=list)
+    box_h: list[float] = field(default_factory=list)
+    edges: list[float | None] = field(default_factory=list)      # cut boxes' inner edge columns (inner_edge_px)
+    depth_stamp: float | None = None
+    filler: bool = False               # an empty frame sent for want of bboxes (its answer is not published)
+    bboxes_stamp: float | None = None  # header.stamp of the bboxes message (provenance)
+
+
 class LoomoGateway:
     def __init__(self, cfg, host: str, bus, clock: Clock, log: logging.Logger | None = None):
         self.cfg, self.host, self.bus, self.clock = cfg, host, bus, clock
@@ -208,13 +225,9 @@ class LoomoGateway:
         self._positions = lp.FrameValidator("positions (+3)", lp.decode_positions, self.log)
         self._positions_pred = lp.FrameValidator("positions (+4)", lp.decode_positions, self.log)
         self.counts = {"camera": 0, "x_imu": 0, "p_obj": 0, "bboxes_sent": 0, "cmds_sent": 0, "bboxes_refused": 0}
-        # (image stamp, box labels, extent widths, box widths, box heights, cut boxes' inner edge columns [robot px]
-        # by slot, stamp of the newest camera frame when sent) of box frames sent and not yet answered (FIFO; cleared when either port
-        # reconnects): the answer's positions get the stamp, the labels and the extents of the boxes they come
-        # from, and the last stamp tells which depth image the robot looked them up in (depth_frame_mismatch)
-        # the last element: an empty frame sent for want of bboxes (its answer is not published)
-        self._box_stamps: deque[tuple[float, list[str], list[float], list[float], list[float], list[float | None],
-                                      float | None, bool]] = deque(maxlen=8)
+        # box frames sent and not yet answered (FIFO; cleared when either port reconnects): the answer's
+        # positions get their stamp, labels and extents (SentBoxes)
+        self._box_stamps: deque[SentBoxes] = deque(maxlen=8)
         self._newest_image: float | None = None
         self._odom = PoseHistory(horizon=3.0, tolerance=0.25)      # x_imu poses, for depth_frame_mismatch
         self._mismatch_logged = -1e9
@@ -360,8 +373,13 @@ class LoomoGateway:
             self.log.log(lvl, "safety: %s (v %.2f -> %.2f, w %.2f -> %.2f)%s", d.action, d.cmd_v, d.v, d.cmd_w,
                          d.w, f": {d.reason}" if d.reason else "")
             self._safety_last = (d.action, now)
-        self._pub_safety.publish(stamp=now, action=d.action, v=d.v, w=d.w, cmd_v=d.cmd_v, cmd_w=d.cmd_w,
-                                 clearance=d.clearance if math.isfinite(d.clearance) else None,
+        # provenance (header.inputs): the command it judged (if it was fresh) and the inputs it judged it on
+        used = {k: float(msg.header.stamp) for k, msg in ((static_name, static), ("t_obj", t_obj), ("x_v", x_v))
+                if msg is not None}
+        if self.gate.fresh(now):
+            used["control_cmds"] = self.gate.stamp
+        self._pub_safety.publish(stamp=now, inputs=used, action=d.action, v=d.v, w=d.w, cmd_v=d.cmd_v,
+                                 cmd_w=d.cmd_w, clearance=d.clearance if math.isfinite(d.clearance) else None,
                                  object_id=d.object_id, stop_distance=d.stop_distance, reason=d.reason[:160],
                                  held=d.held)
         return d
@@ -417,7 +435,7 @@ class LoomoGateway:
                 return
             self._image_waiting = None
             if self.clients[lp.PORT_BOXES].send(lp.encode_boxes([])):
-                self._box_stamps.append((t_image, [], [], [], [], [], self._newest_image, True))
+                self._box_stamps.append(SentBoxes(t_image, depth_stamp=self._newest_image, filler=True))
                 self.counts["bboxes_filler"] = self.counts.get("bboxes_filler", 0) + 1
         if now - self._filler_logged >= 5.0:
             self._filler_logged = now
@@ -465,10 +483,11 @@ class LoomoGateway:
             if self.clients[lp.PORT_BOXES].send(frame):
                 self._image_waiting = None
                 self.counts["bboxes_sent"] += 1
-                self._box_stamps.append((msg.image_stamp, [b.label for b in msg.boxes[:lp.N_SLOTS]],
-                                         [extent_width(b, self.width) for b in boxes], [b.w for b in boxes],
-                                         [b.h for b in boxes], [inner_edge_px(b, self.width) for b in boxes],
-                                         self._newest_image, False))
+                self._box_stamps.append(SentBoxes(
+                    msg.image_stamp, [b.label for b in msg.boxes[:lp.N_SLOTS]],
+                    [extent_width(b, self.width) for b in boxes], [b.w for b in boxes], [b.h for b in boxes],
+                    [inner_edge_px(b, self.width) for b in boxes], self._newest_image,
+                    bboxes_stamp=msg.header.stamp))
 
     # -- robot -> pipeline ------------------------------------------------------------------------------------
     def _on_image(self, frame: bytes) -> None:
@@ -540,14 +559,15 @@ class LoomoGateway:
         if slots is None:
             return
         with self._box_lock:
-            stamp, labels, widths, box_w, box_h, edges, depth_stamp, filler = (
-                self._box_stamps.popleft() if self._box_stamps
-                else (self.clock.now(), [], [], [], [], [], None, False))
-        if not filler:
-            slots = self._drop_mismatched(slots, stamp, depth_stamp, box_w)
-            slots = self._drop_implausible(slots, labels, box_h)
-            objects = positions_to_objects(slots, labels, widths, self.fx, edges, self.cx)
-            self._pub_p_obj.publish(stamp=stamp, objects=objects)
+            sent = self._box_stamps.popleft() if self._box_stamps else SentBoxes(self.clock.now())
+        stamp = sent.image_stamp
+        if not sent.filler:
+            slots = self._drop_mismatched(slots, stamp, sent.depth_stamp, sent.box_w)
+            slots = self._drop_implausible(slots, sent.labels, sent.box_h)
+            objects = positions_to_objects(slots, sent.labels, sent.widths, self.fx, sent.edges, self.cx)
+            # provenance (header.inputs): the box frame and the camera frame the positions answer
+            used = {"camera": stamp} | ({} if sent.bboxes_stamp is None else {"bboxes": sent.bboxes_stamp})
+            self._pub_p_obj.publish(stamp=stamp, objects=objects, inputs=used)
             self._detections = (stamp, objects)
             self.counts["p_obj"] += 1
         now = self.clock.now()

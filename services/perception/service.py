@@ -47,7 +47,8 @@ def run(ctx: ServiceContext) -> None:
         n_frames += 1
         if n_frames % 100 == 0:
             ctx.log.info("perception: %d frames, %.2f ms per frame", n_frames, 1e3 * busy / n_frames)
-        pub.publish(image_width=msg.width, image_height=msg.height, image_stamp=msg.header.stamp,
+        pub.publish(inputs={"camera": msg.header.stamp},
+                    image_width=msg.width, image_height=msg.height, image_stamp=msg.header.stamp,
                     boxes=[BBox(cx=d.cx, cy=d.cy, w=d.w, h=d.h, score=d.score, label=d.label)
                            for d in detections])
 

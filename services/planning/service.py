@@ -86,6 +86,17 @@ class ObstacleInputs:
         return merge_obstacles(static, moving)
 
 
+PROVENANCE_KEYS = {"map_stamp": "map_obj", "t_obj_stamp": "t_obj", "p_obj_stamp": "p_obj"}
+
+
+def provenance(x_v, used: dict[str, float]) -> dict[str, float]:
+    """header.inputs of a path: the x_v it started from and the obstacle inputs it avoided (path's *_stamp
+    fields, -1 = none, left out)."""
+    out = {"x_v": float(x_v.header.stamp)}
+    out.update({PROVENANCE_KEYS[k]: v for k, v in used.items() if k in PROVENANCE_KEYS and v >= 0.0})
+    return out
+
+
 def run(ctx: ServiceContext) -> None:
     cfg = ctx.cfg
     pc = cfg.planning
@@ -114,7 +125,8 @@ def run(ctx: ServiceContext) -> None:
             try:
                 out = planner.update(x_v, inputs.obstacles(now), now)
                 status = out.status
-                pub.publish(stamp=now, state_stamp=x_v.header.stamp, **inputs.used, **out.path_fields())
+                pub.publish(stamp=now, state_stamp=x_v.header.stamp, **inputs.used, **out.path_fields(),
+                            inputs=provenance(x_v, inputs.used))
             except Exception:     # never leave control with an old path silently
                 ctx.log.exception("planning: update failed; publishing no_path")
                 status = "no_path"

@@ -55,12 +55,14 @@ def run(ctx: ServiceContext) -> None:
         ctx.log.info("prediction: algo %s from p_obj + x_v (mapping off), horizon %.2fs, n_pred %d, n_past %d",
                      cfg.algo, cfg.horizon, cfg.n_pred, cfg.n_past)
 
+    used: dict[str, float] = {}       # provenance (header.inputs): the newest input taken in
     while rate.sleep(ctx.stop):
         now = ctx.clock.now()
         if mcfg.active:
             msg = map_obj.get()
             if msg is not None:
                 predictor.observe(map_observations(msg))
+                used = {"map_obj": msg.header.stamp}
         else:
             while queue:
                 msg = queue[0]
@@ -76,12 +78,13 @@ def run(ctx: ServiceContext) -> None:
                     warn("pose", "prediction: no valid x_v near p_obj time %.3f; detections dropped", t)
                     continue
                 predictor.observe(tracker.update(msg.objects, pose, t))
+                used = {"p_obj": t}
         trajectories = predictor.predict(now)
         if len(trajectories) > MAX_TRAJECTORIES:
             warn("size", "prediction: %d trajectories, publishing the first %d", len(trajectories),
                  MAX_TRAJECTORIES)
             trajectories = trajectories[:MAX_TRAJECTORIES]
-        pub.publish(stamp=now, trajectories=trajectories)
+        pub.publish(stamp=now, trajectories=trajectories, inputs=used)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -96,6 +96,11 @@ def field_strategy(name: str, annotation, metadata, wide: bool, now: float, max_
         (item,) = typing.get_args(annotation)
         lo, hi = b.get("min_size", 0), min(b.get("max_size", max_list), max(max_list, b.get("min_size", 0)))
         return st.lists(field_strategy(name, item, [], wide, now, max_list), min_size=lo, max_size=hi)
+    if origin is dict:
+        # header.inputs: Table 1 names -> stamps (time-like floats, as any stamp)
+        k, v = typing.get_args(annotation)
+        return st.dictionaries(st.sampled_from(sorted(TOPICS)), field_strategy("stamp", v, [], wide, now, max_list),
+                               max_size=min(b.get("max_size", max_list), max_list))
     if origin is tuple:
         return st.tuples(*(field_strategy(name, a, [], wide, now, max_list) for a in typing.get_args(annotation)))
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):

@@ -84,7 +84,7 @@ def _mutations(name):
     good = sample(name).model_dump()
     for path, v in _leaves(good):
         bad = "not a number" if isinstance(v, (int, float)) and not isinstance(v, bool) else 12345
-        if isinstance(v, bool):
+        if isinstance(v, bool) or v is None:         # (an optional field's null: a list is no scalar)
             bad = [True]
         d = copy.deepcopy(good)
         _set(d, path, bad)

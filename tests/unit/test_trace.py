@@ -1,0 +1,59 @@
+"""pillars trace's Tracer on hand-made provenance: stage and end-to-end latencies, one reaction per root."""
+import pytest
+
+from pillars.tools.trace import Tracer
+
+
+def feed(tr: Tracer, events):
+    for key, arrival, stamp, inputs in events:
+        tr.add(key, arrival, stamp, inputs)
+
+
+def pipeline_events(t_cam: float, path_at: float):
+    """One camera frame through perception, the gateway, the map, planning (at path_at) and control."""
+    return [
+        ("bboxes", t_cam + 0.05, t_cam + 0.05, {"camera": t_cam}),
+        ("p_obj", t_cam + 0.10, t_cam, {"camera": t_cam, "bboxes": t_cam + 0.05}),   # p_obj: the image's stamp
+        ("map_obj", t_cam + 0.20, t_cam + 0.20, {"p_obj": t_cam}),
+        ("x_imu", path_at - 0.049, path_at - 0.05, {}),
+        ("x_v", path_at - 0.04, path_at - 0.05, {"x_imu": path_at - 0.05}),
+        ("path", path_at, path_at, {"map_obj": t_cam + 0.20, "x_v": path_at - 0.05}),
+        ("control_cmds", path_at + 0.1, path_at + 0.1, {"path": path_at, "x_v": path_at - 0.05}),
+        ("control_cmds", path_at + 0.35, path_at + 0.35, {"path": path_at, "x_v": path_at - 0.05}),
+    ]
+
+
+def test_each_camera_frame_is_traced_once_through_its_first_command():
+    tr = Tracer()
+    feed(tr, pipeline_events(1.0, 1.9))
+    (cam,) = [r for r in tr.report() if r["name"] == "camera -> control_cmds"]
+    assert cam["n"] == 1
+    assert cam["end_to_end"]["p50"] == pytest.approx(1.0)          # 1.0 -> 2.0: the first command, not 2.25
+    stages = [(s["stage"], round(s["p50"], 3)) for s in cam["stages"]]
+    assert stages == [("camera -> bboxes", 0.05), ("bboxes -> p_obj", 0.05), ("p_obj -> map_obj", 0.1),
+                      ("map_obj -> path", 0.7), ("path -> control_cmds", 0.1)]
+    (imu,) = [r for r in tr.report() if r["name"] == "x_imu -> control_cmds"]
+    assert imu["n"] == 1 and imu["end_to_end"]["p50"] == pytest.approx(0.149)
+
+
+def test_percentiles_over_frames_and_a_broken_link_is_not_traced():
+    tr = Tracer()
+    for k in range(10):
+        feed(tr, pipeline_events(10.0 + k, 10.0 + k + 0.3 + 0.05 * k))
+    (cam,) = [r for r in tr.report() if r["name"] == "camera -> control_cmds"]
+    assert cam["n"] == 10
+    assert cam["end_to_end"]["max"] == pytest.approx(0.4 + 0.45)
+    assert cam["end_to_end"]["p50"] == pytest.approx(0.4 + 0.225)
+    # a path that names a map_obj never seen: that frame does not reach a command
+    tr2 = Tracer()
+    ev = pipeline_events(1.0, 1.9)
+    ev[5] = ("path", 1.9, 1.9, {"map_obj": 0.5, "x_v": 1.85})
+    feed(tr2, ev)
+    assert [r["name"] for r in tr2.report()] == ["x_imu -> control_cmds"]
+
+
+def test_live_window_forgets_old_messages():
+    tr = Tracer(window=2.0)
+    feed(tr, pipeline_events(1.0, 1.9))
+    tr.add("x_imu", 10.0, 10.0, {})
+    assert 1.05 not in tr.seen["bboxes"] and 10.0 in tr.seen["x_imu"]
