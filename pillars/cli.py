@@ -11,7 +11,7 @@ from pillars.study.perception import commands as perception_commands
 from pillars.study.prediction import commands as prediction_commands
 from pillars.system import access, record
 from pillars.system.launcher import RESTART_POLICIES
-from pillars.tools import replay, topics, trace
+from pillars.tools import replay, topics, trace, view
 
 
 def _cmd_up(a) -> int:
@@ -144,7 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     # Further commands live beside the code they drive; each module has register(subparsers).  Plain imports:
     # a broken or missing module is an error here, never a command that silently vanishes.
-    for module in (bench, record, replay, topics, trace, experiment, access):
+    for module in (bench, record, replay, topics, trace, view, experiment, access):
         module.register(sub)
     # learned models: `pillars train NAME`, `pillars eval NAME` (perception, prediction)
     s = sub.add_parser("train", help="train a learned model reproducibly (weights + provenance)")
