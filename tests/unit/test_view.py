@@ -6,16 +6,14 @@ import json
 import struct
 import time
 
+import foxglove
 import pytest
+import websockets.sync.client as websockets_sync
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-foxglove = pytest.importorskip("foxglove")
-websockets_sync = pytest.importorskip("websockets.sync.client")
-
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: E402
-
-from common.topics import TOPICS  # noqa: E402
-from pillars.tools.view import CHANNELS, FoxgloveBridge  # noqa: E402
-from tests.samples import sample  # noqa: E402
+from common.topics import TOPICS
+from pillars.tools.view import CHANNELS, FoxgloveBridge
+from tests.samples import sample
 
 SUBPROTOCOL = "foxglove.sdk.v1"          # foxglove-sdk 0.30 (the ws-protocol spec's v1 under its new name)
 
