@@ -2,7 +2,8 @@
 
 The files under schemas/ are committed; tests/contract/test_schemas.py fails when they are out of date
 (regenerate with `pillars schema --write`).  On the wire the payload is msgpack: JSON Schema "string" with
-format "binary" is a msgpack bin, "number" a float64, "integer" an int.
+contentMediaType "application/octet-stream" is a msgpack bin, "number" a float64, "integer" an int.  Only
+2020-12 keywords: the topic table entry is JSON text in `$comment` (table_entry).
 """
 from __future__ import annotations
 
@@ -19,13 +20,34 @@ def topic_schema(name: str, namespace: str = "loomo") -> dict:
     schema = t.model.model_json_schema()
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     schema["$id"] = f"pillars/{name}.json"
-    schema["x-pillars"] = {
+    # the topic table entry, as JSON text in the standard $comment: a vendor keyword ("x-pillars" before) made
+    # strict validators (ajv's strict mode) reject every schema
+    schema["$comment"] = json.dumps({
         "topic": name, "table1": t.n, "key": t.key(namespace).replace(namespace, "<namespace>", 1),
         "description": t.description, "frame": t.frame, "publisher": t.publisher,
         "subscribers": list(t.subscribers), "nominal_hz": round(t.nominal_hz, 3), "rate_param": t.rate_param,
         "encoding": "msgpack map (see docs/wire-format.md)",
-    }
-    return schema
+    }, sort_keys=True)
+    return _standard(schema)
+
+
+def _standard(node):
+    """Pydantic's `format: binary` (not a 2020-12 format) -> contentMediaType application/octet-stream, the
+    standard annotation of a byte string (a msgpack bin on the wire)."""
+    if isinstance(node, dict):
+        out = {k: _standard(v) for k, v in node.items()}
+        if out.get("format") == "binary":
+            del out["format"]
+            out["contentMediaType"] = "application/octet-stream"
+        return out
+    if isinstance(node, list):
+        return [_standard(v) for v in node]
+    return node
+
+
+def table_entry(schema: dict) -> dict:
+    """The topic table entry a schema carries ($comment)."""
+    return json.loads(schema["$comment"])
 
 
 def render_all() -> dict[str, str]:

@@ -4,9 +4,10 @@ File layout (MCAP, https://mcap.dev; Foxglove and the `mcap` tools open it):
 * one channel per key, topic = the Zenoh key (`<namespace>/<name>`), message encoding "msgpack": each
   message's data is the payload exactly as it was on the wire;
 * each channel's schema is the key's JSON Schema (common.schema.topic_schema, schema encoding "jsonschema");
-* log_time = pipeline time (common.clock) when the recorder received the message, publish_time = the
-  message's header.stamp, sequence = header.seq; all in nanoseconds.  With a scaled clock (`pillars run
-  --rate k`) pipeline time starts near 0: wall time = clock.epoch + t / clock.rate (metadata "pillars.clock");
+* log_time = when the recorder received the message, publish_time = the message's header.stamp, sequence =
+  header.seq; times in nanoseconds of wall time (metadata "pillars.recording" log_time "wall"): wall =
+  clock.epoch + t / clock.rate for pipeline time t (metadata "pillars.clock"), so that viewers show when the
+  run happened; `read_recording` gives pipeline seconds back (FileTimes; older files stored pipeline time);
 * metadata "pillars.config" {"yaml": the pipeline configuration}, "pillars.clock" {rate, epoch, mode},
   "pillars.recording" {namespace, keys, started (wall time)}; the configuration also as attachment
   "pillars.config.yaml", so the recording says how it was produced.
@@ -55,6 +56,29 @@ DIAGNOSTICS = "diagnostics"            # channel metadata "kind" of the @stats c
 
 def ns(t: float) -> int:
     return max(0, int(round(t * 1e9)))
+
+
+@dataclass(frozen=True)
+class FileTimes:
+    """Pipeline seconds <-> the file's nanoseconds.  A recording with metadata pillars.recording log_time "wall"
+    stores wall time (epoch + t / rate, so that viewers show when the run happened, not 1970); older ones the
+    pipeline time itself."""
+    wall: bool = False
+    rate: float = 1.0
+    epoch_ns: int = 0
+
+    @classmethod
+    def of(cls, metadata: dict) -> "FileTimes":
+        if metadata.get(RECORDING_METADATA, {}).get("log_time") != "wall":
+            return cls()
+        clock = metadata.get(CLOCK_METADATA, {})
+        return cls(True, float(clock.get("rate", "1.0")), int(round(float(clock.get("epoch", "0.0")) * 1e9)))
+
+    def to_ns(self, t: float) -> int:
+        return self.epoch_ns + ns(t / self.rate) if self.wall else ns(t)
+
+    def from_ns(self, n: int) -> float:
+        return (n - self.epoch_ns) / 1e9 * self.rate if self.wall else n / 1e9
 
 
 class _DirectFile:
@@ -116,7 +140,8 @@ class Recorder:
         self._w.add_metadata(CLOCK_METADATA, {"rate": repr(cr.rate), "epoch": repr(getattr(cr, "epoch", 0.0)),
                                               "mode": cr.mode})
         self._w.add_metadata(RECORDING_METADATA, {"namespace": namespace, "keys": ",".join(self.names),
-                                                  "started": repr(time.time())})
+                                                  "started": repr(time.time()), "log_time": "wall"})
+        self._times = FileTimes(True, float(cr.rate), int(round(float(getattr(cr, "epoch", 0.0)) * 1e9)))
         if config_yaml:
             self._w.add_metadata(CONFIG_METADATA, {"yaml": config_yaml})
             now = time.time_ns()
@@ -169,12 +194,13 @@ class Recorder:
                 name, t, data = item
                 if name in self.counts:
                     stamp, seq = _stamp_seq(data)
-                    self._w.add_message(channel_id=self._channels[name], log_time=ns(t), data=data,
-                                        publish_time=ns(stamp if stamp is not None else t), sequence=seq)
+                    ft = self._times
+                    self._w.add_message(channel_id=self._channels[name], log_time=ft.to_ns(t), data=data,
+                                        publish_time=ft.to_ns(stamp if stamp is not None else t), sequence=seq)
                     self.counts[name] += 1
                 else:                                  # a diagnostics key (@stats/<process>)
-                    self._w.add_message(channel_id=self._stats_channel(name), log_time=ns(t), data=data,
-                                        publish_time=ns(t), sequence=0)
+                    self._w.add_message(channel_id=self._stats_channel(name), log_time=self._times.to_ns(t),
+                                        data=data, publish_time=self._times.to_ns(t), sequence=0)
                 self.bytes += len(data)
             if time.monotonic() - last_flush >= self.flush_every:
                 self._w.flush()                        # close the chunk: on disk from now on
@@ -294,7 +320,7 @@ def read_recording(path: str | Path) -> Recording:
                             pass
                         continue
                     name = ch.metadata.get("name") or ch.topic.rsplit("/", 1)[-1]
-                    messages.append(Recorded(name, ch.topic, rec.log_time / 1e9, rec.data))
+                    messages.append(Recorded(name, ch.topic, rec.log_time, rec.data))   # ns until the end
                 elif isinstance(rec, Metadata):
                     metadata[rec.name] = dict(rec.metadata)
                 elif isinstance(rec, Attachment):
@@ -306,6 +332,9 @@ def read_recording(path: str | Path) -> Recording:
                         path, type(e).__name__, e)
         except Exception as e:                  # e.g. a zstd error in a half-written chunk
             log.warning("%s: incomplete recording (%s: %s)", path, type(e).__name__, e)
+    ft = FileTimes.of(metadata)
+    for r in messages:
+        r.log_time = ft.from_ns(r.log_time)
     named = {}
     for ch in channels.values():
         if ch.metadata.get("kind") == DIAGNOSTICS:
@@ -411,10 +440,11 @@ def trim(src: str | Path, dst: str | Path, start: float | None = None, end: floa
     for aname, data in rec.attachments.items():
         now = time.time_ns()
         w.add_attachment(create_time=now, log_time=now, name=aname, media_type="application/yaml", data=data)
+    ft = FileTimes.of(rec.metadata)                  # the metadata are copied: the same convention
     for r in keep:
         stamp, seq = _stamp_seq(r.data)
-        w.add_message(channel_id=ids[r.name], log_time=ns(r.log_time), data=r.data,
-                      publish_time=ns(stamp if stamp is not None else r.log_time), sequence=seq)
+        w.add_message(channel_id=ids[r.name], log_time=ft.to_ns(r.log_time), data=r.data,
+                      publish_time=ft.to_ns(stamp if stamp is not None else r.log_time), sequence=seq)
     w.finish()
     f.close()
     return len(keep)

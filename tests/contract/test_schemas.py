@@ -18,9 +18,54 @@ def test_committed_schemas_up_to_date():
 @pytest.mark.parametrize("name", list(TOPICS))
 def test_schema_describes_key(name):
     s = json.loads((schema.SCHEMA_DIR / f"{name}.json").read_text())
-    assert s["x-pillars"]["key"] == f"<namespace>/{name}"
-    assert s["x-pillars"]["table1"] == TOPICS[name].n
+    assert schema.table_entry(s)["key"] == f"<namespace>/{name}"
+    assert schema.table_entry(s)["table1"] == TOPICS[name].n
     assert "header" in s["required"]
+
+
+# The JSON Schema 2020-12 vocabularies (core, applicator, unevaluated, validation, meta-data, format-annotation,
+# content): a strict validator (ajv's strict mode) rejects any other keyword
+KEYWORDS_2020_12 = {
+    "$schema", "$id", "$ref", "$anchor", "$dynamicRef", "$dynamicAnchor", "$vocabulary", "$comment", "$defs",
+    "prefixItems", "items", "contains", "additionalProperties", "properties", "patternProperties", "dependentSchemas",
+    "propertyNames", "if", "then", "else", "allOf", "anyOf", "oneOf", "not", "unevaluatedItems",
+    "unevaluatedProperties", "type", "const", "enum", "multipleOf", "maximum", "exclusiveMaximum", "minimum",
+    "exclusiveMinimum", "maxLength", "minLength", "pattern", "maxItems", "minItems", "uniqueItems", "maxContains",
+    "minContains", "maxProperties", "minProperties", "required", "dependentRequired", "title", "description",
+    "default", "deprecated", "readOnly", "writeOnly", "examples", "format", "contentEncoding", "contentMediaType",
+    "contentSchema"}
+FORMATS_2020_12 = {"date-time", "date", "time", "duration", "email", "idn-email", "hostname", "idn-hostname", "ipv4",
+                   "ipv6", "uri", "uri-reference", "iri", "iri-reference", "uuid", "uri-template", "json-pointer",
+                   "relative-json-pointer", "regex"}
+
+
+def _schema_nodes(node, where="#"):
+    """Every subschema of a schema (dicts in schema positions), with its location."""
+    if not isinstance(node, dict):
+        return
+    yield where, node
+    for k in ("properties", "patternProperties", "$defs", "dependentSchemas"):
+        for name, sub in node.get(k, {}).items():
+            yield from _schema_nodes(sub, f"{where}/{k}/{name}")
+    for k in ("items", "additionalProperties", "contains", "not", "if", "then", "else", "propertyNames",
+              "unevaluatedItems", "unevaluatedProperties", "contentSchema"):
+        if isinstance(node.get(k), dict):
+            yield from _schema_nodes(node[k], f"{where}/{k}")
+    for k in ("allOf", "anyOf", "oneOf", "prefixItems"):
+        for i, sub in enumerate(node.get(k, [])):
+            yield from _schema_nodes(sub, f"{where}/{k}/{i}")
+
+
+@pytest.mark.parametrize("name", list(TOPICS))
+def test_schemas_use_standard_keywords_only(name):
+    """Strict validators take the schemas: only 2020-12 keywords and formats, and the meta-schema holds."""
+    jsonschema = pytest.importorskip("jsonschema")
+    s = json.loads((schema.SCHEMA_DIR / f"{name}.json").read_text())
+    jsonschema.Draft202012Validator.check_schema(s)
+    for where, node in _schema_nodes(s):
+        unknown = set(node) - KEYWORDS_2020_12
+        assert not unknown, f"{name}: {where}: non-standard keyword(s) {sorted(unknown)}"
+        assert node.get("format", "uri") in FORMATS_2020_12, f"{name}: {where}: format {node['format']!r}"
 
 
 @pytest.mark.parametrize("name", list(TOPICS))

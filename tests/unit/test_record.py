@@ -56,6 +56,36 @@ def test_recording_round_trip(router_endpoint, tmp_path):
     assert n == 20 and read_recording(tmp_path / "t.mcap").counts() == {"x_v": 20}
 
 
+def test_a_scaled_clock_is_recorded_at_wall_times_and_read_back_in_pipeline_time(router_endpoint, tmp_path):
+    """pillars run --rate 2: pipeline time starts near 0, and a file of pipeline times showed 1970 in viewers.
+    The file holds wall time (epoch + t / rate); read_recording gives pipeline seconds back, to the ns."""
+    epoch = time.time() - 5.0
+    clock = Clock(rate=2.0, epoch=epoch)
+    s = open_client(router_endpoint, None)
+    out = tmp_path / "r.mcap"
+    rec = Recorder(s, out, "loomo", clock, ["x_v"])
+    time.sleep(0.3)
+    bus = Bus(open_client(router_endpoint, None), "loomo", "test_pub", clock)
+    pub = bus.publisher("x_v")
+    sent = [pub.publish(x=0.1 * i, y=0.0, theta=0.0, v=0.0, w=0.0) for i in range(5)]
+    time.sleep(0.3)
+    rec.close()
+    bus.close()
+    s.close()
+    r = read_recording(out)
+    assert all(9.0 < m.log_time < 11.0 for m in r.messages)           # pipeline time: 2 x (5 s since epoch)
+    with open(out, "rb") as f:
+        raw = [msg for _, _, msg in make_reader(f).iter_messages()]
+    for m, got, msg in zip(sent, r.messages, raw):
+        assert msg.publish_time == int(round(epoch * 1e9)) + int(round(m.header.stamp / 2.0 * 1e9))
+        assert abs(msg.log_time / 1e9 - time.time()) < 60.0                       # wall time
+        assert got.log_time == pytest.approx((msg.log_time - int(round(epoch * 1e9))) / 1e9 * 2.0, abs=1e-9)
+    n = trim(out, tmp_path / "t.mcap", start=r.messages[2].log_time)
+    t = read_recording(tmp_path / "t.mcap")
+    assert n == 3 and [m.log_time for m in t.messages] == pytest.approx([m.log_time for m in r.messages[2:]],
+                                                                          abs=2e-9)
+
+
 def test_kill_9_keeps_the_complete_chunks(router_endpoint, tmp_path):
     out = tmp_path / "k.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "pillars.system.record", str(out), "x_v",
