@@ -186,12 +186,15 @@ class Bus:
     def publisher(self, name: str) -> TypedPublisher:
         return TypedPublisher(self, topic(name))
 
-    def subscribe(self, name: str, callback: Callable[[m.Message], None]) -> None:
+    def subscribe(self, name: str, callback: Callable[[m.Message], None], inline: bool = False) -> None:
         """Decode and validate on Zenoh's receiving thread, then call `callback(msg)` on a thread of this
         subscription.  A malformed payload is logged (rate-limited), counted in `decode_errors` and dropped; the
         service keeps running.  Between the two threads a bounded queue (QUEUE_DEPTH) drops the oldest message
         when the consumer falls behind, counted in `overflow`: zenoh-python's own callback queue is unbounded,
-        and a flood grew processes by 40-200 MB and delayed fresh samples by seconds."""
+        and a flood grew processes by 40-200 MB and delayed fresh samples by seconds.
+        inline: call `callback` on Zenoh's receiving thread itself, for a callback that only stores the message
+        (Latest): the hand-over to the subscription's thread cost a thread switch per message (pillars bench
+        bus), and a callback that cannot block needs no queue to protect Zenoh's thread from it."""
         t = topic(name)
 
         def decode(sample: zenoh.Sample):
@@ -215,7 +218,7 @@ class Bus:
                 log.exception("%s: handler for %s failed", self.source, name)
 
         key = t.key(self.namespace)
-        if self.clock.mode == "lockstep":
+        if self.clock.mode == "lockstep" or inline:
             # replayed one tick at a time: callbacks on Zenoh's receiving thread keep inputs and clock
             # ticks in the order they were sent (common.clock, pillars.tools.replay)
             def on_sample(sample):
@@ -254,7 +257,7 @@ class Bus:
 
     def latest(self, name: str) -> Latest:
         holder: Latest = Latest()
-        self.subscribe(name, lambda msg: holder.set(msg, self.clock.now()))
+        self.subscribe(name, lambda msg: holder.set(msg, self.clock.now()), inline=True)
         return holder
 
     def close(self) -> None:

@@ -5,9 +5,9 @@ docstring's first line is its help.  The heavy imports (CasADi, the planners) ar
 """
 from __future__ import annotations
 
-from pillars.study.bench import control, flood, planning, soak
+from pillars.study.bench import bus, control, flood, planning, soak
 
-BENCHMARKS = {"planning": planning, "control": control, "soak": soak, "flood": flood}
+BENCHMARKS = {"planning": planning, "control": control, "soak": soak, "flood": flood, "bus": bus}
 
 
 def register(sub) -> None:
