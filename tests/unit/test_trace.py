@@ -57,3 +57,35 @@ def test_live_window_forgets_old_messages():
     feed(tr, pipeline_events(1.0, 1.9))
     tr.add("x_imu", 10.0, 10.0, {})
     assert 1.05 not in tr.seen["bboxes"] and 10.0 in tr.seen["x_imu"]
+
+
+def test_live_trace_on_the_bus(router_endpoint, capsys):
+    """`pillars trace` without a recording: subscribes to every key and prints the chains it has traced."""
+    import threading
+    import time
+    from types import SimpleNamespace
+
+    from common.bus import Bus, open_client
+    from common.clock import Clock
+    from pillars.tools.trace import _live
+
+    args = SimpleNamespace(config=None, connect=router_endpoint, window=1.0, duration=2.5)
+    out = {}
+    t = threading.Thread(target=lambda: out.setdefault("rc", _live(args)))
+    t.start()
+    time.sleep(1.0)                                  # the tool's subscribers are declared
+    bus = Bus(open_client(router_endpoint, None), "loomo", "test", Clock())
+    imu, xv, cmds = bus.publisher("x_imu"), bus.publisher("x_v"), bus.publisher("control_cmds")
+    for k in range(5):
+        s = 100.0 + 0.1 * k
+        imu.publish(stamp=s, x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0)
+        time.sleep(0.01)
+        xv.publish(stamp=s, inputs={"x_imu": s}, x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0)
+        time.sleep(0.02)
+        cmds.publish(stamp=s + 0.03, inputs={"x_v": s}, v=0.0, w=0.0, status="ok")
+        time.sleep(0.05)
+    t.join(timeout=10)
+    bus.close()
+    text = capsys.readouterr().out
+    assert out.get("rc") == 0
+    assert "x_imu -> control_cmds: 5 roots traced" in text, text
