@@ -45,8 +45,8 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    a run held for good ends `blocked`, not at duration_max).
 3c. Giving way.  A walker coming at the robot (faster than APPROACH_MIN towards it, on a tracker's velocity:
    seen, or remembered out of sight) has a lane: the strip his body sweeps over the next LANE_TIME × look_ahead,
-   as wide as his body, the footprint and LANE_MARGIN, widening by LANE_SPREAD per metre ahead of him (his
-   heading's error) (`in_lane`).  A robot inside a lane steps out of it across his line ("give_way"): to the
+   as wide as his body, the footprint and LANE_MARGIN, widening per metre ahead of him by his heading's error
+   (LANE_SPREAD, or his tracked heading's 1-σ, v_std / speed, where wider: Walker.spread) (`in_lane`).  A robot inside a lane steps out of it across his line ("give_way"): to the
    side that is quickest to leave by (turning in place, then forwards or backing off), kept once chosen
    unless his line is re-estimated LANE_SWITCH over, if that way keeps `margin` from everything else (else the
    other side; else the way that keeps furthest, unless standing keeps further, "stop"), until LANE_EXIT outside;
@@ -116,7 +116,9 @@ EVADE_HEADINGS = 12                  # turn-then-drive escapes (step 3): world h
 LANE_TIME = 2.0                      # giving way (step 3c): a walker's lane runs as far ahead of him as he
 #                                      walks in this × look_ahead
 LANE_MARGIN = 0.1                    # [m] footprint to his body across the lane (planning.margin_person)
-LANE_SPREAD = 0.1                    # [m per m] the lane widens ahead of him: his heading is known to about ±6°
+LANE_SPREAD = 0.1                    # [m per m] the lane widens ahead of him: his heading is known to about ±6°,
+LANE_HEADING_MAX = 0.5               # [rad] ... or to his heading's 1-σ (his tracked velocity's v_std / speed,
+#                                      the tracking map's) where that is wider, up to this (tan 0.5 = 0.55 m per m)
 LANE_EXIT = 0.05                     # [m] a robot stepping out of a lane goes on until this far outside it
 LANE_FACE = 0.35                     # [rad] ... driving once facing its way within this (turning meanwhile)
 LANE_SWITCH = 0.5                    # [m] ... on the side it chose, unless his line is re-estimated this far over
@@ -155,6 +157,7 @@ class SupervisedObject:
     track_age: float = math.inf      # [s] since the map first saw it (map_obj first_seen; inf: not known)
     spread: np.ndarray | None = None  # [m] per t: the circle grows by this (objects_from_t_obj: a forecast that
     #                                   leaves the person's constant-velocity track)
+    v_std: float = 0.0               # [m/s] 1-σ of a person's tracked velocity (map_obj v_std; 0: not known)
 
     def radius_at(self, t: np.ndarray):
         r = self.radius if self.spread is None else self.radius + np.interp(t, self.t, self.spread)
@@ -324,12 +327,23 @@ class Walker:
     vx: float
     vy: float
     radius: float
+    v_std: float = 0.0               # [m/s] 1-σ of his tracked velocity (0: not known)
+
+    @property
+    def spread(self) -> float:
+        """How fast his lane widens ahead of him [m per m]: LANE_SPREAD, or tan of his heading's 1-σ
+        (v_std / speed, at most LANE_HEADING_MAX) where that is wider.  A slow walker's heading is poorly
+        known (0.2 m/s with the map's 0.12 m/s: ±35°): a head-on walker at the edge of the view, his line
+        estimated 15° off, had the robot step out "to his right" across his true line into his way (towards)."""
+        speed = math.hypot(self.vx, self.vy)
+        heading_std = min(LANE_HEADING_MAX, self.v_std / speed) if speed > 0.0 else LANE_HEADING_MAX
+        return max(LANE_SPREAD, math.tan(heading_std))
 
 
 def in_lane(walker: Walker, t, x, y, footprint: float, horizon: float, slack: float = 0.0):
     """Whether the robot's centre at (x, y), `t` seconds from now, is inside `walker`'s lane (step 3c): the strip
     his body sweeps as he walks on for `horizon` s from now, widened by the footprint, LANE_MARGIN and
-    LANE_SPREAD per metre ahead of him (his heading's error), plus `slack`.  Ahead of where he is at time t
+    his spread per metre ahead of him (Walker.spread: his heading's error), plus `slack`.  Ahead of where he is at time t
     only: the ground he has walked over is free again.  Returns (inside, lateral offset, half width) per point."""
     speed = math.hypot(walker.vx, walker.vy)
     ux, uy = walker.vx / speed, walker.vy / speed
@@ -337,7 +351,7 @@ def in_lane(walker: Walker, t, x, y, footprint: float, horizon: float, slack: fl
     along = dx * ux + dy * uy - speed * np.asarray(t)          # from where he is at time t
     lateral = ux * dy - uy * dx                                 # > 0: on his left
     r = walker.radius + footprint + LANE_MARGIN
-    half = r + LANE_SPREAD * np.maximum(0.0, along) + slack
+    half = r + walker.spread * np.maximum(0.0, along) + slack
     inside = (along >= -r) & (along <= speed * (horizon - np.asarray(t)) + r) & (np.abs(lateral) < half)
     return inside, lateral, half
 
@@ -358,6 +372,7 @@ class UnseenPerson:
     #                                      not the supervisor's own fit
     first_seen: float = math.inf         # pipeline time the map first saw him (map_obj first_seen; inf: unknown,
     #                                      taken as a track begun just now)
+    v_std: float = 0.0                   # [m/s] 1-σ of his tracked velocity (map_obj v_std; 0: not known)
 
     def centre(self, t: float) -> tuple[float, float]:
         dt = max(0.0, t - self.t_seen)
@@ -657,13 +672,13 @@ class SafetySupervisor:
                 if len(ob.t) < 2 or not ob.predicted:
                     continue
             if _speed_towards(vx, vy, x0, y0, pose) > APPROACH_MIN:
-                current[ob.id] = Walker(ob.id, float(x0), float(y0), float(vx), float(vy), ob.radius)
+                current[ob.id] = Walker(ob.id, float(x0), float(y0), float(vx), float(vy), ob.radius, ob.v_std)
         for id_ in [k for k in self._lane_inherit if k not in seen_ids]:
             del self._lane_inherit[id_]
         for h in self.persons.values():
             if (now - h.t_seen >= p.seen_time and h.id not in seen_ids and h.predicted
                     and h.approach_speed(now, pose) > APPROACH_MIN):
-                current[h.id] = Walker(h.id, *h.centre(now), h.vx, h.vy, h.radius)
+                current[h.id] = Walker(h.id, *h.centre(now), h.vx, h.vy, h.radius, h.v_std)
         for id_, wk in current.items():
             old = self._lane_walkers.get(id_)
             if old is not None:
@@ -706,7 +721,7 @@ class SafetySupervisor:
                 del self._lane_walkers[id_]
                 continue
             self._lane_walkers[id_] = (t_est, wk, in_view_since)
-            out.append(Walker(id_, cx, cy, wk.vx, wk.vy, wk.radius))
+            out.append(Walker(id_, cx, cy, wk.vx, wk.vy, wk.radius, wk.v_std))
         return out
 
     def _give_way(self, pose, v: float, w: float, v_now: float, latency: float, now: float,
@@ -1168,7 +1183,8 @@ def objects_from_map_obj(msg, params: SupervisorParams, now: float | None = None
         age = max(0.0, now - o.last_seen)
         t = np.array([0.0, params.look_ahead])
         out.append(SupervisedObject(o.id, o.label, r, t, o.x + vx * (age + t), o.y + vy * (age + t),
-                                    predicted=velocity.tracked(o.id), track_age=max(0.0, now - o.first_seen)))
+                                    predicted=velocity.tracked(o.id), track_age=max(0.0, now - o.first_seen),
+                                    v_std=float(o.v_std)))
     return out
 
 
@@ -1234,7 +1250,7 @@ def persons_from_map_obj(msg, t_obj, params: SupervisorParams,
     tracked = velocity.tracked if velocity is not None else (lambda _id: False)
     return [UnseenPerson(o.id, float(o.last_seen), float(o.x), float(o.y), *vel.get(o.id, own(o.id)),
                          _radius(params, o.label, o.radius), predicted=o.id in vel or tracked(o.id),
-                         first_seen=float(o.first_seen))
+                         first_seen=float(o.first_seen), v_std=float(o.v_std))
             for o in msg.objects if o.label == "person"]
 
 
@@ -1245,5 +1261,9 @@ def merge_objects(*lists: list[SupervisedObject]) -> list[SupervisedObject]:
         for ob in lst:
             old = by_id.get(ob.id)
             # (the map's track age stays: t_obj does not carry it)
-            by_id[ob.id] = ob if old is None or ob.track_age != math.inf else replace(ob, track_age=old.track_age)
+            if old is not None and ob.track_age == math.inf:
+                ob = replace(ob, track_age=old.track_age)
+            if old is not None and ob.v_std == 0.0 and old.v_std > 0.0:
+                ob = replace(ob, v_std=old.v_std)        # (nor its velocity's 1-σ)
+            by_id[ob.id] = ob
     return list(by_id.values())

@@ -452,6 +452,23 @@ def test_a_person_seen_again_under_a_new_id_replaces_his_memory():
     assert sup.persons[8].centre(later + 2.0) == pytest.approx((1.0, -1.0))
 
 
+def test_a_slow_walkers_lane_widens_by_his_headings_uncertainty():
+    """towards: a 0.2 m/s walker's heading, from the map's 0.12 m/s velocity 1-sigma, is known to about ±35°;
+    his line was estimated 15° off, the robot (0.3 m on his left) was judged on his right and stepped out that
+    way, across his true line.  The lane widens by tan of his heading's 1-sigma (at most LANE_HEADING_MAX):
+    a point 1.5 m ahead and 1.0 m off his estimated line is in it; with a well-known heading it is not."""
+    from services.loomo_gateway.supervisor import LANE_HEADING_MAX
+    horizon = 2.0 * P.look_ahead
+    slow = Walker(1, 2.0, 0.0, -0.2, 0.0, 0.25, v_std=0.12)
+    sure = Walker(1, 2.0, 0.0, -0.2, 0.0, 0.25, v_std=0.01)
+    assert slow.spread == pytest.approx(math.tan(min(LANE_HEADING_MAX, 0.12 / 0.2)))
+    assert sure.spread == LANE_SPREAD
+    assert bool(in_lane(slow, 0.0, 0.5, 1.0, P.footprint, horizon)[0])
+    assert not bool(in_lane(sure, 0.0, 0.5, 1.0, P.footprint, horizon)[0])
+    # a fast walker with the same velocity error: barely wider than LANE_SPREAD
+    assert Walker(1, 2.0, 0.0, -0.8, 0.0, 0.25, v_std=0.12).spread == pytest.approx(math.tan(0.15))
+
+
 def test_a_person_tracked_beside_a_hidden_one_is_not_taken_for_him():
     """two_persons: the crosser, tracked by the map all along, passed where the hidden head-on walker could be
     by then (his reach grows at 1 m/s); he was taken for the walker, whose memory was dropped, and the walker
