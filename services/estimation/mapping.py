@@ -70,6 +70,7 @@ LOOMO_FOV_HALF = math.atan(160.0 / 314.14313)
 MAX_UPDATE_GAP = 1.0   # [s] longest gap between two p_obj that still counts as unseen time
 RADIUS_SHRINK = 4.0    # an object's radius estimate shrinks this many times slower than it grows
 STATIC_ALPHA_MIN = 0.05   # "tracking": a static object's position is a running mean down to this gain
+REACQUIRE_GAP = 1.0       # [s] a person seen again after this long unseen takes his chord velocity (PersonTrack)
 CUT_LATERAL_STD = 0.3     # a cut person's centre, placed his radius beyond his box's inner side, is known across the
 #                           line of sight to this fraction of his radius (box edges, his width seen from another side)
 CLEAR_RANGE_MIN = 0.8     # [m] nearer, a body's box is cut by the image's bottom edge (4a's clear view)
@@ -345,8 +346,16 @@ class PersonTrack:
             Rm = Rm + lateral[1] ** 2 * np.outer(n, n)
         S = H @ P @ H.T + Rm
         K = P @ H.T @ np.linalg.inv(S)
+        gap = float(t) - self.t
+        before = self.s[:2].copy()
         s = s + K @ (z - H @ s)
         P = P - K @ H @ P
+        if gap > REACQUIRE_GAP and along is None:
+            # seen again after seconds unseen: the white-acceleration model puts the whole change of velocity at
+            # the end of the gap and about doubles it (a 0.8 m/s walker, 0.43 m/s before a 2.4-s gap, came back
+            # at 1.20 m/s, and his walked-on track passed the robot while he was still 2 m out: two_persons).
+            # His mean velocity over the gap is the chord from where he was to where he is: taken instead.
+            s[2:] = (s[:2] - before) / gap
         self.s, self.P, self.t = s, 0.5 * (P + P.T), max(self.t, float(t))
 
     @property

@@ -509,6 +509,25 @@ def test_a_crosser_at_the_image_side_is_tracked_across_the_ray_from_his_visible_
     assert abs(vy - 0.12) > 0.03 and abs(vy - 0.12) > 2 * err_edge, (vy, err_edge)
 
 
+def test_a_person_seen_again_after_a_gap_takes_his_mean_velocity_over_it():
+    """two_persons: a head-on walker at 0.8 m/s, last estimated at 0.43 m/s, unseen for 2.4 s: the
+    white-acceleration filter brought him back at 1.20 m/s (it puts the whole change at the end of the gap,
+    about doubling it).  Seen again after more than REACQUIRE_GAP, his velocity is the chord over the gap."""
+    tr = PersonTrack(5.0, 1.6, 0.0, meas_std=0.1, accel_std=0.3, speed0_std=0.7)
+    for k in range(1, 8):                           # 0.43 m/s for 1.4 s
+        tr.update(5.0 - 0.43 * 0.2 * k, 1.6, 0.2 * k)
+    x_last = 5.0 - 0.43 * 1.4
+    tr.update(x_last - 0.8 * 2.4, 1.6, 1.4 + 2.4)   # 2.4 s later, walked at 0.8 m/s meanwhile
+    assert tr.velocity[0] == pytest.approx(-0.8, abs=0.1), tr.velocity
+    # within REACQUIRE_GAP the filter's own update stands (0.2 s steps as before)
+    tr2 = PersonTrack(5.0, 1.6, 0.0, meas_std=0.1, accel_std=0.3, speed0_std=0.7)
+    for k in range(1, 8):
+        tr2.update(5.0 - 0.43 * 0.2 * k, 1.6, 0.2 * k)
+    before = tr2.velocity[0]
+    tr2.update(x_last - 0.8 * 0.2, 1.6, 1.6)
+    assert -0.8 < tr2.velocity[0] < before + 1e-9
+
+
 def test_person_track_is_exact_on_noise_free_constant_velocity():
     tr = PersonTrack(1.0, 2.0, 0.0, meas_std=0.05, accel_std=0.5, speed0_std=1.0)
     for k in range(1, 30):
