@@ -663,6 +663,10 @@ class SafetySupervisor:
                         if id_ != ob.id and math.hypot(wk.x + wk.vx * age - x0,
                                                        wk.y + wk.vy * age - y0) <= _lane_gate(wk, age):
                             self._lane_inherit[ob.id] = (wk.vx, wk.vy)
+                            # and the side the robot steps out to: the new id reset it, and the robot turned
+                            # back and forth between his two ids' sides for 1.2 s while he came (two_persons)
+                            if id_ in self._lane_side:
+                                self._lane_side.setdefault(ob.id, self._lane_side[id_])
                             break
                 vx, vy = self._lane_inherit.get(ob.id, (vx, vy))
                 if (vx, vy) == (0.0, 0.0) or ob.id not in self._lane_inherit and not ob.predicted:
@@ -782,7 +786,11 @@ class SafetySupervisor:
                 # standing in his way), unless standing keeps further than that
                 stand_tr = stopping_trajectory(pose, 0.0, 0.0, v_now, latency, p.decel, p.look_ahead)
                 stand_gap = self._min_clearance(stand_tr, objects + walker_tracks, extrapolate=True)[0]
-                far = max(options, key=lambda o: o[8][0])
+                # (the side kept once chosen unless the other keeps EVADE_STICK further: two ways out of nearly
+                # the same clearance traded places from one estimate to the next, and the robot turned back and
+                # forth while the walker came: two_persons)
+                far = max(options, key=lambda o: o[8][0] + (EVADE_STICK if side0 is not None and o[4] == side0
+                                                             else 0.0))
                 if stand_gap < far[8][0] + AWAY_MIN:
                     best = far
             if best[0] and best is not far:

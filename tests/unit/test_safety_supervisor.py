@@ -883,6 +883,21 @@ def test_a_walker_lost_from_view_keeps_his_lane_and_a_young_track_there_takes_hi
     assert d.action != "give_way", d
 
 
+def test_a_walker_seen_again_under_a_new_id_keeps_the_side_the_robot_steps_out_to():
+    """two_persons: the robot was stepping out of the head-on walker's way when the map picked him up again as
+    a new id; the side choice restarted for the new id and the robot turned back and forth while he came.  A
+    young track that takes over a remembered walker takes over the side chosen for him too."""
+    sup, now = warmed()
+    d = sup.update(0.0, 0.0, state(), [walker_at(1, 2.5, 0.05, -0.8, 0.0)], now, 0.05)
+    assert d.action == "give_way" and "to his left" in d.reason, d
+    side = sup._lane_side[1]
+    young = replace(walker_at(3, 2.26, 0.0, -0.8, 0.0), track_age=0.3)      # where he would be, 0.3 s on
+    (wk,) = sup._walkers([young], now + 0.3, (0.0, 0.0, 0.0))
+    assert wk.id == 3 and sup._lane_side[3] == side
+    d = sup.update(0.0, 0.0, state(), [young], now + 0.3, 0.05)
+    assert d.action == "give_way" and d.object_id == 3 and "to his left" in d.reason, d
+
+
 def test_a_person_seen_near_a_hidden_walkers_track_is_not_taken_for_him_from_far():
     """two_persons: a head-on walker out of sight for 2 s, a crosser standing 1.4 m from where his track has
     taken him; step 4's reach (where he can be at all) covered the crosser, the walker was forgotten, and he
