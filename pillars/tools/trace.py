@@ -2,10 +2,12 @@
 
 Each message's `header.inputs` (common.messages.Header) names the stamp of every input it was computed from.
 Following those links back from each `control_cmds` (and each `safety` decision, the command the gateway sent)
-gives the camera frame and the x_imu sample it answers.  A root (one camera frame, one x_imu sample) counts
-once, through the *first* command whose chain reaches it: the reaction to that frame.  For that chain each
-stage's latency is the child's arrival minus its parent's; end to end is the command's arrival minus the
-root's.  Arrival: the recorder's log_time (pipeline clock) in a recording, the tool's own receipt time live.
+gives the camera frame and the x_imu sample it answers.  What a command was computed from covers every
+older root as well (the map holds every detection it took before; the newest x_v supersedes the older ones),
+so a root (one camera frame, one x_imu sample) is answered by the *first* command whose chain reaches it or a
+newer one of its key: end to end is that command's arrival minus the root's (every root counts, whether its
+own detections or a later frame's reached the planner).  The stages are those of the chains that reach their
+own root: each stage's latency is the child's arrival minus its parent's.  Arrival: the recorder's log_time (pipeline clock) in a recording, the tool's own receipt time live.
 A root that was not recorded (camera is not, by default) is placed at its header.stamp: the gateway stamps
 camera and x_imu when it publishes them.
 
@@ -71,7 +73,7 @@ class Tracer:
         # key -> stamp -> (arrival, inputs), the first arrival of each stamp
         self.seen: dict[str, dict[float, tuple[float, dict]]] = defaultdict(dict)
         self.stats = {name: ChainStats(c) for name, c in self.chains.items()}
-        self.roots_seen: dict[str, set] = defaultdict(set)    # root key -> stamps some message names as input
+        self.roots_seen: dict[str, dict[float, float]] = defaultdict(dict)   # root key -> stamp -> its time
         self._heads = defaultdict(list)
         for name, c in self.chains.items():
             self._heads[c[0]].append(name)
@@ -80,9 +82,11 @@ class Tracer:
     def add(self, key: str, arrival: float, stamp: float, inputs: dict | None = None) -> None:
         inputs = dict(inputs or {})
         self.seen[key].setdefault(float(stamp), (float(arrival), inputs))
+        if key in ROOTS:
+            self.roots_seen[key][float(stamp)] = float(arrival)
         for r in ROOTS:
-            if r in inputs:
-                self.roots_seen[r].add(float(inputs[r]))
+            if r in inputs:                   # a root named by a message (camera is not recorded by default)
+                self.roots_seen[r].setdefault(float(inputs[r]), float(inputs[r]))
         self._newest = max(self._newest, float(arrival))
         for name in self._heads.get(key, ()):
             self._follow(self.stats[name], key, float(arrival), inputs)
@@ -103,18 +107,26 @@ class Tracer:
                 got = (root, {})                  # a root that was not recorded: published at its stamp
             times.append(got[0])
             cur = got[1]
-        if root is None or root in st.roots:
+        if root is None:
             return
-        st.roots.add(root)
-        times = times[::-1]                       # root first
-        st.stages.append([b - a for a, b in zip(times, times[1:])])
-        st.end_to_end.append(times[-1] - times[0])
+        if root not in st.roots:                  # its own chain: the stages
+            times_up = times[::-1]                # root first
+            st.stages.append([b - a for a, b in zip(times_up, times_up[1:])])
+        for r, t_r in self.roots_seen.get(st.chain[-1], {}).items():
+            if r <= root and r not in st.roots:   # answered now: this one, and every older one not answered yet
+                st.roots.add(r)
+                st.end_to_end.append(arrival - t_r)
 
     def _prune(self) -> None:
         old = self._newest - self.window
         for key, by_stamp in self.seen.items():
             for s in [s for s, (t, _) in by_stamp.items() if t < old]:
                 del by_stamp[s]
+        for by_stamp in self.roots_seen.values():
+            for s in [s for s, t in by_stamp.items() if t < old]:
+                del by_stamp[s]
+        for st in self.stats.values():            # (answered roots: only the window's matter any more)
+            st.roots = {r for r in st.roots if r >= old}
 
     def report(self) -> list[dict]:
         out = []
@@ -124,6 +136,7 @@ class Tracer:
                 root = st.chain[-1]
                 s["name"] = name
                 s["roots"] = len(self.roots_seen.get(root, ())) or len(st.roots)
+                s["chains"] = len(st.stages)
                 out.append(s)
         return out
 
@@ -145,8 +158,9 @@ def format_report(rows: list[dict]) -> str:
     lines = []
     for r in rows:
         e = r["end_to_end"]
-        lines.append(f"{r['name']}: {r['n']} roots traced of {r['roots']}; end to end p50 {e['p50'] * 1e3:.0f} ms, "
-                     f"p99 {e['p99'] * 1e3:.0f} ms, max {e['max'] * 1e3:.0f} ms")
+        lines.append(f"{r['name']}: {r['n']} of {r['roots']} roots answered; end to end p50 {e['p50'] * 1e3:.0f} ms, "
+                     f"p99 {e['p99'] * 1e3:.0f} ms, max {e['max'] * 1e3:.0f} ms; stages of the {r['chains']} chains "
+                     "that reach their own root:")
         for s in r["stages"]:
             lines.append(f"    {s['stage']:<28} p50 {s['p50'] * 1e3:7.1f} ms  p99 {s['p99'] * 1e3:7.1f} ms  "
                          f"max {s['max'] * 1e3:7.1f} ms")

@@ -20,7 +20,12 @@ def record(scenario: str, dst: Path, keys: list[str], rate: float, seconds: floa
         res = run_scenario(str(REPO / "scenarios" / f"{scenario}.yaml"), Path(d) / "run", rate=rate,
                            record=str(full), record_keys=keys)
         print(f"{scenario}: {res.outcome}, {res.path_length:.2f} m")
-        n = trim(full, dst, None, seconds, keys) if seconds else trim(full, dst, None, None, keys)
+        if seconds:
+            from pillars.system.record import read_recording
+            first = min(r.log_time for r in read_recording(full).messages if r.name in keys)
+            n = trim(full, dst, first, first + seconds, keys)       # the first `seconds` of the kept keys
+        else:
+            n = trim(full, dst, None, None, keys)
         print(f"{dst.name}: {n} messages, {dst.stat().st_size / 1024:.0f} KiB")
 
 
@@ -31,7 +36,7 @@ def main() -> int:
     record("static_objects", HERE / "static_objects.mcap", NO_CAMERA, rate=2.0)
     record("person", HERE / "person.mcap", NO_CAMERA, rate=1.5)
     if a.camera:
-        record("static_objects", HERE / "static_objects_camera.mcap", ["camera", "bboxes"], rate=2.0, seconds=12.0)
+        record("static_objects", HERE / "static_objects_camera.mcap", ["camera", "bboxes"], rate=2.0, seconds=24.0)
     return 0
 
 

@@ -88,4 +88,16 @@ def test_live_trace_on_the_bus(router_endpoint, capsys):
     bus.close()
     text = capsys.readouterr().out
     assert out.get("rc") == 0
-    assert "x_imu -> control_cmds: 5 roots traced" in text, text
+    assert "x_imu -> control_cmds: 5 of 5 roots answered" in text, text
+
+
+def test_a_frame_whose_detections_a_later_frame_carried_is_answered_by_that_command():
+    """The map holds every detection it took: a path planned from a map_obj that names frame k answers every
+    frame up to k.  Frame 1.0's own p_obj never becomes a path's newest input; it is answered by the command of
+    frame 1.1's chain, 1.1 s after it."""
+    tr = Tracer()
+    ev = pipeline_events(1.1, 2.0)
+    feed(tr, [("bboxes", 1.05, 1.05, {"camera": 1.0}), ("p_obj", 1.08, 1.0, {"camera": 1.0, "bboxes": 1.05})] + ev)
+    (cam,) = [r for r in tr.report() if r["name"] == "camera -> control_cmds"]
+    assert cam["n"] == 2 and cam["chains"] == 1
+    assert sorted(tr.stats["camera -> control_cmds"].end_to_end) == pytest.approx([1.0, 1.1])

@@ -13,8 +13,10 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-# Set by the process, not the algorithm: who sent the message, and its count since the process started.
-ENVELOPE_FIELDS = ("header.source", "header.seq")
+# Set by the process, not the algorithm: who sent the message, its count since the process started, and its
+# provenance (header.inputs: which message of a 20 Hz input was the newest at a tick depends on arrival order
+# within milliseconds, which a replay pins only approximately; the content computed is compared all the same).
+ENVELOPE_FIELDS = ("header.source", "header.seq", "header.inputs")
 # Every field of a Table 1 message that depends on the wall clock or the process (path's plan_time and
 # control_cmds' solve_time are wall seconds; path's budget_cut says the wall clock ended a search).
 WALL_CLOCK_FIELDS = ENVELOPE_FIELDS + ("plan_time", "budget_cut", "solve_time")
