@@ -104,12 +104,20 @@ def _session(a):
     return open_client(endpoint, OBSERVER), cfg.namespace
 
 
-def _cmd_topics(a) -> int:
+def session_or_status(a, command: str):
+    """(session, namespace) for a live command, or its exit status 3 after a clear message (no router)."""
     try:
-        session, ns = _session(a)
+        return _session(a)
     except ConnectionError as e:
-        print(f"pillars topics: {e}")
+        print(f"pillars {command}: {e}")
         return 3
+
+
+def _cmd_topics(a) -> int:
+    opened = session_or_status(a, "topics")
+    if isinstance(opened, int):
+        return opened
+    session, ns = opened
     try:
         rows = topics_table(session, ns, a.duration)
         procs = alive(session, ns)

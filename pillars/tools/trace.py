@@ -213,12 +213,11 @@ def _cmd_trace(a) -> int:
 
 
 def _live(a) -> int:
-    from pillars.tools.topics import _session
-    try:
-        session, ns = _session(a)
-    except ConnectionError as e:
-        print(f"pillars trace: {e}")
-        return 3
+    from pillars.tools.topics import session_or_status
+    opened = session_or_status(a, "trace")
+    if isinstance(opened, int):
+        return opened
+    session, ns = opened
     tr = Tracer(window=WINDOW)
     lock = threading.Lock()
     t0 = time.monotonic()

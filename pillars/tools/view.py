@@ -227,12 +227,11 @@ def start_view(session, namespace: str, host: str = "127.0.0.1", port: int = 876
 
 
 def _cmd_view(a) -> int:
-    from pillars.tools.topics import _session
-    try:
-        session, ns = _session(a)
-    except ConnectionError as e:
-        print(f"pillars view: {e}")
-        return 3
+    from pillars.tools.topics import session_or_status
+    opened = session_or_status(a, "view")
+    if isinstance(opened, int):
+        return opened
+    session, ns = opened
     server, bridge, subs = start_view(session, ns, a.host, a.port)
     print(f"Foxglove: open a connection to ws://{a.host}:{server.port} (Ctrl-C to stop)", flush=True)
     t_end = time.monotonic() + a.duration if a.duration else math.inf

@@ -230,8 +230,7 @@ class LoomoGateway:
         self._box_stamps: deque[SentBoxes] = deque(maxlen=8)
         self._newest_image: float | None = None
         self._odom = PoseHistory(horizon=3.0, tolerance=0.25)      # x_imu poses, for depth_frame_mismatch
-        self._mismatch_logged = -1e9
-        self._implausible_logged = -1e9
+        self._drops_logged: dict[str, float] = {}                 # counter -> when last logged (_count_dropped)
         self._box_lock = threading.Lock()
         self._degraded = False          # Prediction on and its t_obj stale (logged on each change)
         # the robot's cycle (module docstring): the newest image and whether its box exchange is answered, the
@@ -517,14 +516,18 @@ class LoomoGateway:
                                                                          self.fx):
                 out[i], dropped = None, dropped + 1
         if dropped:
-            self.counts["p_obj_mismatched"] = self.counts.get("p_obj_mismatched", 0) + dropped
-            now = self.clock.now()
-            if now - self._mismatch_logged >= LOG_EVERY:
-                self._mismatch_logged = now
-                self.log.info("p_obj: %d slot(s) dropped: the robot turned %.1f° between the boxes' image and its "
-                              "depth image, the lookup missed them (%d so far)", dropped,
-                              math.degrees(abs(wrap(pose_depth[2] - pose_image[2]))), self.counts["p_obj_mismatched"])
+            self._count_dropped("p_obj_mismatched", dropped, "the robot turned %.1f° between the boxes' image and its "
+                                "depth image, the lookup missed them" % math.degrees(abs(wrap(pose_depth[2]
+                                                                                             - pose_image[2]))))
         return out
+
+    def _count_dropped(self, counter: str, dropped: int, reason: str) -> None:
+        """Dropped p_obj slots: counted in counts[counter], logged at most once per LOG_EVERY per counter."""
+        self.counts[counter] = self.counts.get(counter, 0) + dropped
+        now = self.clock.now()
+        if now - self._drops_logged.get(counter, -1e9) >= LOG_EVERY:
+            self._drops_logged[counter] = now
+            self.log.info("p_obj: %d slot(s) dropped: %s (%d so far)", dropped, reason, self.counts[counter])
 
     def _drop_implausible(self, slots, labels: list[str], box_h: list[float]):
         """Person slots whose depth is further than their box's height allows (person_depth_implausible) -> None,
@@ -535,12 +538,8 @@ class LoomoGateway:
                     and person_depth_implausible(p, box_h[i], self.fx)):
                 out[i], dropped = None, dropped + 1
         if dropped:
-            self.counts["p_obj_implausible"] = self.counts.get("p_obj_implausible", 0) + dropped
-            now = self.clock.now()
-            if now - self._implausible_logged >= LOG_EVERY:
-                self._implausible_logged = now
-                self.log.info("p_obj: %d person slot(s) dropped: the depth lookup answered further than the box's "
-                              "height allows (%d so far)", dropped, self.counts["p_obj_implausible"])
+            self._count_dropped("p_obj_implausible", dropped,
+                                "persons answered further than their boxes' height allows")
         return out
 
     def _on_state(self, frame: bytes) -> None:
