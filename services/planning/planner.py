@@ -4,8 +4,8 @@
 0. stuck?  The robot has stood within STUCK_RADIUS for STUCK_AFTER s on a plan that moves it (the safety
    supervisor refusing what the controller makes of a plan that grazes an object): the plan is dropped and
    the first attempt below lets the robot turn in place first (step 5b's free root), persons about or not;
-1. goal reached?  (within planning.arrive_tolerance; latched while within twice that, so noise on X_V
-   near the goal does not restart the robot)
+1. goal reached?  (within planning.arrive_tolerance; latched while within ARRIVE_LATCH more, so noise on
+   X_V near the goal does not restart the robot)
 2. straight segment robot→goal free at the times the robot would be on it?  -> "straight"
 3. else PRRT* (+ smoothing) -> resampled controller path, re-checked point by point -> "rrt";
    hysteresis: the previous plan's remaining part is kept while it is still collision-free and the new
@@ -62,6 +62,8 @@ LATER_BUDGET = 0.2               # share of planning.time_budget an attempt afte
 ESCAPE_ALIGN = math.radians(0.5)  # [rad] escaping a circle: the heading error left by the turn in place first
 FALLBACK_TRACKING_SLACK = 0.06   # [m] the MPC's tracking error on a fallback plan, beyond the supervisor's margin
 MOVED_ARRIVE_MIN = 0.08         # [m] see update(): above the controller's PATH_END_TOLERANCE
+ARRIVE_LATCH = 0.05              # [m] X_V noise near the goal; twice arrive_tolerance before let a robot that
+#                                 braked through the goal region at 0.5 m/s stop 0.20 m off and call it arrived
 ARRIVAL_ZONE_SHARE = 0.5        # share of planning.arrive_tolerance around the goal exempt from the ultrasonic zone
 KEPT_HEADING_MAX = 0.35         # [rad] a kept plan's heading this far off the robot's: it turns back onto it first
 EVADE_RINGS = (0.3, 0.5, 0.8)   # [m] evasion targets around the robot (5c)
@@ -415,7 +417,7 @@ class Planner:
 
         d_goal = math.hypot(goal[0] - pose[0], goal[1] - pose[1])
         at = self._arrived_at if self._arrived_at is not None else goal
-        if d_goal <= tol or (self._arrived and math.hypot(at[0] - pose[0], at[1] - pose[1]) <= 2 * tol):
+        if d_goal <= tol or (self._arrived and math.hypot(at[0] - pose[0], at[1] - pose[1]) <= tol + ARRIVE_LATCH):
             return arrived(at if self._arrived else goal)
         self._arrived, self._arrived_at = False, None
 

@@ -310,6 +310,19 @@ def test_planner_straight_goal_reached_and_no_path():
     assert out.status == "no_path" and len(out.points) == 0
 
 
+def test_goal_reached_is_latched_for_estimate_noise_only():
+    """no_detections at 0.5 m/s: the robot passed within arrive_tolerance at speed and braked 0.33 m beyond; a
+    latch of twice the tolerance then called it arrived 0.17 m off by its estimate, 0.20 m off in truth.  The
+    latch holds for X_V noise (ARRIVE_LATCH) only: further off, the robot is brought back."""
+    from services.planning.planner import ARRIVE_LATCH
+    tol = CFG.planning.arrive_tolerance
+    pl = Planner(CFG)
+    assert pl.update((3.0 - 0.9 * tol, 1.0, 0.0), [], 0.0).status == "goal_reached"
+    assert pl.update((3.0 + tol + 0.5 * ARRIVE_LATCH, 1.0, 0.0), [], 1.0).status == "goal_reached"   # noise
+    assert pl.update((3.0 + tol + 2 * ARRIVE_LATCH, 1.0, 0.0), [], 2.0).status != "goal_reached"    # overshot
+    assert pl.update((3.0 + tol + 0.5 * ARRIVE_LATCH, 1.0, 0.0), [], 3.0).status != "goal_reached"  # unlatched
+
+
 def test_planner_holds_the_previous_plan_and_drops_it_when_it_collides():
     obs = static_layout()
     pl = Planner(CFG)
