@@ -457,14 +457,15 @@ class TrackingMapping(SimpleMapping):
             # across the line of sight.  Range only, a crosser at the image's edge kept the cross-range velocity
             # of his first detections: mapped 20° off his heading and 0.3 m off his line, and the robot stepped
             # out of his way onto his true line (person_crossing)
-            if edge is not None and e.n_radius > 0 and e.radius > 0.0:
+            placed = edge is not None and e.n_radius > 0 and e.radius > 0.0
+            if placed:
                 bx, by, ey = edge
                 by = min(by, ey - e.radius) if ey > by else max(by, ey + e.radius)
                 wx, wy = body_to_world(pose, bx, by)
             ux, uy = wx - float(pose[0]), wy - float(pose[1])
             n = math.hypot(ux, uy)
             if n > 1e-6:
-                if edge is not None and e.n_radius > 0 and e.radius > 0.0:
+                if placed:
                     lateral = ((-uy / n, ux / n), CUT_LATERAL_STD * e.radius)
                 else:
                     along = (ux / n, uy / n)
