@@ -69,8 +69,14 @@ class FileTimes:
 
     @classmethod
     def of(cls, metadata: dict) -> "FileTimes":
+        """The convention a recording's file times follow (its metadata)."""
         if metadata.get(RECORDING_METADATA, {}).get("log_time") != "wall":
             return cls()
+        return cls.wall_of(metadata)
+
+    @classmethod
+    def wall_of(cls, metadata: dict) -> "FileTimes":
+        """Wall time from the recording's clock metadata, whatever its files store."""
         clock = metadata.get(CLOCK_METADATA, {})
         return cls(True, float(clock.get("rate", "1.0")), int(round(float(clock.get("epoch", "0.0")) * 1e9)))
 

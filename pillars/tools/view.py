@@ -252,14 +252,13 @@ def _cmd_view(a) -> int:
 # ---- export ------------------------------------------------------------------------------------------------
 def export_foxglove(src: str | Path, dst: str | Path) -> dict[str, int]:
     """A pillars recording -> an MCAP file of Foxglove's well-known types, at wall times."""
-    from pillars.system.record import CLOCK_METADATA, read_recording
+    from pillars.system.record import FileTimes, read_recording
     foxglove, _, _ = _fg()
     rec = read_recording(src)
-    clock = rec.metadata.get(CLOCK_METADATA, {})
-    rate, epoch = float(clock.get("rate", 1.0) or 1.0), float(clock.get("epoch", 0.0) or 0.0)
+    times = FileTimes.wall_of(rec.metadata)
 
     def wall(t: float) -> float:
-        return epoch + t / rate
+        return times.to_ns(t) / 1e9
 
     ctx = foxglove.Context()
     with foxglove.open_mcap(str(dst), allow_overwrite=True, context=ctx):
@@ -269,7 +268,7 @@ def export_foxglove(src: str | Path, dst: str | Path) -> dict[str, int]:
                 msg = m.decode(r.data, TOPICS[r.name].model)
             except (m.DecodeError, KeyError):
                 continue
-            bridge.on(r.name, msg, int(round(wall(r.log_time) * 1e9)))
+            bridge.on(r.name, msg, times.to_ns(r.log_time))
     return {k: v for k, v in bridge.logged.items() if v}
 
 
