@@ -98,6 +98,7 @@ SUITE_EXPECTED: dict[str, Expectation] = {
     "towards": "reached",
     "towards_fast": "reached",
     "two_persons": "reached",
+    "walker_and_markers": "reached",      # written after the rest, as a layout nothing was tuned on
 }
 
 

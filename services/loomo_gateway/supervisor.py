@@ -56,8 +56,8 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    robot): a command whose stop does so is turned into its turn alone ("give_way").  Standing passes step 3 while he
    is more than look_ahead away, and by the time nothing passes, leaving his line takes longer than he takes
    to arrive.  Walkers are remembered for their lane (LANE_MEMORY, walked on from their last estimate) until
-   their track has passed the robot, the camera sees them or someone where they would be, or it has looked
-   there for look_wait: turning off a walker's line turns him out of sight, and the plan of the moment drove
+   their track has passed the robot, the camera sees them (not walking at the robot, by more than their
+   velocity's 1-σ) or someone where they would be, or it has looked there for look_wait: turning off a walker's line turns him out of sight, and the plan of the moment drove
    the robot back into his way.  A map track younger than LANE_TRACK_MIN where a remembered walker would be is
    him, with his old velocity until it has settled; an estimate that jumps further than he can have walked off
    his track, or whose velocity jumps by more than he can have changed it (LANE_VEL_GATE: one detection of
@@ -645,6 +645,7 @@ class SafetySupervisor:
         persons = [ob for ob in objects if ob.label == "person" and ob.reach is None]
         seen_ids = {ob.id for ob in persons}
         seen_v: dict[int, tuple[float, float]] = {}       # each seen person's tracked velocity (0: not tracked)
+        unsure: set[int] = set()      # seen persons slower towards the robot than APPROACH_MIN, but not by 1 σ
         for ob in persons:
             (x0,), (y0,) = ob.position(np.array([0.0]), True)
             vx = vy = 0.0
@@ -675,8 +676,11 @@ class SafetySupervisor:
                 self._lane_inherit.pop(ob.id, None)
                 if len(ob.t) < 2 or not ob.predicted:
                     continue
-            if _speed_towards(vx, vy, x0, y0, pose) > APPROACH_MIN:
+            towards = _speed_towards(vx, vy, x0, y0, pose)
+            if towards > APPROACH_MIN:
                 current[ob.id] = Walker(ob.id, float(x0), float(y0), float(vx), float(vy), ob.radius, ob.v_std)
+            elif towards + ob.v_std > APPROACH_MIN:
+                unsure.add(ob.id)
         for id_ in [k for k in self._lane_inherit if k not in seen_ids]:
             del self._lane_inherit[id_]
         for h in self.persons.values():
@@ -721,7 +725,10 @@ class SafetySupervisor:
             else:
                 in_view_since = None
             looked = in_view_since is not None and now - in_view_since >= p.look_wait
-            if age > LANE_MEMORY or passed or there or looked or id_ in seen_ids:
+            # (seen, he is forgotten only where his estimate is sure he no longer walks at the robot: a 0.2 m/s
+            # walker's last detection at the edge of the view, as the robot turned off his line, put him at
+            # 0.09 ± 0.12 m/s; forgotten, step 4 turned the robot back to look for him, in his way: towards)
+            if age > LANE_MEMORY or passed or there or looked or (id_ in seen_ids and id_ not in unsure):
                 del self._lane_walkers[id_]
                 continue
             self._lane_walkers[id_] = (t_est, wk, in_view_since)
@@ -951,49 +958,20 @@ class SafetySupervisor:
             # objects that stay where they are only (t_obj predicts the markers too, standing): a walker in the
             # beam freezes the robot until he has walked on, and what that does to the clearance step 3 has
             # judged already (_app_stopped)
-            circles = _body_circles(objects + detections, staying_only=True)
-
-            def stop_range(tr):
-                # the nearest the beam comes to a mapped object along the way, not only where the robot stops:
-                # an arc that turned the beam off a marker by its end passed and drove through the zone on the
-                # way, and the app held the robot there (small_markers)
-                _, tx, ty, tth = tr
-                return float(np.min(front_ranges(tx, ty, tth, p.footprint, p.ultrasonic_half_angle, p.ultrasonic_range,
-                                                 circles)))
-            zone = p.ultrasonic_stop + p.ultrasonic_margin
-            now_range = front_range(pose, p.footprint, p.ultrasonic_half_angle, p.ultrasonic_range, circles)
-            w_now = float(state[4])
-
-            def swept(cv, cw):
-                # the base's yaw rate lags the command: over the latency the robot may go on turning at the rate
-                # it has (large_objects: turning at 0.63 rad/s, commanded 0.3, the heading swung 0.4 rad past its
-                # plan, onto an object beside the way, and the app froze the robot there for good); judged both
-                # ways, the worse counts
-                tr = stopping_trajectory(pose, cv, cw, v_now, latency, p.decel, p.look_ahead)
-                if abs(w_now) <= abs(cw) and w_now * cw >= 0.0:
-                    return tr, stop_range(tr)
-                lag = stopping_trajectory(pose, cv, w_now, v_now, latency, p.decel, p.look_ahead)
-                return tr, min(stop_range(tr), stop_range(lag))
-            _, at_stop = swept(v, w)
+            beam = _Beam(p, pose, float(state[4]), v_now, latency,
+                         _body_circles(objects + detections, staying_only=True))
+            _, at_stop = beam.swept(v, w)
             # (only what brings something nearer into the beam: turning away from what is in it is the way out)
-            # (the robot's momentum it cannot help: a turn is refused only if it ends nearer than standing would)
-            stand, stand_range = swept(0.0, 0.0)
             # (nor where the robot stops within arrive_tolerance of the goal: the app holding it there holds it
             # where it has arrived; the planner lets a path into the zone only that near the goal, where no
             # heading that arrives keeps it clear, services/planning/ultrasonic.py)
             arriving = p.goal is not None and math.hypot(traj[1][-1] - p.goal[0],
                                                          traj[2][-1] - p.goal[1]) <= p.arrive_tolerance
-            if now_range >= p.ultrasonic_stop and at_stop < min(zone, now_range - 1e-3) and not arriving:
-                turn, turn_range = swept(0.0, w)
-                # and the turn as commanded against not turning as commanded: with the yaw rate the robot has,
-                # both ways sweep the beam alike over the latency, so "no worse than standing" let a turn
-                # towards a near object go on (0.75 -> 0.25 rad/s, refused drives) until the beam met it and the
-                # app froze the robot for good (suite large_objects, mixed_sizes_clear: blocked)
-                # (swept's first result is the trajectory as commanded)
-                new_w = w if (w != 0.0 and turn_range >= min(zone, stand_range - 1e-3)
-                              and stop_range(turn) >= min(zone, stop_range(stand) - 1e-3)) else 0.0
+            if (beam.now_range >= p.ultrasonic_stop and at_stop < min(beam.zone, beam.now_range - 1e-3)
+                    and not arriving):
+                new_w = w if beam.turn_clear(w) else 0.0
                 if (0.0, new_w) != (v, w):
-                    v, w, traj = 0.0, new_w, (turn if new_w != 0.0 else stand)
+                    v, w, traj = 0.0, new_w, beam.swept(0.0, new_w)[0]
                     clearance = self._min_clearance(traj, objects)[0]
                     action = "ultrasonic"
                     reason = (f"{at_stop:.2f} m of front range at the stop (the robot app stops under "
@@ -1065,15 +1043,72 @@ class SafetySupervisor:
                 bearing = wrap(math.atan2(cy - pose[1], cx - pose[0]) - pose[2])
                 # turn towards him (a turn in place sweeps nothing), stand once he would be well in view
                 w = 0.0 if abs(bearing) <= 0.5 * p.fov_half else math.copysign(p.w_look, bearing)
+                how = ""
+                if w != 0.0 and p.ultrasonic_stop > 0.0:
+                    # but not the beam onto a marker (step 3b's rule): a look that turned the robot to face one
+                    # 0.35 m away had the app freeze it there, and the walker it looked for walked into it
+                    # (walker_and_markers).  Then the long way round, unless he would be in view already
+                    beam = _Beam(p, pose, float(state[4]), v_now, latency,
+                                 _body_circles(objects + detections, staying_only=True))
+                    if beam.now_range >= p.ultrasonic_stop and not beam.turn_clear(w):
+                        w = -w if abs(bearing) > p.fov_half and beam.turn_clear(-w) else 0.0
+                        how = (" the long way round" if w != 0.0 else "") + " (the short way turns the ultrasonic " \
+                              "beam onto an object)"
                 v, action, oid = 0.0, "look", hid
                 traj = stopping_trajectory(pose, v, w, v_now, latency, p.decel, p.look_ahead)
                 clearance = self._min_clearance(traj, objects)[0]
                 reason = (f"person {hid} out of sight for {now - h.t_seen:.1f} s could be "
                           + ("on the way" if cmd_v != 0.0 else "walking into the robot")
-                          + f" ({hc:.2f} m from the footprint): looking {math.degrees(bearing):+.0f}°")
+                          + f" ({hc:.2f} m from the footprint): looking {math.degrees(bearing):+.0f}°{how}")
         _, x, y, _ = traj
         dist = float(np.sum(np.hypot(np.diff(x), np.diff(y)))) if len(x) > 1 else 0.0
         return Decision(action, v, w, float(cmd_v), float(cmd_w), clearance, oid, dist, reason)
+
+
+class _Beam:
+    """The lock-step app's front ultrasonic beam over the robot's next moves (step 3b, and step 4's look): the
+    nearest it comes to a body that stays where it is (`circles`), from where the robot is (`pose`, its yaw rate
+    `w_now`)."""
+
+    def __init__(self, p: SupervisorParams, pose, w_now: float, v_now: float, latency: float,
+                 circles: list[tuple[float, float, float]]):
+        self.p, self.pose, self.w_now, self.v_now, self.latency, self.circles = p, pose, w_now, v_now, latency, circles
+        self.zone = p.ultrasonic_stop + p.ultrasonic_margin
+        self.now_range = front_range(pose, p.footprint, p.ultrasonic_half_angle, p.ultrasonic_range, circles)
+
+    def stop_range(self, tr) -> float:
+        """The nearest the beam comes to a body along the trajectory, not only where the robot stops: an arc that
+        turned the beam off a marker by its end passed and drove through the zone on the way, and the app held
+        the robot there (small_markers)."""
+        _, tx, ty, tth = tr
+        p = self.p
+        return float(np.min(front_ranges(tx, ty, tth, p.footprint, p.ultrasonic_half_angle, p.ultrasonic_range,
+                                         self.circles)))
+
+    def swept(self, cv: float, cw: float):
+        """(the stopping trajectory of (cv, cw) as commanded, the nearest range along it or along the same
+        command at the yaw rate the robot has): the base's yaw rate lags the command, and over the latency the
+        robot may go on turning as it does (large_objects: turning at 0.63 rad/s, commanded 0.3, the heading
+        swung 0.4 rad past its plan, onto an object beside the way, and the app froze the robot there for good)."""
+        p = self.p
+        tr = stopping_trajectory(self.pose, cv, cw, self.v_now, self.latency, p.decel, p.look_ahead)
+        if abs(self.w_now) <= abs(cw) and self.w_now * cw >= 0.0:
+            return tr, self.stop_range(tr)
+        lag = stopping_trajectory(self.pose, cv, self.w_now, self.v_now, self.latency, p.decel, p.look_ahead)
+        return tr, min(self.stop_range(tr), self.stop_range(lag))
+
+    def turn_clear(self, w: float) -> bool:
+        """Whether turning in place at `w` keeps the beam off every body nearer than the zone, or at least no
+        nearer than standing would (the robot's momentum it cannot help), both as commanded and at the yaw rate
+        it has: "no worse than standing" alone let a turn towards a near object go on (0.75 -> 0.25 rad/s,
+        refused drives) until the beam met it and the app froze the robot for good (suite large_objects,
+        mixed_sizes_clear: blocked)."""
+        if w == 0.0:
+            return False
+        turn, turn_range = self.swept(0.0, w)
+        stand, stand_range = self.swept(0.0, 0.0)
+        return (turn_range >= min(self.zone, stand_range - 1e-3)
+                and self.stop_range(turn) >= min(self.zone, self.stop_range(stand) - 1e-3))
 
 
 def _lane_gate(wk: Walker, age: float) -> float:

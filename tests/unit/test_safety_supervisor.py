@@ -958,3 +958,42 @@ def test_a_turn_towards_a_near_object_is_refused_while_the_robot_still_turns_tha
         sup, now = warmed(v=0.2)
         d = sup.update(0.2, w, state(v=0.2, w=0.7), marker, now, 0.05)
         assert d.action == "ultrasonic" and d.v == 0.0 and d.w == (w if kept else 0.0), (w, d)
+
+
+def test_a_walker_whose_estimate_slows_within_its_uncertainty_keeps_his_lane():
+    """towards, seed 960: a 0.2 m/s walker's last detection at the edge of the view, as the robot turned off his
+    line, put him at 0.09 ± 0.12 m/s; step 3c forgot him (under APPROACH_MIN), step 4 turned the robot back to
+    look for him, in his way, and so back and forth.  Seen slower than APPROACH_MIN but not by his 1-σ, he keeps
+    his lane; sure that he stands (v_std small), he is forgotten."""
+    sup, now = warmed()
+    assert sup.update(0.0, 0.0, state(), [walker_at(1, 2.0, 0.05, -0.25, 0.0)], now, 0.05).action == "give_way"
+    slowed = replace(walker_at(1, 1.95, 0.05, -0.09, -0.03), v_std=0.12, track_age=8.0)
+    d = sup.update(0.0, 0.0, state(), [slowed], now + 0.2, 0.05)
+    assert d.action == "give_way" and d.object_id == 1 and "stepping out" in d.reason, d
+    sup, now = warmed()
+    assert sup.update(0.0, 0.0, state(), [walker_at(1, 2.0, 0.05, -0.25, 0.0)], now, 0.05).action == "give_way"
+    stands = replace(walker_at(1, 1.95, 0.05, -0.02, 0.0), v_std=0.03, track_age=8.0)
+    d = sup.update(0.0, 0.0, state(), [stands], now + 0.2, 0.05)
+    assert d.action != "give_way", d
+
+
+def test_the_look_for_a_person_out_of_sight_does_not_turn_the_ultrasonic_beam_onto_a_marker():
+    """walker_and_markers, seed 972: the look for a walker out of sight turned the robot to face a marker 0.35 m
+    away; the lock-step app froze it there (robot.ultrasonic_stop) and the walker walked into it.  The look
+    takes step 3b's rule: the short way sweeps the beam onto the marker, so the long way round, or, with the
+    person within the camera's view already, standing."""
+    marker = static(7, 0.95 * math.cos(-0.44), 0.95 * math.sin(-0.44))       # 0.58 m of range, 25° right
+    sup, now = warmed()
+    sup.observe_persons([person_seen(3, 1.0, -1.25, now)], now, (0.0, 0.0, 0.0))          # 51° right
+    late = now + 1.8
+    sup.observe_persons([], late, (0.0, 0.0, 0.0))
+    free = sup.update(0.3, 0.0, state(v=0.3), [], late, 0.05)
+    assert free.action == "look" and free.w < 0.0                                  # no marker: the short way
+    d = sup.update(0.3, 0.0, state(v=0.3), [marker], late, 0.05)
+    assert d.action == "look" and d.v == 0.0 and d.w > 0.0 and "long way round" in d.reason, d
+    sup, now = warmed()
+    sup.observe_persons([person_seen(3, 1.5, -0.55, now)], now, (0.0, 0.0, 0.0))          # 20° right: in view
+    late = now + 1.8
+    sup.observe_persons([], late, (0.0, 0.0, 0.0))
+    d = sup.update(0.3, 0.0, state(v=0.3), [marker], late, 0.05)
+    assert d.action == "look" and (d.v, d.w) == (0.0, 0.0) and "ultrasonic" in d.reason, d
