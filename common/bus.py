@@ -255,9 +255,17 @@ class Bus:
         threading.Thread(target=pump, daemon=True, name=f"sub-{name}").start()
         self._subs.append(self.session.declare_subscriber(key, zenoh.handlers.Callback(on_sample, indirect=False)))
 
-    def latest(self, name: str) -> Latest:
+    def latest(self, name: str, wake: threading.Event | None = None,
+               wake_if: Callable[[m.Message], bool] | None = None) -> Latest:
+        """The newest message of `name`; with `wake`, each arrival (for which `wake_if`, if given, is true)
+        sets it: a loop paced by common.clock.Rate reacts to it (Rate.sleep's wake)."""
         holder: Latest = Latest()
-        self.subscribe(name, lambda msg: holder.set(msg, self.clock.now()), inline=True)
+
+        def store(msg) -> None:
+            holder.set(msg, self.clock.now())
+            if wake is not None and (wake_if is None or wake_if(msg)):
+                wake.set()
+        self.subscribe(name, store, inline=True)
         return holder
 
     def close(self) -> None:

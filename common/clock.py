@@ -31,6 +31,9 @@ import msgpack
 CLOCK_KEY = "@clock"                    # <namespace>/@clock: driven time (see the module docstring)
 ACK_KEY = "@clock/ack"                  # <namespace>/@clock/ack/<process>: lockstep acknowledgements
 STATS_KEY = "@stats"                    # <namespace>/@stats/<process>: the Rate loops' counters (common.runtime)
+REACT_GAP = 0.01                        # [s] a loop that reacts to its inputs (Rate.sleep's wake) starts at least this
+#                                         long after its last iteration ended, so its messages come at most this often:
+#                                         the router's rate limit of its key (pillars.system.access) allows that
 FIRST_TIME_TIMEOUT = 60.0               # wall seconds a driven clock waits for its first time
 QUERY_AGAIN = 1.0                       # wall seconds between two queries for it meanwhile
 
@@ -93,6 +96,7 @@ class LoopStats:
     worst_lag: float           # worst lag over the whole run [pipeline s]
     window_worst_lag: float    # worst lag since the last report line (report_every)
     lag: float                 # lag of the current tick
+    reactions: int = 0         # extra iterations on a new input between ticks (Rate.sleep's `wake`)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -100,14 +104,18 @@ class LoopStats:
     @classmethod
     def from_dict(cls, d: dict) -> "LoopStats":
         return cls(str(d["name"]), float(d["dt"]), int(d["ticks"]), int(d["overruns"]), float(d["worst_lag"]),
-                   float(d.get("window_worst_lag", 0.0)), float(d.get("lag", 0.0)))
+                   float(d.get("window_worst_lag", 0.0)), float(d.get("lag", 0.0)), int(d.get("reactions", 0)))
 
 
 class Rate:
     """Paces a loop at period dt (pipeline seconds) and measures how late each tick is.
 
     Missed ticks are skipped, not bunched: after an overrun the next tick is the next grid point in
-    the future.  `lag` is how late the current tick started; `overruns` counts ticks that started more
+    the future.  With a `wake` event (set by a subscription when a new input arrives) the loop also runs as
+    soon as the input is there, between ticks ("reacting", issue 15: a loop that waits for its tick adds up
+    to dt of latency per stage); such an iteration (`reacted` True) leaves the grid where it is and counts
+    in `reactions`, not in `ticks`.  A driven "lockstep" clock ignores `wake` (a replay steps loops tick by
+    tick, deterministic).  `lag` is how late the current tick started; `overruns` counts ticks that started more
     than half a period late.  Every `report_every` s it logs the worst lag of that window; `stats()` gives
     the counters as data, and the loop registers with its clock so the process can publish them all
     (common.runtime.service_main, on <namespace>/@stats/<process>).
@@ -125,34 +133,80 @@ class Rate:
         self.ticks = 0
         self.overruns = 0
         self.lag = 0.0
+        self.reactions = 0
+        self.reacted = False             # this iteration is a reaction to `wake`, not a tick
+        self._last_end = -float("inf")      # when the last iteration ended (sleep was called): REACT_GAP from it
         self.worst_lag = 0.0             # over the whole run
         self.window_worst_lag = 0.0      # since the last report line
         self._report_every = report_every
         self._last_report = self._next
         clock.add_loop(self)
 
+    WAKE_SLICE = 0.05           # [wall s] waiting on `wake`, the deadline and `stop` are looked at this often
+
+    def _wait(self, due: float, stop: threading.Event | None, wake: threading.Event) -> bool | None:
+        """True: `wake` was set before `due` (pipeline time); False: `due` came; None: `stop` was set."""
+        while True:
+            if wake.is_set():
+                return True
+            now = self.clock.now()
+            if now >= due:
+                return False
+            if stop is not None and stop.is_set():
+                return None
+            if wake.wait(min(self.WAKE_SLICE, (due - now) / self.clock.rate)):
+                return True
+
     def stats(self) -> LoopStats:
         return LoopStats(self.name, self.dt, self.ticks, self.overruns, self.worst_lag, self.window_worst_lag,
-                         self.lag)
+                         self.lag, self.reactions)
 
-    def sleep(self, stop: threading.Event | None = None) -> bool:
-        """Wait for the next tick. Returns False if `stop` was set."""
+    def sleep(self, stop: threading.Event | None = None, wake: threading.Event | None = None) -> bool:
+        """Wait for the next tick, or (with `wake`) until `wake` is set, whichever comes first; `wake` is
+        cleared when it ends the wait.  Returns False if `stop` was set."""
+        self.reacted = False
+        if self.ticks or self.reactions:
+            self._last_end = self.clock.now()   # the last iteration's work (and its publishing) ended here
         if self.clock.mode == "lockstep":
             if not self.clock.wait_tick(self.name, stop):
                 return False
             self.ticks += 1
             self.lag = 0.0
             return True
-        self._next += self.dt
+        due = self._next + self.dt
         now = self.clock.now()
-        if self.clock.mode == "follow" and now < self._next - 2 * self.dt:
-            self._next = now + self.dt          # the replay jumped back in time (--loop): restart the grid
-        if now < self._next:
-            if not self.clock.sleep(self._next - now, stop):
-                return False
+        if self.clock.mode == "follow" and now < due - 2 * self.dt:
+            self._next = now                    # the replay jumped back in time (--loop): restart the grid
+            due = now + self.dt
+        if now < due:
+            if wake is None:
+                if not self.clock.sleep(due - now, stop):
+                    return False
+            else:
+                woke = self._wait(due, stop, wake)
+                if woke is None:
+                    return False
+                if woke:
+                    # never sooner than REACT_GAP after the last iteration (the key's rate limit)
+                    gap = self._last_end + REACT_GAP - self.clock.now()
+                    if gap > 0.0 and not self.clock.sleep(gap, stop):
+                        return False
+                    wake.clear()
+                    self.reacted = True
+                    self.reactions += 1
+                    self.lag = 0.0
+                    return True
             now = self.clock.now()
         elif stop is not None and stop.is_set():
             return False
+        if wake is not None:
+            wake.clear()                        # what woke it meanwhile, this tick takes in
+            gap = self._last_end + REACT_GAP - now
+            if gap > 0.0:                       # (a reaction just before the tick: REACT_GAP between them)
+                if not self.clock.sleep(gap, stop):
+                    return False
+                now = self.clock.now()
+        self._next = due
         self.lag = max(0.0, now - self._next)
         if self.lag > 0.5 * self.dt:
             self.overruns += 1

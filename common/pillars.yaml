@@ -26,6 +26,7 @@ clock:
   mode: wall
 perception:
   dt: 0.1
+  react: false
   algo: cnn
   cnn_weights: ''
   cnn_score_threshold: 0.35
@@ -62,6 +63,7 @@ estimation:
   mapping:
     active: true
     dt: 0.05
+    react: false
     algo: tracking
     range_max: 10.0
     motion_max: 0.5
@@ -80,6 +82,7 @@ estimation:
 prediction:
   active: true
   dt: 0.2
+  react: false
   algo: linear
   horizon: 4.0
   n_pred: 4
@@ -93,6 +96,7 @@ prediction:
   lstm_cover_linear: true
 planning:
   dt: 0.9
+  react: false
   algo: prrt_star
   speed: 0.25
   goal:
@@ -132,6 +136,7 @@ planning:
   input_timeout: 1.0
 control:
   dt: 0.25
+  react: false
   algo: mpc
   horizon: 1.5
   n_states: 3

@@ -26,6 +26,8 @@ class Topic:
     nominal_hz: float          # at the default configuration
     publisher: str             # service that publishes it
     subscribers: tuple[str, ...]
+    react_param: str = ""      # dotted config path of the flag that has its loop also run on each new input
+    #                            (issue 15): then it comes at most every common.clock.REACT_GAP, not every dt
 
     def key(self, namespace: str = "loomo") -> str:
         return f"{namespace}/{self.name}"
@@ -34,19 +36,20 @@ class Topic:
 TOPICS: dict[str, Topic] = {t.name: t for t in (
     Topic("camera", 1, "Raw image", m.Camera, "camera", "", 10.0, "loomo_gateway", ("perception",)),
     Topic("bboxes", 2, "Boxes with detections", m.BBoxes, "camera", "perception.dt", 10.0, "perception",
-          ("loomo_gateway",)),
+          ("loomo_gateway",), "perception.react"),
     Topic("p_obj", 3, "Detection's position", m.PObj, "base_link", "", 10.0, "loomo_gateway",
           ("estimation", "prediction", "planning", "loomo_gateway")),
     Topic("x_imu", 4, "State given by IMU", m.XImu, "odom", "", 20.0, "loomo_gateway", ("estimation",)),
     Topic("x_v", 5, "Robot's estimated state", m.XV, "world", "estimation.dt", 20.0, "estimation",
           ("prediction", "planning", "control", "loomo_gateway")),
     Topic("map_obj", 6, "Map of all detections", m.MapObj, "world", "estimation.mapping.dt", 20.0, "estimation",
-          ("prediction", "planning", "loomo_gateway")),
+          ("prediction", "planning", "loomo_gateway"), "estimation.mapping.react"),
     Topic("t_obj", 7, "Predicted trajectories", m.TObj, "world", "prediction.dt", 5.0, "prediction",
-          ("planning", "loomo_gateway")),
-    Topic("path", 8, "Robot's planned path", m.Path, "world", "planning.dt", 1.0 / 0.9, "planning", ("control",)),
+          ("planning", "loomo_gateway"), "prediction.react"),
+    Topic("path", 8, "Robot's planned path", m.Path, "world", "planning.dt", 1.0 / 0.9, "planning", ("control",),
+          "planning.react"),
     Topic("control_cmds", 9, "Optimal Control commands", m.ControlCmds, "world", "control.dt", 4.0, "control",
-          ("loomo_gateway",)),
+          ("loomo_gateway",), "control.react"),
     # added by issue 11 (not in the paper): the gateway's safety supervisor, one decision per command sent
     Topic("safety", 10, "Safety supervisor decisions", m.SafetyDecision, "world", "gateway.command_period", 20.0,
           "loomo_gateway", ()),
@@ -59,10 +62,21 @@ def sample_time(name: str, cfg) -> float | None:
     t = topic(name)
     if not t.rate_param:
         return None
+    return float(_param(cfg, t.rate_param))
+
+
+def _param(cfg, dotted: str):
     obj = cfg
-    for part in t.rate_param.split("."):
+    for part in dotted.split("."):
         obj = getattr(obj, part)
-    return float(obj)
+    return obj
+
+
+def reacts(name: str, cfg) -> bool:
+    """Whether the loop publishing topic `name` also runs on each new input in configuration `cfg` (its
+    react_param): its messages then come up to every common.clock.REACT_GAP."""
+    t = topic(name)
+    return bool(t.react_param) and bool(_param(cfg, t.react_param))
 
 
 def topic(name: str) -> Topic:

@@ -35,8 +35,8 @@ import os
 import secrets
 from pathlib import Path
 
-from common.clock import ACK_KEY, CLOCK_KEY, STATS_KEY
-from common.topics import TOPICS, sample_time
+from common.clock import ACK_KEY, CLOCK_KEY, REACT_GAP, STATS_KEY
+from common.topics import TOPICS, reacts, sample_time
 from pillars.system.processes import PROCESSES, process
 
 OBSERVER = "observer"            # read-only tools: the recorder, pillars topics / record, health checks
@@ -111,6 +111,10 @@ def rate_limits(cfg) -> list[dict]:
     for t in TOPICS.values():
         dt = sample_time(t.name, cfg)
         hz = 1.0 / dt if dt else t.nominal_hz
+        if reacts(t.name, cfg):
+            # Zenoh's downsampling keeps a minimum interval between two messages: a reaction right after a
+            # tick (REACT_GAP later at least) was dropped at the router, 70 % of the paths (issue 15)
+            hz = max(hz, 1.0 / REACT_GAP)
         rules.append({"key_expr": t.key(cfg.namespace), "freq": round(RATE_HEADROOM * hz * cfg.clock.rate, 3)})
     return [{"id": "pillars-rates", "flows": ["ingress"], "messages": ["put", "delete"], "rules": rules}]
 

@@ -6,7 +6,9 @@ gives the camera frame and the x_imu sample it answers.  What a command was comp
 older root as well (the map holds every detection it took before; the newest x_v supersedes the older ones),
 so a root (one camera frame, one x_imu sample) is answered by the *first* command whose chain reaches it or a
 newer one of its key: end to end is that command's arrival minus the root's (every root counts, whether its
-own detections or a later frame's reached the planner).  The stages are those of the chains that reach their
+own detections or a later frame's reached the planner), except the roots older than the first whose own chain
+came through that no stage took in: those the pipeline was not up for yet (perception loads its network for
+seconds after the gateway sends its first frame), reported apart as start-up.  The stages are those of the chains that reach their
 own root: each stage's latency is the child's arrival minus its parent's.  Arrival: the recorder's log_time (pipeline clock) in a recording, the tool's own receipt time live.
 A root that was not recorded (camera is not, by default) is placed at its header.stamp: the gateway stamps
 camera and x_imu when it publishes them.
@@ -55,13 +57,18 @@ class ChainStats:
     stages: list[list[float]] = field(default_factory=list)
     end_to_end: list[float] = field(default_factory=list)
     roots: set = field(default_factory=set)
+    # start-up: roots older than the first whose own chain came through that no stage took in (frames the
+    # gateway sent before perception had loaded its network, 3 s): answered, but not reacted to; counted apart
+    first_own: float | None = None
+    startup: list[float] = field(default_factory=list)
 
     def summary(self) -> dict:
         names = [f"{a} -> {b}" for a, b in zip(self.chain[::-1], self.chain[-2::-1])]
         st = np.array(self.stages) if self.stages else np.zeros((0, len(names)))
         e2e = np.array(self.end_to_end)
         return {"chain": " -> ".join(self.chain[::-1]), "n": len(e2e),
-                "stages": [{"stage": n, **_pct(st[:, i])} for i, n in enumerate(names)], "end_to_end": _pct(e2e)}
+                "stages": [{"stage": n, **_pct(st[:, i])} for i, n in enumerate(names)], "end_to_end": _pct(e2e),
+                "startup": {"n": len(self.startup), "max": max(self.startup) if self.startup else math.nan}}
 
 
 class Tracer:
@@ -74,6 +81,7 @@ class Tracer:
         self.seen: dict[str, dict[float, tuple[float, dict]]] = defaultdict(dict)
         self.stats = {name: ChainStats(c) for name, c in self.chains.items()}
         self.roots_seen: dict[str, dict[float, float]] = defaultdict(dict)   # root key -> stamp -> its time
+        self.taken: dict[str, set] = defaultdict(set)       # root key -> stamps a stage took in (named as input)
         self._heads = defaultdict(list)
         for name, c in self.chains.items():
             self._heads[c[0]].append(name)
@@ -87,6 +95,7 @@ class Tracer:
         for r in ROOTS:
             if r in inputs:                   # a root named by a message (camera is not recorded by default)
                 self.roots_seen[r].setdefault(float(inputs[r]), float(inputs[r]))
+                self.taken[r].add(float(inputs[r]))
         self._newest = max(self._newest, float(arrival))
         for name in self._heads.get(key, ()):
             self._follow(self.stats[name], key, float(arrival), inputs)
@@ -112,10 +121,13 @@ class Tracer:
         if root not in st.roots:                  # its own chain: the stages
             times_up = times[::-1]                # root first
             st.stages.append([b - a for a, b in zip(times_up, times_up[1:])])
+            if st.first_own is None:
+                st.first_own = root
         for r, t_r in self.roots_seen.get(st.chain[-1], {}).items():
             if r <= root and r not in st.roots:   # answered now: this one, and every older one not answered yet
                 st.roots.add(r)
-                st.end_to_end.append(arrival - t_r)
+                early = r < st.first_own and r not in self.taken[st.chain[-1]]
+                (st.startup if early else st.end_to_end).append(arrival - t_r)
 
     def _prune(self) -> None:
         old = self._newest - self.window
@@ -125,6 +137,8 @@ class Tracer:
         for by_stamp in self.roots_seen.values():
             for s in [s for s, t in by_stamp.items() if t < old]:
                 del by_stamp[s]
+        for key, stamps in self.taken.items():
+            self.taken[key] = {s for s in stamps if s >= old}
         for st in self.stats.values():            # (answered roots: only the window's matter any more)
             st.roots = {r for r in st.roots if r >= old}
 
@@ -158,9 +172,12 @@ def format_report(rows: list[dict]) -> str:
     lines = []
     for r in rows:
         e = r["end_to_end"]
+        su = r.get("startup", {"n": 0})
         lines.append(f"{r['name']}: {r['n']} of {r['roots']} roots answered; end to end p50 {e['p50'] * 1e3:.0f} ms, "
-                     f"p99 {e['p99'] * 1e3:.0f} ms, max {e['max'] * 1e3:.0f} ms; stages of the {r['chains']} chains "
-                     "that reach their own root:")
+                     f"p99 {e['p99'] * 1e3:.0f} ms, max {e['max'] * 1e3:.0f} ms"
+                     + (f" (and {su['n']} at start-up, before the first that went through every stage: up to "
+                        f"{su['max'] * 1e3:.0f} ms)" if su["n"] else "")
+                     + f"; stages of the {r['chains']} chains that reach their own root:")
         for s in r["stages"]:
             lines.append(f"    {s['stage']:<28} p50 {s['p50'] * 1e3:7.1f} ms  p99 {s['p99'] * 1e3:7.1f} ms  "
                          f"max {s['max'] * 1e3:7.1f} ms")

@@ -69,7 +69,9 @@ class Controller:
         self.mpc.reset()
         return ControlOutput(0.0, 0.0, status, solver_status, 0.0, path_seq)
 
-    def update(self, path, path_age: float, x_v, x_v_age: float) -> ControlOutput:
+    def update(self, path, path_age: float, x_v, x_v_age: float, first: float = 1.0) -> ControlOutput:
+        """first: the share of control.dt since the last command (MPC.solve: below 1 when control.react solves
+        again on a new path within a step)."""
         c = self.cfg.control
         seq = int(path.header.seq) if path is not None else -1
         if (path is None or not path.points or path.status in ("no_path", "no_state")
@@ -88,7 +90,7 @@ class Controller:
         ref = self.tracker.update(pose)
         if ref.goal_reached:
             return self._stop("goal_reached", seq)
-        res = self.mpc.solve(pose, ref.ref, self.u_prev)
+        res = self.mpc.solve(pose, ref.ref, self.u_prev, first)
         self.u_prev = np.array([res.v, res.w])
         status = "ok" if res.success else "solver_fallback"
         if not res.success:

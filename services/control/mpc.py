@@ -200,13 +200,15 @@ class MPC:
         w = wrap(dth) / self.dt
         return self._enforce(np.concatenate([v, w]), self._clip_prev(u_prev))
 
-    def initial_guess(self, u_prev, ref=None) -> np.ndarray:
+    def initial_guess(self, u_prev, ref=None, shift: bool = True) -> np.ndarray:
         """The solver's starting point in u = [v_0..v_{N-1}, w_0..w_{N-1}]: the previous solution shifted by one
         step (its first command has been applied; the last one is repeated).  Without one (start, after a stop
         or a failure) the reference's feed-forward, or the previous command held if there is no reference."""
         N = self.N
         if self._u_warm is not None:
             Vw, Ww = self._u_warm[:N], self._u_warm[N:]
+            if not shift:               # solved again within the same step (first < 1): not applied yet
+                return self._u_warm.copy()
             return np.concatenate([Vw[1:], Vw[-1:], Ww[1:], Ww[-1:]])
         if ref is not None:
             return self.feedforward(ref, u_prev)
@@ -225,24 +227,37 @@ class MPC:
         out[1:, 2] = th
         return out
 
-    def _enforce(self, U: np.ndarray, up: np.ndarray) -> np.ndarray:
+    def _enforce(self, U: np.ndarray, up: np.ndarray, first: float = 1.0) -> np.ndarray:
         """Project a control sequence onto the bounds exactly, step by step (solver tolerances leave ~1e-9
-        violations)."""
+        violations); the first step's rate limits × `first`."""
         N = self.N
         U = np.asarray(U, dtype=float).tolist()          # plain floats: a 2N-step loop in microseconds
         pv, pw = float(up[0]), float(up[1])
         dv, dw, v_max, w_max = self.dv, self.dw, self.v_max, self.w_max
         for i in range(N):
-            pv = U[i] = min(max(U[i], pv - dv, 0.0), pv + dv, v_max)
-            pw = U[N + i] = min(max(U[N + i], pw - dw, -w_max), pw + dw, w_max)
+            k = first if i == 0 else 1.0
+            pv = U[i] = min(max(U[i], pv - k * dv, 0.0), pv + k * dv, v_max)
+            pw = U[N + i] = min(max(U[N + i], pw - k * dw, -w_max), pw + k * dw, w_max)
         return np.array(U)
 
-    def _rates(self, U: np.ndarray, up: np.ndarray) -> np.ndarray:
+    def _rate_bounds(self, first: float) -> tuple[np.ndarray, np.ndarray]:
+        if first >= 1.0:
+            return self.lbz, self.ubz
+        lb = self.lbz.copy()
+        lb[0] *= first
+        lb[self.N] *= first
+        return lb, -lb
+
+    def _rates(self, U: np.ndarray, up: np.ndarray, first: float = 1.0) -> np.ndarray:
         N = self.N
         z = np.concatenate([np.diff(U[:N], prepend=up[0]), np.diff(U[N:], prepend=up[1])])
-        return np.clip(z, self.lbz, self.ubz)
+        return np.clip(z, *self._rate_bounds(first))
 
-    def solve(self, x0, ref, u_prev=(0.0, 0.0)) -> MPCResult:
+    def solve(self, x0, ref, u_prev=(0.0, 0.0), first: float = 1.0) -> MPCResult:
+        """first: the share of a step Δt since u_prev was commanded (control.react: solved again on a new path
+        before the step is over); the first move's rate limits shrink with it, so the commands keep to dv_max and
+        dw_max per second however often they are computed.  The reference starts now either way."""
+        first = min(1.0, max(0.0, float(first)))
         t0 = time.perf_counter()
         N = self.N
         try:
@@ -254,9 +269,10 @@ class MPC:
         if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(ref))):
             return self.fallback(u_prev, "non-finite input", x0, t0)
         up = self._clip_prev(u_prev)
-        self.last_guess = guess = self.initial_guess(up, ref)
+        self.last_guess = guess = self.initial_guess(up, ref, shift=first >= 0.5)
         p = np.concatenate([x0, ref.reshape(-1), up])
-        args = dict(x0=self._rates(guess, up), p=p, lbx=self.lbz, ubx=self.ubz, lbg=self.lbu, ubg=self.ubu)
+        lbz, ubz = self._rate_bounds(first)
+        args = dict(x0=self._rates(guess, up, first), p=p, lbx=lbz, ubx=ubz, lbg=self.lbu, ubg=self.ubu)
         status = "?"
         solvers = (("sqp", self.solver), ("sqp-convex", self.solver_convex), ("ipopt", self.solver_ipopt))
         for name, solver in solvers:
@@ -267,7 +283,7 @@ class MPC:
                 z = np.array(sol["x"]).reshape(-1)
                 if st.get("success", False) and np.all(np.isfinite(z)):
                     U = np.concatenate([up[0] + np.cumsum(z[:N]), up[1] + np.cumsum(z[N:])])
-                    U = self._enforce(U, up)
+                    U = self._enforce(U, up, first)
                     self._u_warm = U
                     pred = self.rollout(x0, U)
                     return MPCResult(float(U[0]), float(U[N]), pred, status[:MAX_SOLVER_STATUS_LEN], time.perf_counter() - t0,

@@ -5,7 +5,8 @@ p_obj + x_v history -> map_obj (every estimation.mapping.dt).
   messages and the pose history is complete); the loop publishes the newest estimate with the stamp of
   the x_imu it comes from.  Nothing is published before the first x_imu.  An estimate older than
   estimation.state_timeout goes out with header.valid False (and a warning): consumers must stop.
-* Mapping: p_obj messages are queued; each is placed on the map with the robot pose interpolated at its
+* Mapping: p_obj messages are queued (with mapping.react the loop runs as each arrives, as well as every
+  mapping.dt); each is placed on the map with the robot pose interpolated at its
   stamp, once the pose history covers that stamp (or POSE_WAIT after it, holding the newest pose); within
   POSE_SNAP of an x_imu, with that x_imu's pose.
   map_obj carries the confirmed objects only (estimation.mapping.min_obs detections within confirm_window).
@@ -41,11 +42,18 @@ SAVE_EVERY = 0.5          # [s] pipeline time between two saves of the world fra
 RESTORE_MAX_AGE = 60.0    # [s] a saved world frame older than this belongs to another session
 
 
-def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
+def _map_loop(ctx: ServiceContext, history: PoseHistory, wake: threading.Event | None = None) -> None:
+    """wake (mapping.react): set by each p_obj, and by each x_imu (the pose a queued p_obj waits for); the loop
+    then takes in what it can at once, and publishes only if it took something in."""
     mcfg = ctx.cfg.estimation.mapping
     mapping = MAPPING_ALGOS.make(mcfg.algo, mcfg, ctx.cfg.robot)
     queue: deque = deque(maxlen=100)
-    ctx.bus.subscribe("p_obj", queue.append)
+
+    def on_p_obj(msg) -> None:
+        queue.append(msg)
+        if wake is not None:
+            wake.set()
+    ctx.bus.subscribe("p_obj", on_p_obj)
     pub = ctx.bus.publisher("map_obj")
     rate = Rate(mcfg.dt, ctx.clock, "mapping", ctx.log)
     warn = ctx.warn.ready             # throttled on the pipeline clock (common.runtime)
@@ -53,8 +61,9 @@ def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
                  "confirmed after %d detections within %.1f s", mcfg.algo, mcfg.range_max, mcfg.motion_max,
                  mcfg.forget_after, mcfg.forget_after_person, mcfg.min_obs, mcfg.confirm_window)
     taken = -1.0                            # header.stamp of the newest p_obj taken in (map_obj.p_obj_stamp)
-    while rate.sleep(ctx.stop):
+    while rate.sleep(ctx.stop, wake):
         now = ctx.clock.now()
+        before = taken
         while queue:
             msg = queue[0]
             t = msg.header.stamp
@@ -72,6 +81,8 @@ def _map_loop(ctx: ServiceContext, history: PoseHistory) -> None:
                                     "detections dropped", t, "none" if newest is None else f"{newest:.3f}")
                 continue
             mapping.update(msg.objects, pose, t)
+        if rate.reacted and taken == before:
+            continue                        # woken, nothing taken in yet: the map is what it was
         objects = mapping.objects
         if len(objects) > MAX_MAP_OBJECTS:
             if warn("size"):
@@ -137,7 +148,10 @@ def run(ctx: ServiceContext) -> None:
             newest["state"] = state
             save(ctx.clock.now())
         history.add(state.stamp, state.pose)
+        if map_wake is not None:
+            map_wake.set()              # a p_obj may have waited for this pose
 
+    map_wake = threading.Event() if cfg.mapping.active and cfg.mapping.react else None
     ctx.bus.subscribe("x_imu", on_x_imu)
     pub = ctx.bus.publisher("x_v")
     ctx.log.info("estimation: algo %s, dt %.3fs, mapping %s", cfg.algo, cfg.dt,
@@ -147,7 +161,7 @@ def run(ctx: ServiceContext) -> None:
     if cfg.mapping.active:
         def map_thread() -> None:
             try:
-                _map_loop(ctx, history)
+                _map_loop(ctx, history, map_wake)
             except Exception:
                 ctx.log.exception("mapping loop failed; stopping the service")
                 ctx.stop.set()

@@ -1,7 +1,9 @@
-"""Perception service: every perception.dt run the detector on the newest camera frame not processed
-yet and publish `bboxes` (an empty list when nothing is seen: the robot must know there is nothing)."""
+"""Perception service: every perception.dt (and, with perception.react, as soon as a camera frame arrives) run
+the detector on the newest camera frame not processed yet and publish `bboxes` (an empty list when nothing is
+seen: the robot must know there is nothing)."""
 from __future__ import annotations
 
+import threading
 import time
 
 import cv2
@@ -22,16 +24,20 @@ def frame_key(msg) -> tuple:
 def run(ctx: ServiceContext) -> None:
     cfg = ctx.cfg.perception
     detector = DETECTORS.make(cfg.algo, cfg)
-    camera = ctx.bus.latest("camera")
+    wake = threading.Event() if cfg.react else None
+    camera = ctx.bus.latest("camera", wake=wake)
     pub = ctx.bus.publisher("bboxes")
     rate = Rate(cfg.dt, ctx.clock, "perception", ctx.log)
     last_key = None
     ctx.warn.ready("camera")           # start-up grace: the first "no new frame" comes one period in
     n_frames, busy = 0, 0.0
-    ctx.log.info("perception: algo %s, dt %.3fs, max_boxes %d", cfg.algo, cfg.dt, cfg.max_boxes)
-    while rate.sleep(ctx.stop):
+    ctx.log.info("perception: algo %s, dt %.3fs%s, max_boxes %d", cfg.algo, cfg.dt,
+                 ", and on each frame" if cfg.react else "", cfg.max_boxes)
+    while rate.sleep(ctx.stop, wake):
         msg, age = camera.get_with_age(ctx.clock.now())
         if msg is None or frame_key(msg) == last_key:
+            if rate.reacted:
+                continue                 # (woken by a frame taken in already)
             ctx.warn.warn("camera", "perception: no new camera frame (newest is %s)",
                           "missing" if msg is None else f"{age:.2f}s old")
             continue

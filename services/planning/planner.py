@@ -1,6 +1,7 @@
 """The planning pillar's algorithm (paper §3.4, "Smooth MPC constrained Path Planning"), without I/O.
 
-`Planner(cfg).update(x_v, obstacles, now) -> PlanOutput` once per Δt_path:
+`Planner(cfg).update(x_v, obstacles, now) -> PlanOutput` once per Δt_path (and `react` between two, on new
+obstacle inputs: the plan re-checked, replanned at once where it collides):
 0. stuck?  The robot has stood within STUCK_RADIUS for STUCK_AFTER s on a plan that moves it (the safety
    supervisor refusing what the controller makes of a plan that grazes an object): the plan is dropped and
    the first attempt below lets the robot turn in place first (step 5b's free root), persons about or not;
@@ -62,6 +63,7 @@ LATER_BUDGET = 0.2               # share of planning.time_budget an attempt afte
 ESCAPE_ALIGN = math.radians(0.5)  # [rad] escaping a circle: the heading error left by the turn in place first
 FALLBACK_TRACKING_SLACK = 0.06   # [m] the MPC's tracking error on a fallback plan, beyond the supervisor's margin
 MOVED_ARRIVE_MIN = 0.08         # [m] see update(): above the controller's PATH_END_TOLERANCE
+REACT_SEARCH_SHARE = 0.2        # share of planning.time_budget a reaction's search gets (react)
 ARRIVE_LATCH = 0.05              # [m] X_V noise near the goal; twice arrive_tolerance before let a robot that
 #                                 braked through the goal region at 0.5 m/s stop 0.20 m off and call it arrived
 ARRIVAL_ZONE_SHARE = 0.5        # share of planning.arrive_tolerance around the goal exempt from the ultrasonic zone
@@ -137,6 +139,8 @@ class Planner:
         self.recoveries = 0                        # stuck recoveries (step 0) so far
         self._budget_cut = False                   # this cycle: a PRRT* search ended on its time budget
         self._last_status = ""                     # the status of the last plan published
+        self._last_fallback = False                # ... made or kept with the fallback radii (step 5)
+        self._last_evasive = False                 # ... an evasion (step 5c)
 
     def reset(self) -> None:
         self._prev, self._arrived, self._arrived_at = None, False, None
@@ -248,7 +252,7 @@ class Planner:
         else:
             self._prev = None
         kept = (not fresh and status in ("rrt", "hold")) if kept is None else kept
-        self._last_status = status
+        self._last_status, self._last_evasive = status, False
         return PlanOutput(status, pts, goal, now, obstacles, iters, time.perf_counter() - t0, smoothed,
                           kept=kept, budget_cut=self._budget_cut)
 
@@ -398,8 +402,48 @@ class Planner:
             return None, None, 0, False, False
         return "rrt", pts, 0, False, True
 
-    def update(self, x_v, obstacles: list[Obstacle], now: float) -> PlanOutput:
+    def react(self, x_v, obstacles: list[Obstacle], now: float) -> PlanOutput | None:
+        """Between two cycles (planning.react, issue 15): the obstacles have changed (a new map_obj or t_obj).
+        The plan goes on while it is still free of them: the rest of it, re-timed from now and checked as step 3
+        checks a kept plan (the radii it was made with, the ultrasonic zone), is published again, the decision
+        taken on the new input.  Where it is not free (or the robot has arrived, or there is no plan to go on
+        with: no_path, an evasion) the cycle runs now (`update`) with REACT_SEARCH_SHARE of the search time: a
+        person who steps into the plan is planned round, or stopped for, within a fraction of planning.dt (a
+        full search with persons about took up to 0.36 s, during which the planner heard nothing); the full
+        search, the lattice's included, stays paced by planning.dt.  None: a non-finite state (the cycle says so)."""
         t0 = time.perf_counter()
+        quick = REACT_SEARCH_SHARE * self.pcfg.time_budget
+        if self._last_status == "goal_reached":
+            return self.update(x_v, obstacles, now, time_budget=quick)     # cheap, and it notices the robot pushed off the goal
+        pose = _pose_of(x_v)
+        if not all(math.isfinite(v) for v in pose):
+            return None
+        if self._last_evasive or self._last_status not in ("straight", "rrt", "hold") or self._prev is None:
+            return self.update(x_v, obstacles, now, time_budget=quick)
+        goal = (float(self.pcfg.goal[0]), float(self.pcfg.goal[1]))
+        if math.hypot(goal[0] - pose[0], goal[1] - pose[1]) <= self.pcfg.arrive_tolerance:
+            return self.update(x_v, obstacles, now, time_budget=quick)
+        obs_list = obstacles
+        if self._last_fallback:
+            floor = self.cfg.safety.margin + FALLBACK_TRACKING_SLACK
+            obs_list = [ob.scaled(self.pcfg.fallback_radius_scale, floor) for ob in obstacles]
+        zone = None
+        if self.zone_spec is not None:
+            zone = UltrasonicZone(obs_list, self.zone_spec, pose)
+            zone.arrive_at((float(self._prev[-1, X]), float(self._prev[-1, Y])),
+                           ARRIVAL_ZONE_SHARE * self.pcfg.arrive_tolerance)
+        rest = self._remaining_previous(pose, now, ObstacleSet(obs_list, escape_from=np.array(pose[:2]), zone=zone))
+        if rest is None:
+            return self.update(x_v, obstacles, now, time_budget=quick)
+        self._budget_cut = False
+        return self._commit(self._last_status, rest, goal, now, obs_list, 0, t0, fresh=False, kept=True)
+
+    def update(self, x_v, obstacles: list[Obstacle], now: float, time_budget: float | None = None) -> PlanOutput:
+        """time_budget: the cycle's search time instead of planning.time_budget (react's quick searches, which
+        also leave out the lattice search of a robot standing without a path)."""
+        t0 = time.perf_counter()
+        quick = time_budget is not None
+        time_budget = self.pcfg.time_budget if time_budget is None else float(time_budget)
         self.used_fallback = False
         self._budget_cut = False
         goal = (float(self.pcfg.goal[0]), float(self.pcfg.goal[1]))
@@ -448,7 +492,7 @@ class Planner:
             if fallback_obs is not None:
                 attempts.append((fallback_obs, 0.0, True, True, False))
         iters_all, blocked = 0, False
-        budget = self.pcfg.time_budget
+        budget = time_budget
         # standing without a path among static objects (last cycle no_path): the cycle's worst-case search time
         # split evenly, as no attempt is known to be the promising one; with the trees of failed searches grown
         # on from cycle to cycle (PRRTStar._kept), a narrow way that 4000 iterations rarely find is found in a
@@ -456,9 +500,9 @@ class Planner:
         # zone lets the robot enter on a few headings only); the first attempt's full budget went to the
         # safety radii, under which the gap is closed
         even = (self._last_status == "no_path" and not any(ob.label == "person" for ob in obstacles)
-                and len(attempts) > 1)
+                and len(attempts) > 1 and not quick)
         if even:
-            budget = self.pcfg.time_budget * (1.0 + LATER_BUDGET * (len(attempts) - 1)) / len(attempts)
+            budget = time_budget * (1.0 + LATER_BUDGET * (len(attempts) - 1)) / len(attempts)
             # and, last, the lattice search (lattice.py): resolution-complete where sampling finds a narrow way by
             # chance only; about 0.5 s each, so only while the robot stands without a path
             attempts += [(obs_list, margin, fb, True, True) for obs_list, margin, fb, _fr, _l in attempts
@@ -489,8 +533,7 @@ class Planner:
                 # the cycle's search time: what the first attempt left, but at least LATER_BUDGET of the budget
                 # (a search that finds nothing runs on past max_iter until its budget is spent: with half the
                 # budget for each of three later attempts a blocked cycle could take 1.25 s, over planning.dt)
-                budget = max(LATER_BUDGET * self.pcfg.time_budget,
-                             self.pcfg.time_budget - (time.perf_counter() - t0))
+                budget = max(LATER_BUDGET * time_budget, time_budget - (time.perf_counter() - t0))
             if lattice:
                 status, pts, iters, smoothed, fresh = self._lattice_attempt(pose, target, obs, obs_search)
             else:
@@ -510,6 +553,7 @@ class Planner:
             if target != goal:
                 log.debug("planning: goal (%.2f, %.2f) inside a safety circle; planning to (%.2f, %.2f)",
                          goal[0], goal[1], target[0], target[1])
+            self._last_fallback = fallback
             return self._commit(status, pts, goal, now, obs_list, iters_all, t0, smoothed, fresh)
         if any(not ob.is_static for ob in obstacles):
             pts = self.evade(pose, obstacles)
@@ -517,7 +561,7 @@ class Planner:
                 log.warning("planning: no path, and a person would reach the robot where it stands: evading to "
                             "(%.2f, %.2f)", pts[-1, X], pts[-1, Y])
                 out = self._commit("rrt", pts, goal, now, obstacles, iters_all, t0, False, fresh=False, kept=False)
-                out.evasive = True
+                out.evasive = self._last_evasive = True
                 return out
         if blocked and now - self._blocked_logged >= 1.0:
             self._blocked_logged = now

@@ -1,4 +1,5 @@
-"""Planning service: x_v + map_obj / t_obj / p_obj -> path every planning.dt (paper §3.4, Table 8).
+"""Planning service: x_v + map_obj / t_obj / p_obj -> path every planning.dt (paper §3.4, Table 8), and with
+planning.react on each new obstacle input too (the plan re-checked, replanned at once where it collides).
 
 Subscriptions follow the configuration: map_obj only if Mapping is active, t_obj only if Prediction is
 active, p_obj only if Mapping is off (then each detection set is taken to the world frame with the x_v
@@ -22,8 +23,10 @@ NAME = "planning"
 class ObstacleInputs:
     """Holds the newest obstacle inputs and turns them into one obstacle list (world frame, t from now)."""
 
-    def __init__(self, cfg, log):
-        self.cfg, self.log = cfg, log
+    def __init__(self, cfg, log, wake: threading.Event | None = None):
+        """wake (planning.react): set when an input brings new detections or predictions (a map_obj whose
+        p_obj_stamp moved on: the map publishes every mapping.dt, mostly unchanged)."""
+        self.cfg, self.log, self.wake = cfg, log, wake
         self._lock = threading.Lock()
         self.map_obj = None
         self.t_obj = None
@@ -35,11 +38,16 @@ class ObstacleInputs:
 
     def on_map_obj(self, msg) -> None:
         with self._lock:
+            fresh = self.map_obj is None or msg.p_obj_stamp != self.map_obj.p_obj_stamp
             self.map_obj = msg
+        if fresh and self.wake is not None:
+            self.wake.set()
 
     def on_t_obj(self, msg) -> None:
         with self._lock:
             self.t_obj = msg
+        if self.wake is not None:
+            self.wake.set()
 
     def on_p_obj(self, msg, x_v) -> None:
         if x_v is None:
@@ -48,6 +56,8 @@ class ObstacleInputs:
         obs = obstacles_from_p_obj(msg, x_v, self.cfg.planning, footprint=self.cfg.robot.footprint_radius)
         with self._lock:
             self.p_obj_obstacles, self.p_obj_stamp = obs, msg.header.stamp
+        if self.wake is not None:
+            self.wake.set()
 
     def obstacles(self, now: float) -> list:
         pc = self.cfg.planning
@@ -92,7 +102,7 @@ PROVENANCE_KEYS = {"map_stamp": "map_obj", "t_obj_stamp": "t_obj", "p_obj_stamp"
 def provenance(x_v, used: dict[str, float]) -> dict[str, float]:
     """header.inputs of a path: the x_v it started from and the obstacle inputs it avoided (path's *_stamp
     fields, -1 = none, left out)."""
-    out = {"x_v": float(x_v.header.stamp)}
+    out = {"x_v": float(x_v.header.stamp)} if x_v is not None else {}
     out.update({PROVENANCE_KEYS[k]: v for k, v in used.items() if k in PROVENANCE_KEYS and v >= 0.0})
     return out
 
@@ -101,7 +111,8 @@ def run(ctx: ServiceContext) -> None:
     cfg = ctx.cfg
     pc = cfg.planning
     planner = Planner(cfg)
-    inputs = ObstacleInputs(cfg, ctx.log)
+    wake = threading.Event() if pc.react else None
+    inputs = ObstacleInputs(cfg, ctx.log, wake)
     x_v_latest = ctx.bus.latest("x_v")
     if cfg.estimation.mapping.active:
         ctx.bus.subscribe("map_obj", inputs.on_map_obj)
@@ -110,14 +121,34 @@ def run(ctx: ServiceContext) -> None:
     if cfg.prediction.active:
         ctx.bus.subscribe("t_obj", inputs.on_t_obj)
     pub = ctx.bus.publisher("path")
-    ctx.log.info("planning: algo %s, goal %s, mapping %s, prediction %s", pc.algo, pc.goal,
-                 cfg.estimation.mapping.active, cfg.prediction.active)
+    ctx.log.info("planning: algo %s, goal %s, mapping %s, prediction %s, every %.2f s%s", pc.algo, pc.goal,
+                 cfg.estimation.mapping.active, cfg.prediction.active, pc.dt,
+                 " and on each new obstacle input" if pc.react else "")
     rate = Rate(pc.dt, ctx.clock, NAME, ctx.log)
     last_status = None
-    while rate.sleep(ctx.stop):
+    while rate.sleep(ctx.stop, wake):
         now = ctx.clock.now()
         x_v, age = x_v_latest.get_with_age(now)
-        if x_v is None or not (age <= pc.input_timeout) or not x_v.header.valid:
+        fresh_state = x_v is not None and age <= pc.input_timeout and x_v.header.valid
+        if rate.reacted:
+            # between two cycles: the plan re-checked against the new obstacles (Planner.react)
+            try:
+                obstacles = inputs.obstacles(now)
+                out = planner.react(x_v, obstacles, now) if fresh_state else None
+            except Exception:
+                ctx.log.exception("planning: re-check failed; the next cycle plans")
+                out = None
+            if not fresh_state:             # no state to plan from: said at once, as the cycle says it
+                pub.publish(stamp=now, status="no_state", goal_x=float(pc.goal[0]), goal_y=float(pc.goal[1]),
+                            points=[], inputs=provenance(x_v, inputs.used))
+            elif out is not None:
+                pub.publish(stamp=now, state_stamp=x_v.header.stamp, **inputs.used, **out.path_fields(),
+                            inputs=provenance(x_v, inputs.used))
+                if out.status != last_status:
+                    ctx.log.info("planning: %s", out.status)
+                    last_status = out.status
+            continue
+        if not fresh_state:
             status = "no_state"
             pub.publish(stamp=now, status="no_state", goal_x=float(pc.goal[0]), goal_y=float(pc.goal[1]),
                         points=[])

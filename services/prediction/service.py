@@ -1,4 +1,5 @@
-"""Prediction service: tracked objects -> t_obj (trajectories, world frame) every prediction.dt.
+"""Prediction service: tracked objects -> t_obj (trajectories, world frame) every prediction.dt, and with
+prediction.react on each input with new detections too.
 
 Input, chosen by estimation.mapping.active:
 * mapping on: map_obj (world frame, ids from the map); each object's last_seen is its observation time,
@@ -11,6 +12,7 @@ Input, chosen by estimation.mapping.active:
 """
 from __future__ import annotations
 
+import threading
 from collections import deque
 
 from common.clock import Rate
@@ -37,8 +39,17 @@ def run(ctx: ServiceContext) -> None:
     rate = Rate(cfg.dt, ctx.clock, "prediction", ctx.log)
     warn = ctx.warn.warn              # throttled on the pipeline clock (common.runtime)
 
+    wake = threading.Event() if cfg.react else None
+    fresh = {"p_obj_stamp": None}
+
+    def new_detections(msg) -> bool:
+        # (the map publishes every mapping.dt, mostly unchanged: only one that took in a p_obj wakes the loop)
+        changed = msg.p_obj_stamp != fresh["p_obj_stamp"]
+        fresh["p_obj_stamp"] = msg.p_obj_stamp
+        return changed
+
     if mcfg.active:
-        map_obj = ctx.bus.latest("map_obj")
+        map_obj = ctx.bus.latest("map_obj", wake=wake, wake_if=new_detections)
         ctx.log.info("prediction: algo %s from map_obj, horizon %.2fs, n_pred %d, n_past %d",
                      cfg.algo, cfg.horizon, cfg.n_pred, cfg.n_past)
     else:
@@ -51,12 +62,16 @@ def run(ctx: ServiceContext) -> None:
                 history.add(msg.header.stamp, (msg.x, msg.y, msg.theta))
 
         ctx.bus.subscribe("x_v", on_x_v)
-        ctx.bus.subscribe("p_obj", queue.append)
+        def on_p_obj(msg) -> None:
+            queue.append(msg)
+            if wake is not None:
+                wake.set()
+        ctx.bus.subscribe("p_obj", on_p_obj)
         ctx.log.info("prediction: algo %s from p_obj + x_v (mapping off), horizon %.2fs, n_pred %d, n_past %d",
                      cfg.algo, cfg.horizon, cfg.n_pred, cfg.n_past)
 
     used: dict[str, float] = {}       # provenance (header.inputs): the newest input taken in
-    while rate.sleep(ctx.stop):
+    while rate.sleep(ctx.stop, wake):
         now = ctx.clock.now()
         if mcfg.active:
             msg = map_obj.get()

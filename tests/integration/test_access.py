@@ -128,6 +128,15 @@ def test_rate_limits_follow_the_topic_table_and_the_clock():
         2 * freq[f"{NS}/x_v"])
     driven = cfg.model_copy(update={"clock": cfg.clock.model_copy(update={"mode": "lockstep"})})
     assert rate_limits(driven) == []
+    # a loop that reacts to its inputs publishes up to every REACT_GAP (the router's downsampling keeps a minimum
+    # interval: a path right after the cycle's was dropped)
+    from common.clock import REACT_GAP
+    from common.config import config_from_dict
+    data = cfg.model_dump(mode="json")
+    data["planning"]["react"], data["control"]["react"] = True, False
+    reacting = {r["key_expr"]: r["freq"] for r in rate_limits(config_from_dict(data))[0]["rules"]}
+    assert reacting[f"{NS}/path"] == pytest.approx(RATE_HEADROOM / REACT_GAP)
+    assert reacting[f"{NS}/control_cmds"] == pytest.approx(RATE_HEADROOM / data["control"]["dt"])
 
 
 def test_a_session_flooding_its_own_key_is_held_to_its_limit_and_another_session_is_not(tmp_path):

@@ -2,6 +2,7 @@
 import time
 
 import msgpack
+import pytest
 
 from common.clock import Clock, LoopStats, Rate
 
@@ -82,3 +83,45 @@ def test_rate_stats_are_data_and_register_with_the_clock():
     from common.runtime import stats_payload
     body = msgpack.unpackb(stats_payload("p", c, final=True))
     assert body["process"] == "p" and body["final"] and [lp["name"] for lp in body["loops"]] == ["a", "b"]
+
+
+def test_rate_reacts_to_wake_between_ticks_without_moving_its_grid():
+    """Issue 15: a loop woken by a new input runs at once (the input waits no tick), and its ticks stay where
+    they were; a wake that came before a tick is that tick's, not one more iteration."""
+    import threading
+    c = Clock(rate=1.0)
+    r = Rate(0.3, c, "t")
+    wake = threading.Event()
+    t0 = c.now()
+    threading.Timer(0.05, wake.set).start()
+    assert r.sleep(None, wake) and r.reacted and r.reactions == 1 and r.ticks == 0
+    assert c.now() - t0 < 0.25 and not wake.is_set()          # woken well before the 0.3-s tick
+    assert r.sleep(None, wake) and not r.reacted and r.ticks == 1
+    assert 0.29 < c.now() - t0 < 0.6                          # the tick where it was due, not 0.3 s after the wake
+    wake.set()                                                # (set while the tick's work ran: reacted on)
+    assert r.sleep(None, wake) and r.reacted
+    stop = threading.Event()
+    stop.set()
+    assert not r.sleep(stop, threading.Event())
+    assert r.stats().reactions == 2
+    assert LoopStats.from_dict(r.stats().as_dict()).reactions == 2
+    assert LoopStats.from_dict({k: v for k, v in r.stats().as_dict().items() if k != "reactions"}).reactions == 0
+
+
+def test_a_reacting_loop_runs_at_most_every_react_gap():
+    """The router's rate limit of a reacting key (pillars.system.access) holds REACT_GAP between two messages:
+    a wake right after an iteration's work waits out the gap, and so does a tick right after a reaction."""
+    import threading
+    from common.clock import REACT_GAP as G
+    c = ManualClock()
+    r = Rate(3 * G, c, "t")                               # ticks due at 100 + 3 G, 6 G, ...
+    wake = threading.Event()
+    wake.set()
+    assert r.sleep(None, wake) and r.reacted and c.t == 100.0          # the first: at once
+    c.work(0.5 * G)                                       # its work
+    wake.set()
+    assert r.sleep(None, wake) and r.reacted and c.t == pytest.approx(100.0 + 1.5 * G)    # the gap after it
+    c.work(1.6 * G)                                       # past the tick's time
+    assert r.sleep(None, wake) and not r.reacted and c.t == pytest.approx(100.0 + 4.1 * G)
+    c.work(0.1 * G)
+    assert r.sleep(None) and not r.reacted and c.t == pytest.approx(100.0 + 6 * G)         # on its grid again

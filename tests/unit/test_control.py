@@ -328,3 +328,21 @@ def test_control_service_stops_without_path_and_drives_with_one():
     ok = [c for c in cmds if c.status == "ok"]
     assert ok and all(0.0 <= c.v <= R.v_max and math.isfinite(c.w) for c in ok)
     assert ok[-1].v > 0.0 and len(ok[-1].predicted) == C.n_horizon + 1
+
+
+def test_a_solve_within_a_step_keeps_the_rate_limits_per_second():
+    """control.react solves again on a new path before the step is over: the first move may change v and w by
+    dv_max and dw_max times the time since the last command only, and the warm start is not shifted (its
+    first command has not been applied for a step)."""
+    mpc = MPC(C, R, n_horizon=6)
+    N = mpc.N
+    P = model_path(0.0, 40)
+    res = mpc.solve(np.zeros(3), P[:N + 1, :3], (0.0, 0.0))
+    assert res.success and 0.5 * C.dv_max * DT < res.v <= C.dv_max * DT + 1e-9   # a full step: up to dv_max·Δt
+    warm = np.concatenate([res.u[:, 0], res.u[:, 1]])
+    again = mpc.solve(np.zeros(3), P[:N + 1, :3], (res.v, res.w), first=0.2)
+    np.testing.assert_allclose(mpc.last_guess, warm, atol=1e-12)
+    assert again.success and again.v - res.v <= 0.2 * C.dv_max * DT + 1e-9
+    assert again.v > res.v                                                        # and still ramps
+    turn = mpc.solve(np.zeros(3), model_path(0.8, 40)[:N + 1, :3], (again.v, 0.0), first=0.2)
+    assert abs(turn.w) <= 0.2 * C.dw_max * DT + 1e-9

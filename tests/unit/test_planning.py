@@ -944,3 +944,49 @@ def test_a_kept_plan_in_a_turn_on_the_spot_starts_from_the_heading_the_robot_has
     blocked = zone.blocked(np.zeros(2), np.zeros(2), np.array([0.075, -0.109]))
     assert bool(blocked[0]) and not bool(blocked[1])
     assert pl._remaining_previous(pose, 10.9, ObstacleSet([], zone=zone)) is not None
+
+
+def test_react_keeps_a_free_plan_and_replans_at_once_where_it_collides():
+    """planning.react (issue 15): between two cycles, a new map or prediction re-checks the plan.  Still free:
+    its rest, re-timed from now, goes out again (kept, the same status); blocked: the cycle runs at once and
+    the plan goes round; no plan to go on with (no_path): nothing, the next cycle plans."""
+    obs = static_layout()
+    pl = Planner(CFG)
+    first = pl.update((0.0, 0.0, 0.0), obs, 0.0)
+    assert first.status == "rrt"
+    p = first.points[6]
+    kept = pl.react((p[0], p[1], p[2]), obs, 1.5)
+    assert kept is not None and kept.status == "rrt" and kept.kept and kept.iterations == 0
+    np.testing.assert_allclose(kept.points[1:, :2], first.points[7:, :2])
+    assert kept.points[0, 4] == 0.0 and np.all(np.diff(kept.points[:, 4]) > 0)      # re-timed from now
+    # a person steps onto the rest of the plan: replanned now, round him
+    q = first.points[len(first.points) * 2 // 3]
+    person = Obstacle.static(9, q[0], q[1], PC.safety_radius_person)
+    from services.planning.obstacles import ObstacleSet
+    moved = pl.react((p[0], p[1], p[2]), obs + [person], 1.6)
+    assert moved is not None and moved.status in ("rrt", "straight") and not moved.kept
+    assert not pl.points_collide(moved.points, ObstacleSet(obs + [person]))
+
+
+def test_react_after_an_evasion_or_without_a_path_replans_only_where_a_person_is_about():
+    """An evasion (step 5c) is no plan to keep: the next new input re-judges it (the cycle runs); so does no_path
+    with a person about, who walks on.  Among static objects only, no_path gets a search of REACT_SEARCH_SHARE
+    of the cycle's time budget (the full one stays paced by planning.dt)."""
+    from services.planning import planner as planner_module
+    pl = Planner(cfg_with(max_iter=50, time_budget=0.5))
+    wall = [Obstacle.static(20 + k, 1.0, y, 0.3) for k, y in enumerate(np.arange(-1.2, 1.3, 0.2))]
+    assert pl.update((0.0, 0.0, 0.0), wall, 0.0).status == "no_path"
+    budgets = []
+    real = pl.update
+    pl.update = lambda *a, **kw: budgets.append(kw.get("time_budget")) or real(*a, **kw)
+    quick = pl.react((0.0, 0.0, 0.0), wall, 0.1)
+    assert quick.status == "no_path" and not quick.kept
+    assert budgets == [pytest.approx(planner_module.REACT_SEARCH_SHARE * 0.5)]
+    pl.update = real
+    walker = Obstacle(id=5, radius=PC.safety_radius_person, t=np.array([0.0, 10.0]), x=np.array([0.6, -4.4]),
+                      y=np.array([0.0, 0.0]), label="person")               # at the robot, 0.6 m out, 0.5 m/s
+    out = pl.react((0.0, 0.0, 0.0), wall + [walker], 0.2)
+    assert out is not None and (out.evasive or out.status in ("no_path", "rrt")) and not out.kept   # the cycle ran
+    if out.evasive:
+        again = pl.react((0.0, 0.0, 0.0), wall + [walker], 0.3)
+        assert again is not None and (again.evasive or again.status == "no_path") and not again.kept

@@ -1,7 +1,7 @@
 """pillars trace's Tracer on hand-made provenance: stage and end-to-end latencies, one reaction per root."""
 import pytest
 
-from pillars.tools.trace import Tracer
+from pillars.tools.trace import Tracer, format_report
 
 
 def feed(tr: Tracer, events):
@@ -101,3 +101,14 @@ def test_a_frame_whose_detections_a_later_frame_carried_is_answered_by_that_comm
     (cam,) = [r for r in tr.report() if r["name"] == "camera -> control_cmds"]
     assert cam["n"] == 2 and cam["chains"] == 1
     assert sorted(tr.stats["camera -> control_cmds"].end_to_end) == pytest.approx([1.0, 1.1])
+
+
+def test_frames_before_the_pipeline_was_up_are_counted_apart_as_start_up():
+    """Frames the gateway sent before perception had its network loaded were answered seconds later by the
+    first command, but no stage took them in: they are start-up, not reaction, and reported apart."""
+    tr = Tracer()
+    early = [("camera", t, t, {}) for t in (0.2, 0.4)]          # nobody took these in
+    feed(tr, early + pipeline_events(1.1, 2.0))
+    (cam,) = [r for r in tr.report() if r["name"] == "camera -> control_cmds"]
+    assert cam["n"] == 1 and cam["startup"]["n"] == 2 and cam["startup"]["max"] == pytest.approx(2.1 - 0.2)
+    assert "2 at start-up" in format_report(tr.report())

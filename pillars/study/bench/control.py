@@ -72,13 +72,13 @@ class _Recorder:
     def reset(self) -> None:
         self.mpc.reset()
 
-    def solve(self, x0, ref, u_prev):
+    def solve(self, x0, ref, u_prev, first: float = 1.0):
         up = self.mpc._clip_prev(u_prev)
         if self.record:
             self.ep.problems.append(Problem(np.array(x0, float), np.array(ref, float), up.copy(),
                                             self.mpc.initial_guess(up, ref).copy(), self.mpc._u_warm is None))
         c0 = time.thread_time()
-        res = self.mpc.solve(x0, ref, u_prev)
+        res = self.mpc.solve(x0, ref, u_prev, first)
         self.ep.cpu.append(time.thread_time() - c0)
         self.ep.times.append(res.solve_time)
         U = np.concatenate([res.u[:, 0], res.u[:, 1]])
@@ -107,7 +107,8 @@ class _SLSQPAsMPC:
         Vw, Ww = self.base._u_warm[:self.N], self.base._u_warm[self.N:]
         return np.concatenate([Vw[1:], Vw[-1:], Ww[1:], Ww[-1:]])
 
-    def solve(self, x0, ref, u_prev):
+    def solve(self, x0, ref, u_prev, first: float = 1.0):
+        """(first: the benchmark's episodes run one solve per step, always 1)"""
         from services.control.mpc import MPCResult
         up = self.mpc._clip_prev(u_prev)
         r = self.base.solve(x0, ref, up)
