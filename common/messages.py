@@ -259,7 +259,8 @@ SafetyAction = Literal["pass", "limit_unseen", "slow", "stop", "no_state", "no_m
                        "look",     # "look" added later (issue 11's persons out of sight): values are only appended
                        "limit_degraded",   # added by issue 12: an input the robot can drive without is stale
                        "ultrasonic",       # added by issue 13: kept out of the lock-step app's ultrasonic stop zone
-                       "give_way"]         # added by issue 13: standing in a walker's way, the robot steps aside
+                       "give_way",         # added by issue 13: standing in a walker's way, the robot steps aside
+                       "unseen_ground"]    # added by issue 11 (cluster_pair): stands and looks before ground never seen
 
 
 class SafetyDecision(Message):

@@ -22,6 +22,12 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    on and its t_obj older than obstacle_timeout, as when the process died): forwards at no more than v_degraded,
    v and w scaled together (same arc) ("limit_degraded").  Persons are then checked on the map's velocities
    (below) instead of Prediction's; slowing is what keeps that fit's larger errors small.
+2c. Ground never seen.  Step 2 judges the stop point's direction, not what the camera could see there: the back
+   one of two touching objects, hidden behind the front one on the way in and outside the cone while the robot
+   drove round the front one, was never mapped and was driven into (suite cluster_pair).  The ground the camera
+   has seen, up to the bodies that hide what lies behind them, is kept (known_ground.py); forwards, new ground
+   within UNSEEN_MARGIN of the footprint along the stop must have been seen seen_time ago, else the robot
+   stands and turns towards it ("unseen_ground"; the turn under 3b's rule).
 3. Stopping check.  The robot keeps the command for `latency` (command period, actuation lag, x_v age), then
    brakes at `decel` along the same arc (v and w fall together) to a stop, and stands there until
    `look_ahead`.  Along that trajectory the footprint must keep `margin` from every object's extent
@@ -103,7 +109,10 @@ import numpy as np
 from common.config import GatewayConfig, RobotConfig, SafetyConfig
 from common.geometry import front_range, front_ranges, wrap
 from common.messages import PERSON_WIDTH_RATIO
+from services.loomo_gateway.known_ground import KnownGround
 
+UNSEEN_MARGIN = 0.15                 # [m] step 2c: ground within this of the footprint's stop must have been seen
+UNSEEN_NEW = 0.05                    # [m] ... and further than the margin around the robot now by this
 STAYS_SPREAD = 0.05                  # [m] an object whose predicted points spread less than this stays where it is
 APPROACH_MIN = 0.1                   # [m/s] a person out of sight behind the robot is checked if he walks at it
 SCAN_TOLERANCE = 0.1                 # [rad] a look-around heading counts as reached within this
@@ -419,6 +428,7 @@ class SafetySupervisor:
         self._lane_walkers: dict[int, tuple[float, Walker, float | None]] = {}  # step 3c's memory: id -> (time
         #                                                     of the estimate, Walker then, in view since)
         self._evading: tuple | None = None   # step 3's last no-pass choice (EVADE_STICK): ("arc", v, w) or ("escape", heading)
+        self.ground = KnownGround(p.fov_half, p.see_range, p.footprint, p.seen_time)   # step 2c
 
     def observe_persons(self, persons: list[UnseenPerson], now: float, pose=None) -> None:
         """Step 4's memory: `persons` are the mapped persons now (UnseenPerson with their last detection);
@@ -586,6 +596,36 @@ class SafetySupervisor:
         end = (float(x[-1]), float(y[-1]))
         return (before is not None and _in_view(pose, *end, p.fov_half, p.see_range)
                 and _in_view(before, *end, p.fov_half, p.see_range))
+
+    def _unseen_ground(self, pose, v: float, w: float, v_now: float, latency: float, now: float,
+                       bodies: list[SupervisedObject]) -> tuple[float, float] | None:
+        """Step 2c: the nearest point ahead of the robot, within UNSEEN_MARGIN of the footprint along the stop of
+        (v, w), that the camera has not seen (KnownGround), or None.  Points inside a body's circle are not asked
+        about (the shadow of a mapped object starts at its near face; the object itself is known to be there)."""
+        p = self.p
+        t, x, y, _ = stopping_trajectory(pose, v, w, v_now, latency, p.decel)
+        k = np.unique(np.linspace(0, len(t) - 1, min(len(t), 6)).round().astype(int))
+        ang = np.linspace(-math.pi, math.pi, 16, endpoint=False)
+        rad = np.array([0.5 * p.footprint, p.footprint, p.footprint + UNSEEN_MARGIN])
+        px = (x[k][:, None, None] + rad[None, :, None] * np.cos(ang)[None, None, :]).ravel()
+        py = (y[k][:, None, None] + rad[None, :, None] * np.sin(ang)[None, None, :]).ravel()
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        # new ground only: ahead of the robot, and UNSEEN_NEW beyond the margin around where it stands now (the
+        # margin's ring beside the robot is no way it goes: counted, a robot that had looked ±90° round at its
+        # start turned on the spot for 4.5 s looking at the ground beside it, which kept turning with it)
+        keep = (((px - pose[0]) * c + (py - pose[1]) * s > 0.0)
+                & (np.hypot(px - pose[0], py - pose[1]) > p.footprint + UNSEEN_MARGIN + UNSEEN_NEW))
+        for bx, by, br in _body_circles(bodies):
+            keep &= np.hypot(px - bx, py - by) > br + self.ground.cell
+        if not keep.any():
+            return None
+        px, py = px[keep], py[keep]
+        unk = self.ground.unknown(px, py, now)
+        if not unk.any():
+            return None
+        d = np.hypot(px[unk] - pose[0], py[unk] - pose[1])
+        i = int(np.argmin(d))
+        return float(px[unk][i]), float(py[unk][i])
 
     def _escape_command(self, pose, heading: float, v_now: float, latency: float, now: float) -> tuple[float, float]:
         """The command of a turn-then-drive escape now: turn in place until facing `heading` (slower over the last
@@ -880,6 +920,7 @@ class SafetySupervisor:
         pose = (float(state[0]), float(state[1]), float(state[2]))
         v_now = float(state[3])
         self._remember(now, pose)
+        self.ground.observe(pose, _body_circles(objects + detections), now)
         if moving and (objects_age is None or not (objects_age <= p.obstacle_timeout)):
             return Decision("no_map", 0.0, 0.0, cmd_v, cmd_w,
                             reason="no obstacle input" if objects_age is None
@@ -977,6 +1018,26 @@ class SafetySupervisor:
                     reason = (f"{at_stop:.2f} m of front range at the stop (the robot app stops under "
                               f"{p.ultrasonic_stop:.2f} m and then lets it neither drive nor turn): "
                               + ("turning only" if new_w != 0.0 else "standing"))
+        # 2c: ground never seen (known_ground.py; after 3b, whose turn it keeps): forwards, the footprint's stop and UNSEEN_MARGIN around it must
+        # lie on ground the camera saw seen_time ago at least, behind no body; else the robot stands and looks
+        # (not while stepping out of a walker's way: that choice is step 3's and 3c's)
+        if v > 0.0 and passing_found and action != "ultrasonic":
+            gap = self._unseen_ground(pose, v, w, v_now, latency, now, objects + detections)
+            if gap is not None:
+                ux, uy = gap
+                bearing = wrap(math.atan2(uy - pose[1], ux - pose[0]) - pose[2])
+                w_look = 0.0 if abs(bearing) <= 0.5 * p.fov_half else math.copysign(p.w_look, bearing)
+                if w_look != 0.0 and p.ultrasonic_stop > 0.0:
+                    beam = _Beam(p, pose, float(state[4]), v_now, latency,
+                                 _body_circles(objects + detections, staying_only=True))
+                    if beam.now_range >= p.ultrasonic_stop and not beam.turn_clear(w_look):
+                        w_look = 0.0
+                v, w, action = 0.0, w_look, "unseen_ground"
+                traj = stopping_trajectory(pose, v, w, v_now, latency, p.decel, p.look_ahead)
+                clearance = self._min_clearance(traj, objects)[0]
+                reason = (f"ground {math.hypot(ux - pose[0], uy - pose[1]):.2f} m away at {math.degrees(bearing):+.0f}° "
+                          "on the way not seen by the camera (hidden or out of its cone): "
+                          + ("looking" if w_look != 0.0 else "standing until it is"))
         # 3c: giving way to walkers coming at the robot (see the module docstring): out of a walker's lane, or
         # not into it.  Judged by a strip along his line rather than by clearance over a time window: a window
         # that moved with every fresh estimate of his speed put the robot's best escape heading 60° one way and

@@ -407,10 +407,13 @@ class Planner:
         The plan goes on while it is still free of them: the rest of it, re-timed from now and checked as step 3
         checks a kept plan (the radii it was made with, the ultrasonic zone), is published again, the decision
         taken on the new input.  Where it is not free (or the robot has arrived, or there is no plan to go on
-        with: no_path, an evasion) the cycle runs now (`update`) with REACT_SEARCH_SHARE of the search time: a
-        person who steps into the plan is planned round, or stopped for, within a fraction of planning.dt (a
-        full search with persons about took up to 0.36 s, during which the planner heard nothing); the full
-        search, the lattice's included, stays paced by planning.dt.  None: a non-finite state (the cycle says so)."""
+        with: an evasion, no_path with a person about) a quick cycle runs now (`update` with REACT_SEARCH_SHARE
+        of the search time and the safety radii only): a person who steps into the plan is planned round, or
+        stopped for (no_path), within a fraction of planning.dt (a full search with persons about took up to
+        0.36 s, during which the planner heard nothing); the full search (fallback radii, free root, stuck
+        recovery, the lattice) stays paced by planning.dt.  None: nothing to publish (no_path among static
+        objects only, where quick searches found and lost narrow fallback plans and goal_enclosed crept instead
+        of ending blocked; a non-finite state)."""
         t0 = time.perf_counter()
         quick = REACT_SEARCH_SHARE * self.pcfg.time_budget
         if self._last_status == "goal_reached":
@@ -419,6 +422,8 @@ class Planner:
         if not all(math.isfinite(v) for v in pose):
             return None
         if self._last_evasive or self._last_status not in ("straight", "rrt", "hold") or self._prev is None:
+            if self._last_status == "no_path" and all(ob.is_static for ob in obstacles):
+                return None          # nothing moves: the cycle's full search (quick ones let goal_enclosed creep)
             return self.update(x_v, obstacles, now, time_budget=quick)
         goal = (float(self.pcfg.goal[0]), float(self.pcfg.goal[1]))
         if math.hypot(goal[0] - pose[0], goal[1] - pose[1]) <= self.pcfg.arrive_tolerance:
@@ -468,7 +473,8 @@ class Planner:
         scale = self.pcfg.fallback_radius_scale
         # (obstacles, search margin, fallback radii, free root, lattice search instead of PRRT*)
         attempts = [(obstacles, self.search_margin, False, False, False)]
-        if self._stuck(pose, now):
+        # (a quick search, react's: the safety radii only, and no stuck recovery; the cycle does the rest)
+        if not quick and self._stuck(pose, now):
             # recovery (as navigation stacks rotate in place): forget the held plan and let the new one start
             # with a turn in place, whatever is about (the turn sweeps nothing of a round footprint)
             self.recoveries += 1
@@ -478,13 +484,13 @@ class Planner:
             if self.pcfg.algo == "prrt_star":
                 attempts.insert(0, (obstacles, self.search_margin, False, True, False))
         fallback_obs = None
-        if scale < 1.0:
+        if scale < 1.0 and not quick:
             # never closer than the safety supervisor lets the robot come (it would stop the robot on such a
             # plan, and the plan, still free, would be held for good), plus the controller's tracking error
             floor = self.cfg.safety.margin + FALLBACK_TRACKING_SLACK
             fallback_obs = [ob.scaled(scale, floor) for ob in obstacles]
             attempts.append((fallback_obs, 0.0, True, False, False))
-        if self.pcfg.algo == "prrt_star" and not any(ob.label == "person" for ob in obstacles):
+        if self.pcfg.algo == "prrt_star" and not any(ob.label == "person" for ob in obstacles) and not quick:
             # only among static objects: a person blocking the way moves on, so waiting is better there; and
             # with the fallback radii too (a robot that drove a narrow passage on a fallback plan and now
             # stands inside a circle, facing it, has its way out only behind it)

@@ -969,23 +969,21 @@ def test_react_keeps_a_free_plan_and_replans_at_once_where_it_collides():
 
 
 def test_react_after_an_evasion_or_without_a_path_replans_only_where_a_person_is_about():
-    """An evasion (step 5c) is no plan to keep: the next new input re-judges it (the cycle runs); so does no_path
-    with a person about, who walks on.  Among static objects only, no_path gets a search of REACT_SEARCH_SHARE
-    of the cycle's time budget (the full one stays paced by planning.dt)."""
+    """An evasion (step 5c) is no plan to keep: the next new input re-judges it (a quick cycle: REACT_SEARCH_SHARE
+    of the time budget); so does no_path with a person about, who walks on.  Among static objects only, no_path
+    waits for the cycle (quick searches found and lost narrow fallback plans: goal_enclosed crept)."""
     from services.planning import planner as planner_module
     pl = Planner(cfg_with(max_iter=50, time_budget=0.5))
     wall = [Obstacle.static(20 + k, 1.0, y, 0.3) for k, y in enumerate(np.arange(-1.2, 1.3, 0.2))]
     assert pl.update((0.0, 0.0, 0.0), wall, 0.0).status == "no_path"
+    assert pl.react((0.0, 0.0, 0.0), wall, 0.1) is None
     budgets = []
     real = pl.update
     pl.update = lambda *a, **kw: budgets.append(kw.get("time_budget")) or real(*a, **kw)
-    quick = pl.react((0.0, 0.0, 0.0), wall, 0.1)
-    assert quick.status == "no_path" and not quick.kept
-    assert budgets == [pytest.approx(planner_module.REACT_SEARCH_SHARE * 0.5)]
-    pl.update = real
     walker = Obstacle(id=5, radius=PC.safety_radius_person, t=np.array([0.0, 10.0]), x=np.array([0.6, -4.4]),
                       y=np.array([0.0, 0.0]), label="person")               # at the robot, 0.6 m out, 0.5 m/s
     out = pl.react((0.0, 0.0, 0.0), wall + [walker], 0.2)
+    assert budgets == [pytest.approx(planner_module.REACT_SEARCH_SHARE * 0.5)]
     assert out is not None and (out.evasive or out.status in ("no_path", "rrt")) and not out.kept   # the cycle ran
     if out.evasive:
         again = pl.react((0.0, 0.0, 0.0), wall + [walker], 0.3)

@@ -23,9 +23,19 @@ def static(id_, x, y, r=0.12, label="object"):
     return SupervisedObject(id_, label, r, np.zeros(1), np.array([x]), np.array([y]))
 
 
+def looked_round(sup, pose=(0.0, 0.0, 0.0), t=0.0):
+    """The camera's cone swept all round `pose` at time `t` (as the look-around before the first drive does):
+    step 2c's ground is seen wherever no body hides it."""
+    for h in np.linspace(-math.pi, math.pi, 24, endpoint=False):
+        sup.ground.observe((pose[0], pose[1], pose[2] + h), [], t)
+    return sup
+
+
 def warmed(pose=(0.0, 0.0, 0.0), v=0.0, seconds=1.0):
-    """A supervisor that has seen the robot at `pose` for `seconds` (so the ground ahead counts as seen)."""
+    """A supervisor that has seen the robot at `pose` for `seconds` (so the ground ahead counts as seen), having
+    looked round there first."""
     sup = SafetySupervisor(P)
+    looked_round(sup, pose)
     for k in range(int(seconds / 0.05) + 1):
         sup.update(0.0, 0.0, (*pose, v, 0.0, 0.0), [], k * 0.05, 0.0)
     return sup, int(seconds / 0.05) * 0.05 + 0.05
@@ -72,7 +82,7 @@ def test_a_wide_object_from_its_extent_is_respected():
     wide = static(2, 2.0, 0.0, r=1.5)
     d = sup.update(0.5, 0.0, state(v=0.5), [wide], now, 0.05)
     assert d.action in ("slow", "stop")
-    d_point = SafetySupervisor(P).update(0.5, 0.0, state(v=0.5), [static(2, 2.0, 0.0)], now, 0.05)
+    d_point = looked_round(SafetySupervisor(P)).update(0.5, 0.0, state(v=0.5), [static(2, 2.0, 0.0)], now, 0.05)
     assert d_point.action in ("pass", "limit_unseen")          # the same centre as a small marker: far away
 
 
@@ -132,8 +142,8 @@ def test_speed_is_capped_towards_ground_not_seen_long_enough():
         d = sup.update(0.5, 0.0, state(pose=turned), [], now + 0.05 * k, 0.05)
     assert d.action == "pass" and d.v == 0.5
     # a crawl needs no look
-    fresh = SafetySupervisor(P)
-    assert fresh.update(0.1, 0.0, state(), [], 0.0, 0.05).action == "pass"
+    fresh = looked_round(SafetySupervisor(P))
+    assert fresh.update(0.1, 0.0, state(), [], P.seen_time, 0.05).action == "pass"
 
 
 def test_no_state_or_no_map_stops():
@@ -672,7 +682,7 @@ def test_forward_motion_into_the_apps_ultrasonic_stop_zone_is_refused_the_turn_k
     sup, now = warmed()                                        # inside the zone already: as the app does
     d = sup.update(0.3, 0.0, state(v=0.0), [static(1, 0.7, 0.0)], now, 0.05)
     assert d.action != "ultrasonic"
-    sup = SafetySupervisor(replace(P, ultrasonic_stop=0.0))    # a robot without the rule
+    sup = looked_round(SafetySupervisor(replace(P, ultrasonic_stop=0.0)))    # a robot without the rule
     for k in range(21):
         sup.update(0.0, 0.0, state(), [], k * 0.05, 0.0)
     assert sup.update(0.15, -0.3, state(v=0.15), marker, 1.1, 0.05).action == "pass"
@@ -683,7 +693,7 @@ def test_the_ultrasonic_zone_does_not_hold_a_robot_stopping_at_the_goal():
     into the zone only that near the goal (goal_by_obstacle: no heading that arrives keeps both objects out)."""
     marker = [static(1, 1.85, 0.05)]                 # the first case above, 0.9 m further on
     for goal, action in (((3.0, 1.0), "ultrasonic"), ((1.0, 0.0), "pass")):
-        sup = SafetySupervisor(replace(P, goal=goal))
+        sup = looked_round(SafetySupervisor(replace(P, goal=goal)))
         for k in range(21):
             sup.update(0.0, 0.0, state(pose=(0.9, 0.0, 0.0)), [], k * 0.05, 0.0)
         d = sup.update(0.15, 0.0, state(pose=(0.9, 0.0, 0.0), v=0.15), marker, 1.1, 0.05)
@@ -997,3 +1007,27 @@ def test_the_look_for_a_person_out_of_sight_does_not_turn_the_ultrasonic_beam_on
     sup.observe_persons([], late, (0.0, 0.0, 0.0))
     d = sup.update(0.3, 0.0, state(v=0.3), [marker], late, 0.05)
     assert d.action == "look" and (d.v, d.w) == (0.0, 0.0) and "ultrasonic" in d.reason, d
+
+
+def test_driving_onto_ground_hidden_behind_an_object_stands_and_looks_first():
+    """Suite cluster_pair, seed 1003: the back one of two touching objects was hidden behind the front one on the
+    way in and outside the camera's cone while the robot drove round the front one; never mapped, it was driven
+    into at 0.25 m/s.  Ground the camera never saw (in the front object's shadow) within UNSEEN_MARGIN of the
+    footprint's stop is not driven onto: the robot stands and turns to look.  The same drive with nothing that
+    hid that ground passes."""
+    front = static(1, 1.2, 0.4, r=0.2)
+    pose = (1.65, -0.05, math.radians(54.0))
+    for hidden, expected in ((True, ("unseen_ground",)), (False, ("pass", "limit_unseen"))):
+        sup = SafetySupervisor(P)
+        for h in np.linspace(-math.pi, math.pi, 24, endpoint=False):      # looked round at the start
+            sup.ground.observe((0.0, 0.0, h), [(1.2, 0.4, 0.2)] if hidden else [], 0.0)
+        way = [(0.9, -0.1, -15.0), (1.1, -0.23, -15.0), (1.34, -0.23, 0.0), (1.5, -0.18, 25.0), (1.6, -0.1, 45.0)]
+        for k, (x, y, h) in enumerate(way):                               # round the front one, as in the run
+            d = sup.update(0.25, 0.0, state(pose=(x, y, math.radians(h)), v=0.25), [front] if hidden else [],
+                           2.0 + 0.2 * k, 0.05)
+            if k < 4 or not hidden:
+                assert d.action in ("pass", "limit_unseen"), (hidden, k, d)   # no unseen ground on the way here
+        d = sup.update(0.25, 0.0, state(pose=pose, v=0.25), [front] if hidden else [], 3.0, 0.05)
+        assert d.action in expected, (hidden, d)
+        if hidden:
+            assert d.v == 0.0 and d.w >= 0.0 and "not seen by the camera" in d.reason   # stands, or turns left
