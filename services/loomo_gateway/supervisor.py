@@ -835,9 +835,10 @@ class SafetySupervisor:
                 stand_gap = self._min_clearance(stand_tr, objects + walker_tracks, extrapolate=True)[0]
                 # (the side kept once chosen unless the other keeps EVADE_STICK further: two ways out of nearly
                 # the same clearance traded places from one estimate to the next, and the robot turned back and
-                # forth while the walker came: two_persons)
-                far = max(options, key=lambda o: o[8][0] + (EVADE_STICK if side0 is not None and o[4] == side0
-                                                             else 0.0))
+                # forth while the walker came: two_persons); and so is the way of driving out, forwards or
+                # backing off (the two ways out on one side face opposite ways: traded, the robot turned ±1 rad/s
+                # on the spot for 2.4 s and never drove off: two_persons with react, seed 1101)
+                far = _furthest(options, side0, back0)
                 if stand_gap < far[8][0] + AWAY_MIN:
                     best = far
             if best[0] and best is not far:
@@ -1170,6 +1171,13 @@ class _Beam:
         stand, stand_range = self.swept(0.0, 0.0)
         return (turn_range >= min(self.zone, stand_range - 1e-3)
                 and self.stop_range(turn) >= min(self.zone, self.stop_range(stand) - 1e-3))
+
+
+def _furthest(options: list[tuple], side0: float | None, back0: bool | None) -> tuple:
+    """Step 3c's way out when none keeps clear: the one whose stop keeps furthest (options' o[8][0]), the side
+    (o[4]) and the way of driving (o[5], backing off) chosen last time each counting EVADE_STICK more."""
+    return max(options, key=lambda o: o[8][0] + (EVADE_STICK if side0 is not None and o[4] == side0 else 0.0)
+               + (EVADE_STICK if back0 is not None and o[5] == back0 else 0.0))
 
 
 def _lane_gate(wk: Walker, age: float) -> float:

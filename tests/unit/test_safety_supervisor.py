@@ -1031,3 +1031,21 @@ def test_driving_onto_ground_hidden_behind_an_object_stands_and_looks_first():
         assert d.action in expected, (hidden, d)
         if hidden:
             assert d.v == 0.0 and d.w >= 0.0 and "not seen by the camera" in d.reason   # stands, or turns left
+
+
+def test_the_way_out_of_a_lane_keeps_driving_forwards_or_backing_off_once_chosen():
+    """two_persons with react, seed 1101: no way out of a 0.8 m/s walker's lane kept clear any more, and the
+    furthest one traded between driving forwards (facing -73°) and backing off (facing +107°) from one command to
+    the next: the robot turned ±1 rad/s on the spot for 2.4 s and never drove off.  Once chosen, the way of
+    driving out is kept, as the side is, unless the other keeps EVADE_STICK further."""
+    from services.loomo_gateway.supervisor import EVADE_STICK, _furthest
+
+    def way(side, back, gap):
+        return (True, False, False, 1.0, side, back, 0.0, None, (gap, gap, 3))
+    fwd, back = way(1.0, False, -0.20), way(1.0, True, -0.20 + 0.6 * EVADE_STICK)
+    assert _furthest([fwd, back], None, None) is back                        # nothing chosen yet: the furthest
+    assert _furthest([fwd, back], 1.0, False) is fwd                         # forwards chosen: kept
+    far_back = way(1.0, True, -0.20 + 1.5 * EVADE_STICK)
+    assert _furthest([fwd, far_back], 1.0, False) is far_back                # unless the other keeps clearly further
+    other_side = way(-1.0, False, -0.20 + 0.8 * EVADE_STICK)
+    assert _furthest([fwd, other_side], 1.0, False) is fwd                   # (side and way count together)
