@@ -84,3 +84,23 @@ def test_rewriting_the_defaults_keeps_the_comments_written_into_them():
     old = "a:\n  b: 1   # why b\n  c:\n    b: 2  # another b\nd: 3 # d\n"
     new = "a:\n  b: 5\n  c:\n    b: 2\n    e: 7\nd: 4\n"
     assert keep_comments(old, new) == "a:\n  b: 5   # why b\n  c:\n    b: 2  # another b\n    e: 7\nd: 4 # d\n"
+
+
+def test_the_react_preset_turns_every_reacting_loop_on_and_nothing_else():
+    """common/presets/react.yaml (issue 15) is layered over the defaults: each topic table entry with a
+    react_param reacts, and every other parameter is the default's."""
+    from pathlib import Path
+    from common.topics import TOPICS, reacts
+    preset = Path(DEFAULT_CONFIG_PATH).parent / "presets" / "react.yaml"
+    c, d = load_config(preset), PillarsConfig()
+    reacting = {n for n, t in TOPICS.items() if t.react_param}
+    assert reacting == {"bboxes", "map_obj", "t_obj", "path", "control_cmds"}
+    assert all(reacts(n, c) for n in reacting) and not any(reacts(n, d) for n in reacting)
+    flip = {t.react_param for t in TOPICS.values() if t.react_param}
+    assert {k for k in _leaves(c) if _get(c, k) != _get(d, k)} == flip
+
+
+def _get(cfg, dotted):
+    for part in dotted.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
