@@ -323,11 +323,17 @@ def test_goal_reached_is_latched_for_estimate_noise_only():
     assert pl.update((3.0 + tol + 0.5 * ARRIVE_LATCH, 1.0, 0.0), [], 3.0).status != "goal_reached"  # unlatched
 
 
-def test_planner_holds_the_previous_plan_and_drops_it_when_it_collides():
+def planned_static_layout():
+    """The static_objects markers, a planner and its first plan (PRRT*: the straight line is blocked)."""
     obs = static_layout()
     pl = Planner(CFG)
     first = pl.update((0.0, 0.0, 0.0), obs, 0.0)
     assert first.status == "rrt"
+    return obs, pl, first
+
+
+def test_planner_holds_the_previous_plan_and_drops_it_when_it_collides():
+    obs, pl, first = planned_static_layout()
     # a new cycle from a point along the plan: the next plan is not 10 % faster -> the same route is kept
     p = first.points[8]
     second = pl.update((p[0], p[1], p[2]), obs, 2.0)
@@ -948,12 +954,9 @@ def test_a_kept_plan_in_a_turn_on_the_spot_starts_from_the_heading_the_robot_has
 
 def test_react_keeps_a_free_plan_and_replans_at_once_where_it_collides():
     """planning.react (issue 15): between two cycles, a new map or prediction re-checks the plan.  Still free:
-    its rest, re-timed from now, goes out again (kept, the same status); blocked: the cycle runs at once and
-    the plan goes round; no plan to go on with (no_path): nothing, the next cycle plans."""
-    obs = static_layout()
-    pl = Planner(CFG)
-    first = pl.update((0.0, 0.0, 0.0), obs, 0.0)
-    assert first.status == "rrt"
+    its rest, re-timed from now, goes out again (kept, the same status); blocked: a quick cycle runs at once
+    and the plan goes round."""
+    obs, pl, first = planned_static_layout()
     p = first.points[6]
     kept = pl.react((p[0], p[1], p[2]), obs, 1.5)
     assert kept is not None and kept.status == "rrt" and kept.kept and kept.iterations == 0
