@@ -298,6 +298,10 @@ class SafetyConfig(_Section):
     person_speed_unseen: float = Field(1.0, ge=0)  # a person out of sight may leave his track this fast [m/s]
     person_accel_unseen: float = Field(1.0, ge=0)  # ... changing his velocity at up to this [m/s²]
     unseen_memory: float = Field(4.0, ge=0)       # a person is remembered this long after his last detection [s]
+    # step 2c (supervisor.py): stand and look before driving onto ground the depth camera never saw.  Off: in the
+    # suite it turned goal_behind's robot, looking behind it, onto an object it had not mapped, and the lock-step
+    # app froze it there (0/5 reached); it fixes cluster_pair's hidden object (issue 11, not landed on by default)
+    known_ground: bool = False
     look_wait: float = Field(1.0, gt=0)           # looked where he would be this long, nobody there: forgotten [s]
     v_back: float = Field(0.25, ge=0)             # backing out of a walker's way at up to this [m/s] (0: never)
     scan_angle: float = Field(1.1, ge=0, le=math.pi)   # before the first drive, look this far to each side [rad]

@@ -182,6 +182,7 @@ safety:
   person_speed_unseen: 1.0
   person_accel_unseen: 1.0
   unseen_memory: 4.0
+  known_ground: false
   look_wait: 1.0
   v_back: 0.25
   scan_angle: 1.1

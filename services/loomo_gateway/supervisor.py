@@ -27,7 +27,9 @@ and command gate.  `SafetySupervisor.update(cmd, x_v, objects, now) -> Decision`
    drove round the front one, was never mapped and was driven into (suite cluster_pair).  The ground the camera
    has seen, up to the bodies that hide what lies behind them, is kept (known_ground.py); forwards, new ground
    within UNSEEN_MARGIN of the footprint along the stop must have been seen seen_time ago, else the robot
-   stands and turns towards it ("unseen_ground"; the turn under 3b's rule).
+   stands and turns towards it ("unseen_ground"; the turn under 3b's rule).  Off by default (safety.known_ground):
+   looking behind it for ground to drive onto, goal_behind's robot turned an object it had not mapped into the
+   lock-step app's ultrasonic stop and was frozen there (0/5 reached).
 3. Stopping check.  The robot keeps the command for `latency` (command period, actuation lag, x_v age), then
    brakes at `decel` along the same arc (v and w fall together) to a stop, and stands there until
    `look_ahead`.  Along that trajectory the footprint must keep `margin` from every object's extent
@@ -238,6 +240,7 @@ class SupervisorParams:
     unseen_memory: float = _SAFETY.unseen_memory
     look_wait: float = _SAFETY.look_wait
     v_back: float = _SAFETY.v_back
+    known_ground: bool = _SAFETY.known_ground   # step 2c on
     scan_angle: float = _SAFETY.scan_angle
     ultrasonic_margin: float = _SAFETY.ultrasonic_margin
     command_period: float = GatewayConfig().command_period
@@ -921,7 +924,8 @@ class SafetySupervisor:
         pose = (float(state[0]), float(state[1]), float(state[2]))
         v_now = float(state[3])
         self._remember(now, pose)
-        self.ground.observe(pose, _body_circles(objects + detections), now)
+        if p.known_ground:
+            self.ground.observe(pose, _body_circles(objects + detections), now)
         if moving and (objects_age is None or not (objects_age <= p.obstacle_timeout)):
             return Decision("no_map", 0.0, 0.0, cmd_v, cmd_w,
                             reason="no obstacle input" if objects_age is None
@@ -1022,7 +1026,7 @@ class SafetySupervisor:
         # 2c: ground never seen (known_ground.py; after 3b, whose turn it keeps): forwards, the footprint's stop and UNSEEN_MARGIN around it must
         # lie on ground the camera saw seen_time ago at least, behind no body; else the robot stands and looks
         # (not while stepping out of a walker's way: that choice is step 3's and 3c's)
-        if v > 0.0 and passing_found and action != "ultrasonic":
+        if p.known_ground and v > 0.0 and passing_found and action != "ultrasonic":
             gap = self._unseen_ground(pose, v, w, v_now, latency, now, objects + detections)
             if gap is not None:
                 ux, uy = gap

@@ -1018,7 +1018,7 @@ def test_driving_onto_ground_hidden_behind_an_object_stands_and_looks_first():
     front = static(1, 1.2, 0.4, r=0.2)
     pose = (1.65, -0.05, math.radians(54.0))
     for hidden, expected in ((True, ("unseen_ground",)), (False, ("pass", "limit_unseen"))):
-        sup = SafetySupervisor(P)
+        sup = SafetySupervisor(replace(P, known_ground=True))
         for h in np.linspace(-math.pi, math.pi, 24, endpoint=False):      # looked round at the start
             sup.ground.observe((0.0, 0.0, h), [(1.2, 0.4, 0.2)] if hidden else [], 0.0)
         way = [(0.9, -0.1, -15.0), (1.1, -0.23, -15.0), (1.34, -0.23, 0.0), (1.5, -0.18, 25.0), (1.6, -0.1, 45.0)]
