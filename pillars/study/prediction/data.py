@@ -23,6 +23,21 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[3]
 DATA_DIR = ROOT.parent / "shared" / "data" / "ethucy_sgan"
 
+
+def _cloned_from_data_dir() -> Path | None:
+    """The same folder beside the checkout this one was cloned from, for a local clone made elsewhere (a test of
+    a fresh clone in a temporary folder: `git clone . /tmp/x`); None where there is none."""
+    import subprocess
+    try:
+        url = subprocess.run(["git", "-C", str(ROOT), "config", "--get", "remote.origin.url"], capture_output=True,
+                             text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    origin = Path(url[len("file://"):] if url.startswith("file://") else url)
+    if not url or not origin.is_absolute() or not origin.is_dir():
+        return None
+    return origin.resolve().parent / "shared" / "data" / "ethucy_sgan"
+
 DT = 0.4               # seconds between two protocol steps (frame step 10 at 25 fps)
 FRAME_STEP = 10
 OBS_LEN = 8            # observed steps (3.2 s)
@@ -46,6 +61,8 @@ class DataMissing(FileNotFoundError):
 
 def data_dir(path: Path | str | None = None) -> Path:
     d = Path(path) if path else DATA_DIR
+    if path is None and not (d / "all_data").is_dir():
+        d = _cloned_from_data_dir() or d
     if not (d / "all_data").is_dir():
         raise DataMissing(f"ETH/UCY data not found: {d}/all_data is missing (expected the Social-GAN splits "
                           f"in ../shared/data/ethucy_sgan/ beside the project root; see its SOURCES.md)")
