@@ -157,6 +157,11 @@ class Rate:
             if wake.wait(min(self.WAKE_SLICE, (due - now) / self.clock.rate)):
                 return True
 
+    def _keep_gap(self, stop: threading.Event | None) -> bool:
+        """Wait until REACT_GAP after the last iteration ended (the key's rate limit); False if `stop` was set."""
+        gap = self._last_end + REACT_GAP - self.clock.now()
+        return gap <= 0.0 or self.clock.sleep(gap, stop)
+
     def stats(self) -> LoopStats:
         return LoopStats(self.name, self.dt, self.ticks, self.overruns, self.worst_lag, self.window_worst_lag,
                          self.lag, self.reactions)
@@ -187,9 +192,7 @@ class Rate:
                 if woke is None:
                     return False
                 if woke:
-                    # never sooner than REACT_GAP after the last iteration (the key's rate limit)
-                    gap = self._last_end + REACT_GAP - self.clock.now()
-                    if gap > 0.0 and not self.clock.sleep(gap, stop):
+                    if not self._keep_gap(stop):
                         return False
                     wake.clear()
                     self.reacted = True
@@ -201,11 +204,9 @@ class Rate:
             return False
         if wake is not None:
             wake.clear()                        # what woke it meanwhile, this tick takes in
-            gap = self._last_end + REACT_GAP - now
-            if gap > 0.0:                       # (a reaction just before the tick: REACT_GAP between them)
-                if not self.clock.sleep(gap, stop):
-                    return False
-                now = self.clock.now()
+            if not self._keep_gap(stop):        # (a reaction just before the tick: REACT_GAP between them)
+                return False
+            now = self.clock.now()
         self._next = due
         self.lag = max(0.0, now - self._next)
         if self.lag > 0.5 * self.dt:

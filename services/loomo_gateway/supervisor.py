@@ -600,6 +600,12 @@ class SafetySupervisor:
         return (before is not None and _in_view(pose, *end, p.fov_half, p.see_range)
                 and _in_view(before, *end, p.fov_half, p.see_range))
 
+    def _beam(self, pose, state, v_now: float, latency: float, objects: list[SupervisedObject],
+              detections: list[SupervisedObject]) -> "_Beam":
+        """The app's front beam from here, over the bodies that stay where they are (3b, 2c, step 4's look)."""
+        return _Beam(self.p, pose, float(state[4]), v_now, latency,
+                     _body_circles(objects + detections, staying_only=True))
+
     def _unseen_ground(self, pose, v: float, w: float, v_now: float, latency: float, now: float,
                        bodies: list[SupervisedObject]) -> tuple[float, float] | None:
         """Step 2c: the nearest point ahead of the robot, within UNSEEN_MARGIN of the footprint along the stop of
@@ -1004,8 +1010,7 @@ class SafetySupervisor:
             # objects that stay where they are only (t_obj predicts the markers too, standing): a walker in the
             # beam freezes the robot until he has walked on, and what that does to the clearance step 3 has
             # judged already (_app_stopped)
-            beam = _Beam(p, pose, float(state[4]), v_now, latency,
-                         _body_circles(objects + detections, staying_only=True))
+            beam = self._beam(pose, state, v_now, latency, objects, detections)
             _, at_stop = beam.swept(v, w)
             # (only what brings something nearer into the beam: turning away from what is in it is the way out)
             # (nor where the robot stops within arrive_tolerance of the goal: the app holding it there holds it
@@ -1032,11 +1037,9 @@ class SafetySupervisor:
                 ux, uy = gap
                 bearing = wrap(math.atan2(uy - pose[1], ux - pose[0]) - pose[2])
                 w_look = 0.0 if abs(bearing) <= 0.5 * p.fov_half else math.copysign(p.w_look, bearing)
-                if w_look != 0.0 and p.ultrasonic_stop > 0.0:
-                    beam = _Beam(p, pose, float(state[4]), v_now, latency,
-                                 _body_circles(objects + detections, staying_only=True))
-                    if beam.now_range >= p.ultrasonic_stop and not beam.turn_clear(w_look):
-                        w_look = 0.0
+                if w_look != 0.0 and p.ultrasonic_stop > 0.0 and self._beam(
+                        pose, state, v_now, latency, objects, detections).freezes(w_look):
+                    w_look = 0.0
                 v, w, action = 0.0, w_look, "unseen_ground"
                 traj = stopping_trajectory(pose, v, w, v_now, latency, p.decel, p.look_ahead)
                 clearance = self._min_clearance(traj, objects)[0]
@@ -1114,9 +1117,8 @@ class SafetySupervisor:
                     # but not the beam onto a marker (step 3b's rule): a look that turned the robot to face one
                     # 0.35 m away had the app freeze it there, and the walker it looked for walked into it
                     # (walker_and_markers).  Then the long way round, unless he would be in view already
-                    beam = _Beam(p, pose, float(state[4]), v_now, latency,
-                                 _body_circles(objects + detections, staying_only=True))
-                    if beam.now_range >= p.ultrasonic_stop and not beam.turn_clear(w):
+                    beam = self._beam(pose, state, v_now, latency, objects, detections)
+                    if beam.freezes(w):
                         w = -w if abs(bearing) > p.fov_half and beam.turn_clear(-w) else 0.0
                         how = (" the long way round" if w != 0.0 else "") + " (the short way turns the ultrasonic " \
                               "beam onto an object)"
@@ -1175,6 +1177,10 @@ class _Beam:
         stand, stand_range = self.swept(0.0, 0.0)
         return (turn_range >= min(self.zone, stand_range - 1e-3)
                 and self.stop_range(turn) >= min(self.zone, self.stop_range(stand) - 1e-3))
+
+    def freezes(self, w: float) -> bool:
+        """Turning at `w` from outside the app's stop would sweep the beam onto a body (not turn_clear)."""
+        return self.now_range >= self.p.ultrasonic_stop and not self.turn_clear(w)
 
 
 def _furthest(options: list[tuple], side0: float | None, back0: bool | None) -> tuple:

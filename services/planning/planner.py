@@ -402,6 +402,13 @@ class Planner:
             return None, None, 0, False, False
         return "rrt", pts, 0, False, True
 
+    def _fallback_obstacles(self, obstacles: list[Obstacle]) -> list[Obstacle]:
+        """Step 5's radii: × fallback_radius_scale, never closer than the safety supervisor lets the robot come
+        (it would stop the robot on such a plan, and the plan, still free, would be held for good), plus the
+        controller's tracking error."""
+        floor = self.cfg.safety.margin + FALLBACK_TRACKING_SLACK
+        return [ob.scaled(self.pcfg.fallback_radius_scale, floor) for ob in obstacles]
+
     def react(self, x_v, obstacles: list[Obstacle], now: float) -> PlanOutput | None:
         """Between two cycles (planning.react, issue 15): the obstacles have changed (a new map_obj or t_obj).
         The plan goes on while it is still free of them: the rest of it, re-timed from now and checked as step 3
@@ -428,10 +435,7 @@ class Planner:
         goal = (float(self.pcfg.goal[0]), float(self.pcfg.goal[1]))
         if math.hypot(goal[0] - pose[0], goal[1] - pose[1]) <= self.pcfg.arrive_tolerance:
             return self.update(x_v, obstacles, now, time_budget=quick)
-        obs_list = obstacles
-        if self._last_fallback:
-            floor = self.cfg.safety.margin + FALLBACK_TRACKING_SLACK
-            obs_list = [ob.scaled(self.pcfg.fallback_radius_scale, floor) for ob in obstacles]
+        obs_list = self._fallback_obstacles(obstacles) if self._last_fallback else obstacles
         zone = None
         if self.zone_spec is not None:
             zone = UltrasonicZone(obs_list, self.zone_spec, pose)
@@ -485,10 +489,7 @@ class Planner:
                 attempts.insert(0, (obstacles, self.search_margin, False, True, False))
         fallback_obs = None
         if scale < 1.0 and not quick:
-            # never closer than the safety supervisor lets the robot come (it would stop the robot on such a
-            # plan, and the plan, still free, would be held for good), plus the controller's tracking error
-            floor = self.cfg.safety.margin + FALLBACK_TRACKING_SLACK
-            fallback_obs = [ob.scaled(scale, floor) for ob in obstacles]
+            fallback_obs = self._fallback_obstacles(obstacles)
             attempts.append((fallback_obs, 0.0, True, False, False))
         if self.pcfg.algo == "prrt_star" and not any(ob.label == "person" for ob in obstacles) and not quick:
             # only among static objects: a person blocking the way moves on, so waiting is better there; and
